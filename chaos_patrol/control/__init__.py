@@ -1,0 +1,1 @@
+"""Tracking controllers behind one interface (see :mod:`chaos_patrol.control.base`)."""

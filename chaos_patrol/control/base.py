@@ -1,0 +1,109 @@
+"""What every tracking controller shares: the interface, velocity limits and reference geometry.
+
+A controller maps the measured pose and the reference preview to a velocity command::
+
+    cmd = controller.step(pose, ref, dt)    # pose (3,) [x, y, phi]; ref (H+1, 2); cmd (2,) [v, w]
+
+``ref[k]`` is the reference point at time ``t + k * dt`` (``ref[0]`` is the present). The node
+and the headless evaluation apply :func:`limit_command` to whatever the controller returns, so
+every controller meets the same limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from chaos_patrol.config import param
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Velocity and acceleration limits of the commanded twist."""
+
+    v_max_mps: float = param(0.3, 'largest |linear velocity| commanded [m/s]',
+                             low=0.0, high=5.0)
+    w_max_rps: float = param(2.0, 'largest |angular velocity| commanded [rad/s]',
+                             low=0.0, high=20.0)
+    a_max_mps2: float = param(0.6, 'largest |linear acceleration| commanded [m/s^2]',
+                              low=0.01, high=20.0)
+    alpha_max_rps2: float = param(4.0, 'largest |angular acceleration| commanded [rad/s^2]',
+                                  low=0.01, high=100.0)
+    wheel_speed_max_mps: float = param(0.4, 'largest wheel rim speed |v +- w*l| [m/s]',
+                                       low=0.01, high=10.0)
+    half_track_m: float = param(0.09, 'half the wheel separation l, used for the wheel-speed '
+                                'limit [m]', low=0.01, high=2.0)
+
+
+def limit_command(cmd, prev, limits: Limits, dt: float) -> np.ndarray:
+    """Limit a command [v, w] in magnitude, wheel speed and rate of change.
+
+    Non-finite components become 0 (then the rate limit applies from ``prev``).
+
+    Parameters
+    ----------
+    cmd, prev : array_like, shape (2,)
+        Desired command and the previous limited command [m/s, rad/s].
+    dt
+        Time since the previous command [s].
+    """
+    v, w = float(cmd[0]), float(cmd[1])
+    v = v if math.isfinite(v) else 0.0
+    w = w if math.isfinite(w) else 0.0
+    v = min(max(v, -limits.v_max_mps), limits.v_max_mps)
+    w = min(max(w, -limits.w_max_rps), limits.w_max_rps)
+    rim = abs(v) + abs(w) * limits.half_track_m
+    if rim > limits.wheel_speed_max_mps:
+        scale = limits.wheel_speed_max_mps / rim
+        v, w = v * scale, w * scale
+    dv = limits.a_max_mps2 * dt
+    dw = limits.alpha_max_rps2 * dt
+    v = min(max(v, prev[0] - dv), prev[0] + dv)
+    w = min(max(w, prev[1] - dw), prev[1] + dw)
+    return np.array([v, w])
+
+
+class TrackingController(Protocol):
+    """The interface shared by every controller of the package."""
+
+    name: str
+
+    def reset(self) -> None:
+        """Forget all internal state (start of a run)."""
+
+    def step(self, pose: np.ndarray, ref: np.ndarray, dt: float) -> np.ndarray:
+        """Return [v, w] for the measured ``pose`` (3,) and the reference ``ref`` (H+1, 2)."""
+
+
+def wrap_angle(a):
+    """Wrap an angle (or array of angles) to (-pi, pi]."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def reference_motion(ref: np.ndarray, dt: float, heading_hint: float = 0.0,
+                     min_speed: float = 1e-3) -> tuple[float, float, float]:
+    """Reference heading, speed and turn rate at ``ref[0]`` from the preview.
+
+    Central/forward differences on the preview; when the reference (nearly) stands still the
+    heading is ``heading_hint`` and the turn rate 0.
+
+    Returns
+    -------
+    heading [rad], speed [m/s], turn rate [rad/s]
+    """
+    if len(ref) < 3:
+        return heading_hint, 0.0, 0.0
+    v0 = (ref[1] - ref[0]) / dt
+    v1 = (ref[2] - ref[1]) / dt
+    s0 = float(np.hypot(*v0))
+    s1 = float(np.hypot(*v1))
+    if s0 < min_speed:
+        return heading_hint, s0, 0.0
+    h0 = math.atan2(v0[1], v0[0])
+    if s1 < min_speed:
+        return h0, s0, 0.0
+    h1 = math.atan2(v1[1], v1[0])
+    return h0, s0, float(wrap_angle(h1 - h0)) / dt

@@ -1,0 +1,113 @@
+"""Secret key files and key derivation (HKDF-SHA256, RFC 5869, standard library only).
+
+The key is 32 bytes, stored in a file as 64 hex digits or as 32 raw bytes. Nothing here ever
+returns or prints the key or a derived value in a message: errors name the file, not its
+contents.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import os
+import stat
+from pathlib import Path
+
+import numpy as np
+
+KEY_BYTES = 32
+
+#: Built-in demo key, used when no key file is configured. Public, so not a secret at all.
+DEMO_KEY = hashlib.sha256(b'chaos_patrol public demo key - not secret').digest()
+
+DEMO_KEY_WARNING = ('no key_file configured: using the built-in PUBLIC demo key. The patrol '
+                    'path is predictable by anyone who has this package. Create a key with '
+                    '"chaos_patrol_keygen KEYFILE" and set the key_file parameter.')
+
+
+class KeyFileError(ValueError):
+    """A key file is missing, malformed or has unsafe permissions."""
+
+
+def load_key(path: str | os.PathLike, allow_insecure_permissions: bool = False) -> bytes:
+    """Read a 256-bit key from ``path`` (64 hex digits, or 32 raw bytes).
+
+    Raises
+    ------
+    KeyFileError
+        If the file cannot be read, is readable by group or others (unless
+        ``allow_insecure_permissions``), or does not hold exactly 256 bits.
+    """
+    path = Path(path)
+    try:
+        st = path.stat()
+    except OSError as exc:
+        raise KeyFileError(f'key file {path}: cannot access ({exc.strerror})') from None
+    if not stat.S_ISREG(st.st_mode):
+        raise KeyFileError(f'key file {path}: not a regular file')
+    if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO) and not allow_insecure_permissions:
+        raise KeyFileError(
+            f'key file {path}: permissions {stat.S_IMODE(st.st_mode):04o} let group or others '
+            'access it; run "chmod 600" on it (or set allow_insecure_key_permissions)')
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise KeyFileError(f'key file {path}: cannot read ({exc.strerror})') from None
+    if len(data) == KEY_BYTES:
+        return data
+    text = data.strip()
+    try:
+        key = bytes.fromhex(text.decode('ascii'))
+    except (UnicodeDecodeError, ValueError):
+        key = b''
+    if len(key) != KEY_BYTES:
+        raise KeyFileError(f'key file {path}: expected 64 hex digits or {KEY_BYTES} raw bytes '
+                           f'(a 256-bit key), found {len(data)} bytes that are neither')
+    return key
+
+
+def write_new_key(path: str | os.PathLike, overwrite: bool = False) -> Path:
+    """Create a fresh random key file (hex, mode 0600) and return its path.
+
+    The file is created with ``O_EXCL`` and mode 0600 from the start, so the key is never
+    readable by others, not even briefly.
+    """
+    path = Path(path)
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
+    try:
+        fd = os.open(path, flags, 0o600)
+    except FileExistsError:
+        raise KeyFileError(f'key file {path}: already exists (use --force to replace it)') \
+            from None
+    try:
+        os.fchmod(fd, 0o600)
+        os.write(fd, (os.urandom(KEY_BYTES).hex() + '\n').encode('ascii'))
+    finally:
+        os.close(fd)
+    return path
+
+
+def hkdf(key: bytes, info: bytes, length: int, salt: bytes = b'chaos_patrol v1') -> bytes:
+    """HKDF-SHA256 (RFC 5869): derive ``length`` bytes bound to the context ``info``."""
+    prk = hmac.new(salt, key, hashlib.sha256).digest()
+    out = b''
+    block = b''
+    counter = 1
+    while len(out) < length:
+        block = hmac.new(prk, block + info + bytes([counter]), hashlib.sha256).digest()
+        out += block
+        counter += 1
+    return out[:length]
+
+
+def derive_uniform(key: bytes, label: str, n: int) -> np.ndarray:
+    """Derive ``n`` numbers uniform in [0, 1) from the key for the purpose ``label``."""
+    raw = hkdf(key, label.encode('utf-8'), 8 * n)
+    ints = np.frombuffer(raw, dtype='>u8').astype(np.float64)
+    return ints / 2.0 ** 64
+
+
+def derive_rng(key: bytes, label: str) -> np.random.Generator:
+    """Return a numpy generator seeded from the key for the purpose ``label``."""
+    seed = int.from_bytes(hkdf(key, label.encode('utf-8'), 32), 'big')
+    return np.random.default_rng(seed)

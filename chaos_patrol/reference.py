@@ -1,0 +1,354 @@
+"""The multi-switching chaotic reference path (METHOD.md section 2).
+
+Several chaotic systems run in parallel in *chaos time*. Every ``switching_period_s`` seconds
+the value of one of their signals (the switching signal) selects a mode from a threshold table;
+a mode names one signal for x and one for y. The selected pair is normalised by its attractor's
+range, mapped into the patrol rectangle minus a margin and time-scaled so that the path speed
+stays within what the robot can do. Initial conditions (and, optionally, the table) derive from
+a secret key, so knowing the equations does not let an observer predict the path.
+
+Pure numpy; no ROS.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from chaos_patrol import keys
+from chaos_patrol.chaos import RK4, SYSTEMS, get_system
+from chaos_patrol.config import ConfigError, param
+
+
+def parse_signal(name: str, n_systems: int, dims: list[int]) -> tuple[int, int]:
+    """Parse a signal name ``'i.j'`` (state j of system i, 1-based like the paper's zeta_ij).
+
+    Returns the 0-based (system, state) pair; raises ConfigError on a bad name.
+    """
+    parts = name.split('.')
+    try:
+        i, j = int(parts[0]), int(parts[1])
+        if len(parts) != 2:
+            raise ValueError
+    except (ValueError, IndexError):
+        raise ConfigError(f'signal {name!r}: expected "system.state", e.g. "1.3" for '
+                          'state 3 of system 1') from None
+    if not 1 <= i <= n_systems:
+        raise ConfigError(f'signal {name!r}: system {i} does not exist (have {n_systems})')
+    if not 1 <= j <= dims[i - 1]:
+        raise ConfigError(f'signal {name!r}: system {i} has states 1..{dims[i - 1]}')
+    return i - 1, j - 1
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """Configuration of the secure reference generator (ROS parameters of reference_node)."""
+
+    systems: tuple = param(['hyper_lorenz'], 'chaotic systems run in parallel, in order',
+                           choices=sorted(SYSTEMS), read_only=True)
+    switching_signal: str = param('1.1', 'signal sampled at each switching instant, '
+                                  '"i.j" = state j of system i (zeta_ij)', read_only=True)
+    mode_thresholds: tuple = param([0.0], 'increasing thresholds on the switching signal; '
+                                   'a value equal to a threshold selects the lower mode',
+                                   read_only=True)
+    mode_x_signals: tuple = param(['1.4', '1.3'], 'x signal of each mode, lowest mode first',
+                                  read_only=True)
+    mode_y_signals: tuple = param(['1.3', '1.4'], 'y signal of each mode, lowest mode first',
+                                  read_only=True)
+    switching_period_s: float = param(5.0, 'time between switching instants [s]',
+                                      low=0.1, high=3600.0, read_only=True)
+    switching: str = param('bumpless', 'jump: follow the new signal at once (the paper); '
+                           'bumpless: move towards it at speed_cap_mps',
+                           choices=('jump', 'bumpless'), read_only=True)
+    area_width_m: float = param(10.0, 'patrol area extent along x, from x = 0 [m]',
+                                low=0.5, high=1000.0, read_only=True)
+    area_height_m: float = param(10.0, 'patrol area extent along y, from y = 0 [m]',
+                                 low=0.5, high=1000.0, read_only=True)
+    margin_m: float = param(1.0, 'distance the path keeps from the area border [m]',
+                            low=0.0, high=100.0, read_only=True)
+    mapping: str = param('linear', 'signal to position map: linear (attractor range) or '
+                         'quantile (attractor distribution, spreads the path evenly)',
+                         choices=('linear', 'quantile'), read_only=True)
+    max_speed_mps: float = param(0.12, 'typical (95th percentile) path speed that sets the '
+                                 'time scale [m/s]', low=0.001, high=10.0, read_only=True)
+    speed_cap_mps: float = param(0.25, 'hard cap on the path speed outside jumps [m/s]',
+                                 low=0.001, high=10.0, read_only=True)
+    time_scale: float = param(0.0, 'chaos time per second; 0 = derive from max_speed_mps',
+                              low=0.0, high=100.0, read_only=True)
+    sample_period_s: float = param(0.02, 'spacing of the generated path samples [s]',
+                                   low=0.001, high=1.0, read_only=True)
+    chaos_step: float = param(0.005, 'largest RK4 step in chaos time', low=1e-5, high=0.05,
+                              read_only=True)
+    start_x_m: float = param(1.0, 'x of the start (dock) position the path leaves from [m]',
+                             low=-1000.0, high=1000.0, read_only=True)
+    start_y_m: float = param(1.0, 'y of the start (dock) position the path leaves from [m]',
+                             low=-1000.0, high=1000.0, read_only=True)
+    key_ic_spread: float = param(0.2, 'key-derived initial-condition spread, as a fraction '
+                                 'of each state range', low=0.0, high=1.0, read_only=True)
+    key_burn_in: float = param(20.0, 'largest key-derived burn-in, in chaos time',
+                               low=0.0, high=1000.0, read_only=True)
+    randomize_table: bool = param(False, 'permute the signals of the mode table from the key',
+                                  read_only=True)
+
+    def __post_init__(self):
+        dims = [get_system(s).dim for s in self.systems]
+        n = len(self.systems)
+        parse_signal(self.switching_signal, n, dims)
+        n_modes = len(self.mode_thresholds) + 1
+        for name in ('mode_x_signals', 'mode_y_signals'):
+            signals = getattr(self, name)
+            if len(signals) != n_modes:
+                raise ConfigError(f'{name}: needs {n_modes} entries (one more than '
+                                  f'mode_thresholds), got {len(signals)}')
+            for s in signals:
+                parse_signal(s, n, dims)
+        th = np.asarray(self.mode_thresholds)
+        if np.any(np.diff(th) <= 0) or not np.all(np.isfinite(th)):
+            raise ConfigError(f'mode_thresholds: must be finite and strictly increasing, '
+                              f'got {list(self.mode_thresholds)}')
+        if 2 * self.margin_m >= min(self.area_width_m, self.area_height_m):
+            raise ConfigError(f'margin_m: {self.margin_m} leaves no room in a '
+                              f'{self.area_width_m} x {self.area_height_m} m area')
+        if self.speed_cap_mps < self.max_speed_mps:
+            raise ConfigError(f'speed_cap_mps: {self.speed_cap_mps} must be >= '
+                              f'max_speed_mps ({self.max_speed_mps})')
+
+    @property
+    def n_modes(self) -> int:
+        """Number of modes of the switching table."""
+        return len(self.mode_thresholds) + 1
+
+
+class Calibration(NamedTuple):
+    """Attractor statistics of one system from a long run from its default initial state."""
+
+    low: np.ndarray        # (dim,) lower range of each state
+    high: np.ndarray       # (dim,) upper range of each state
+    quantiles: np.ndarray  # (n_q, dim) sorted values, for the quantile map
+    speed_p95: np.ndarray  # (dim,) 95th percentile of |d state / d chaos time|
+    samples: np.ndarray    # (n, dim) the run itself (every 10th step)
+
+
+@functools.lru_cache(maxsize=None)
+def calibrate(system_name: str, duration: float = 200.0, dt: float = 0.005) -> Calibration:
+    """Run ``system_name`` from its default initial state and measure its attractor.
+
+    The run starts from the public default initial state, never from key material.
+    """
+    system = get_system(system_name)
+    stepper = RK4(system.rhs, system.x0, dt, system.params)
+    for _ in range(int(20.0 / dt)):
+        stepper.step()
+    n = int(duration / dt)
+    run = np.empty((n, system.dim))
+    for i in range(n):
+        run[i] = stepper.step()
+    deriv = np.abs(np.diff(run, axis=0)) / dt
+    low, high = run.min(axis=0), run.max(axis=0)
+    pad = 0.02 * (high - low)
+    q = np.quantile(run, np.linspace(0.0, 1.0, 513), axis=0)
+    return Calibration(low - pad, high + pad, q, np.quantile(deriv, 0.95, axis=0), run[::10])
+
+
+class Sample(NamedTuple):
+    """One point of the reference path."""
+
+    t: float
+    x: float
+    y: float
+    mode: int
+    switching_value: float
+
+
+class SecureReference:
+    """Generate the secure multi-switching path, sample by sample, with a preview.
+
+    Parameters
+    ----------
+    config
+        The generator configuration.
+    key
+        The 256-bit secret key (bytes). Initial conditions and, if configured, the switching
+        table derive from it; neither is exposed by this class.
+
+    Notes
+    -----
+    Time ``t`` is seconds since the start of the patrol. Samples lie on the grid
+    ``k * sample_period_s``; :meth:`position` interpolates linearly between them.
+    """
+
+    def __init__(self, config: ReferenceConfig, key: bytes):
+        self.config = config
+        c = config
+        systems = [get_system(s) for s in c.systems]
+        dims = [s.dim for s in systems]
+        n = len(systems)
+        self._switch = parse_signal(c.switching_signal, n, dims)
+        x_sig = [parse_signal(s, n, dims) for s in c.mode_x_signals]
+        y_sig = [parse_signal(s, n, dims) for s in c.mode_y_signals]
+        if c.randomize_table:
+            rng = keys.derive_rng(key, 'table')
+            x_sig = [x_sig[i] for i in rng.permutation(len(x_sig))]
+            y_sig = [y_sig[i] for i in rng.permutation(len(y_sig))]
+        self._x_sig, self._y_sig = x_sig, y_sig
+        self._cal = [calibrate(s.name) for s in systems]
+        self._thresholds = np.asarray(c.mode_thresholds, dtype=float)
+
+        lo = np.array([c.margin_m, c.margin_m])
+        hi = np.array([c.area_width_m - c.margin_m, c.area_height_m - c.margin_m])
+        self._box_lo, self._box_hi = lo, hi
+        self.time_scale = c.time_scale if c.time_scale > 0.0 else self._auto_time_scale()
+        chaos_per_sample = self.time_scale * c.sample_period_s
+        self._substeps = max(1, math.ceil(chaos_per_sample / c.chaos_step))
+        h = chaos_per_sample / self._substeps
+
+        self._steppers = []
+        for idx, (system, cal) in enumerate(zip(systems, self._cal)):
+            u = keys.derive_uniform(key, f'ic/{idx}/{system.name}', system.dim + 1)
+            x0 = np.array(system.x0) + c.key_ic_spread * (u[:-1] - 0.5) * (cal.high - cal.low)
+            stepper = RK4(system.rhs, x0, 0.005, system.params)
+            for _ in range(int(u[-1] * c.key_burn_in / 0.005)):
+                stepper.step()
+            if not np.all(np.isfinite(stepper.x)):  # pragma: no cover - guarded by tests
+                raise RuntimeError(f'system {system.name} diverged during burn-in')
+            stepper.dt = h
+            self._steppers.append(stepper)
+
+        self._k = 0
+        self._mode = 0
+        self._switch_value = 0.0
+        self._out = np.array([c.start_x_m, c.start_y_m], dtype=float)
+        self._last: Sample | None = None
+        self._prev: Sample | None = None
+        self._pending: list[Sample] = []
+
+    # ------------------------------------------------------------------ mapping
+    def _map(self, system: int, state: int, value: float, axis: int) -> float:
+        cal = self._cal[system]
+        lo, hi = self._box_lo[axis], self._box_hi[axis]
+        if self.config.mapping == 'quantile':
+            frac = np.interp(value, cal.quantiles[:, state],
+                             np.linspace(0.0, 1.0, cal.quantiles.shape[0]))
+        else:
+            frac = (value - cal.low[state]) / (cal.high[state] - cal.low[state])
+        return float(lo + np.clip(frac, 0.0, 1.0) * (hi - lo))
+
+    def _auto_time_scale(self) -> float:
+        """Chaos time per second that puts the 95th-percentile path speed at max_speed_mps."""
+        speeds = []
+        for (sx, jx), (sy, jy) in zip(self._x_sig, self._y_sig):
+            cal_x, cal_y = self._cal[sx], self._cal[sy]
+            n = min(len(cal_x.samples), len(cal_y.samples))
+            px = np.array([self._map(sx, jx, v, 0) for v in cal_x.samples[:n, jx]])
+            py = np.array([self._map(sy, jy, v, 1) for v in cal_y.samples[:n, jy]])
+            step = np.hypot(np.diff(px), np.diff(py)) / (10 * 0.005)
+            speeds.append(np.quantile(step, 0.95))
+        return self.config.max_speed_mps / max(max(speeds), 1e-9)
+
+    # ------------------------------------------------------------------ generation
+    def _generate(self) -> Sample:
+        c = self.config
+        t = self._k * c.sample_period_s
+        if self._k > 0:
+            for stepper in self._steppers:
+                for _ in range(self._substeps):
+                    stepper.step()
+        jumped = False
+        steps_per_switch = max(1, round(c.switching_period_s / c.sample_period_s))
+        if self._k % steps_per_switch == 0:
+            si, sj = self._switch
+            self._switch_value = float(self._steppers[si].x[sj])
+            new_mode = int(np.searchsorted(self._thresholds, self._switch_value, side='left'))
+            jumped = new_mode != self._mode or self._k == 0
+            self._mode = new_mode
+        (sx, jx), (sy, jy) = self._x_sig[self._mode], self._y_sig[self._mode]
+        target = np.array([self._map(sx, jx, self._steppers[sx].x[jx], 0),
+                           self._map(sy, jy, self._steppers[sy].x[jy], 1)])
+        if c.switching == 'jump' and jumped:
+            self._out = target
+        else:
+            d = target - self._out
+            dist = float(np.hypot(d[0], d[1]))
+            max_step = c.speed_cap_mps * c.sample_period_s
+            self._out = target if dist <= max_step else self._out + d * (max_step / dist)
+        self._k += 1
+        return Sample(t, float(self._out[0]), float(self._out[1]), self._mode,
+                      self._switch_value)
+
+    def _ensure(self, t: float) -> None:
+        while self._last is None or self._last.t < t:
+            self._prev, self._last = self._last, self._generate()
+            self._pending.append(self._last)
+
+    def advance(self, t: float) -> list[Sample]:
+        """Generate up to time ``t`` and return the samples produced since the last call."""
+        self._ensure(t)
+        out, self._pending = self._pending, []
+        return out
+
+    def trajectory(self, duration_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return ``(t, xy, mode)`` on the sample grid from 0 to ``duration_s``.
+
+        Only for a fresh generator (offline evaluation); shapes (n,), (n, 2), (n,).
+        """
+        if self._k != 0:
+            raise RuntimeError('trajectory() needs a fresh generator')
+        samples = self.advance(duration_s)
+        t = np.array([s.t for s in samples])
+        xy = np.array([(s.x, s.y) for s in samples])
+        mode = np.array([s.mode for s in samples])
+        return t, xy, mode
+
+
+class ReferenceBuffer:
+    """A sliding window over a :class:`SecureReference` for online use with a preview.
+
+    Keeps only the samples between ``t - keep_s`` and the preview horizon, so memory stays
+    constant however long the patrol runs.
+    """
+
+    def __init__(self, generator: SecureReference, keep_s: float = 1.0):
+        self.generator = generator
+        self.dt = generator.config.sample_period_s
+        self.keep_s = keep_s
+        self._t = np.empty(0)
+        self._xy = np.empty((0, 2))
+        self._mode = np.empty(0, dtype=int)
+        self._value = np.empty(0)
+
+    def _extend(self, t_end: float) -> None:
+        new = self.generator.advance(t_end)
+        if new:
+            self._t = np.concatenate([self._t, [s.t for s in new]])
+            self._xy = np.concatenate([self._xy, [(s.x, s.y) for s in new]])
+            self._mode = np.concatenate([self._mode, [s.mode for s in new]])
+            self._value = np.concatenate([self._value, [s.switching_value for s in new]])
+
+    def window(self, t: float, horizon_s: float, dt: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Return the path at ``t, t+dt, ..., t+horizon_s``: times (n,) and points (n, 2)."""
+        self._extend(t + horizon_s + self.dt)
+        keep = self._t >= t - self.keep_s
+        if not keep.all():
+            self._t, self._xy = self._t[keep], self._xy[keep]
+            self._mode, self._value = self._mode[keep], self._value[keep]
+        times = t + dt * np.arange(int(round(horizon_s / dt)) + 1)
+        pts = np.column_stack([np.interp(times, self._t, self._xy[:, 0]),
+                               np.interp(times, self._t, self._xy[:, 1])])
+        return times, pts
+
+    def mode_at(self, t: float) -> tuple[int, float]:
+        """Return the active mode and the switching value at time ``t``."""
+        self._extend(t)
+        i = int(np.clip(np.searchsorted(self._t, t, side='right') - 1, 0, len(self._t) - 1))
+        return int(self._mode[i]), float(self._value[i])
+
+
+def replace(config: ReferenceConfig, **changes) -> ReferenceConfig:
+    """Return a copy of ``config`` with ``changes`` (validated again)."""
+    return dataclasses.replace(config, **changes)
