@@ -27,7 +27,7 @@ class ConfigError(ValueError):
 
 def param(default: Any, description: str, *, low: float | None = None,
           high: float | None = None, choices: Sequence[Any] | None = None,
-          read_only: bool = False) -> Any:
+          read_only: bool = False, kind: type | None = None) -> Any:
     """Declare a configuration field with its description and allowed range.
 
     Parameters
@@ -43,10 +43,12 @@ def param(default: Any, description: str, *, low: float | None = None,
         Allowed values, for strings.
     read_only
         The value may only be set at start-up, not changed at runtime.
+    kind
+        Element type of a list field whose default is empty.
     """
     meta = {'description': description, 'low': low, 'high': high,
             'choices': tuple(choices) if choices is not None else None,
-            'read_only': read_only}
+            'read_only': read_only, 'kind': kind}
     if isinstance(default, (list, tuple)):
         frozen = tuple(default)
         return dataclasses.field(default_factory=lambda: frozen, metadata=meta)
@@ -57,8 +59,10 @@ def _kind(f: dataclasses.Field) -> type:
     """Return the scalar type of a field (float, int, bool, str) and whether it is a list."""
     default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
     if isinstance(default, tuple):
+        if f.metadata.get('kind') is not None:
+            return f.metadata['kind']
         if not default:
-            raise TypeError(f'field {f.name} needs a non-empty default list to fix its type')
+            raise TypeError(f'field {f.name} needs a non-empty default list or a kind')
         return type(default[0])
     return type(default)
 

@@ -17,8 +17,13 @@ if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; 
   echo "[dev] creating $venv (ROS 2 Jazzy wheels, pinned; about a minute)" >&2
   rm -rf "$venv"
   "$python" -m venv "$venv"
-  "$venv/bin/python" -m pip install -q --disable-pip-version-check -r requirements.txt \
-    -c constraints.txt
+  log="$venv/.install.log"
+  if ! "$venv/bin/python" -m pip install -q --disable-pip-version-check \
+      -r requirements.txt -c constraints.txt > "$log" 2>&1; then
+    grep -v "^WARNING: Location" "$log" | tail -40 >&2
+    echo "[dev] pip install failed; full log in $log" >&2
+    exit 1
+  fi
   echo "$want" > "$stamp"
 fi
 

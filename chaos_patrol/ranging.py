@@ -1,0 +1,143 @@
+"""The eight Sharp IR distance sensors: mounting, ray casting and the voltage curve.
+
+Sensors (two on each side, METHOD.md section 1) cast one ray each against the walls of the
+patrol rectangle and the configured obstacles (circles and axis-aligned boxes). Following REP
+117, a reading closer than the minimum range is ``-inf`` and nothing within the maximum range is
+``+inf``. Pure numpy; no ROS.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from chaos_patrol.config import ConfigError, param
+
+#: (name, x [m], y [m], yaw [rad]) in base_link: front, right, back, left; two on each side.
+SENSOR_MOUNTS = (
+    ('front_left', 0.08, 0.04, 0.0),
+    ('front_right', 0.08, -0.04, 0.0),
+    ('right_front', 0.04, -0.08, -math.pi / 2),
+    ('right_back', -0.04, -0.08, -math.pi / 2),
+    ('back_right', -0.08, -0.04, math.pi),
+    ('back_left', -0.08, 0.04, math.pi),
+    ('left_back', -0.04, 0.08, math.pi / 2),
+    ('left_front', 0.04, 0.08, math.pi / 2),
+)
+SENSOR_NAMES = tuple(m[0] for m in SENSOR_MOUNTS)
+SENSOR_YAWS = np.array([m[3] for m in SENSOR_MOUNTS])
+
+
+@dataclass(frozen=True)
+class RangingConfig:
+    """Sensor range, noise and the world the rays hit."""
+
+    min_range_m: float = param(0.10, 'shortest distance the Sharp sensor resolves [m]',
+                               low=0.0, high=10.0)
+    max_range_m: float = param(0.80, 'longest distance the Sharp sensor resolves [m]',
+                               low=0.01, high=10.0)
+    noise_m: float = param(0.005, 'std of the range noise [m]', low=0.0, high=1.0)
+    field_of_view_rad: float = param(0.1, 'field of view reported in sensor_msgs/Range [rad]',
+                                     low=0.0, high=3.2)
+    area_width_m: float = param(10.0, 'walls at x = 0 and x = area_width_m [m]',
+                                low=0.1, high=1000.0)
+    area_height_m: float = param(10.0, 'walls at y = 0 and y = area_height_m [m]',
+                                 low=0.1, high=1000.0)
+    circle_obstacles: tuple = param([], 'circles as flat triples cx, cy, radius [m]',
+                                    low=-1000.0, high=1000.0, kind=float)
+    box_obstacles: tuple = param([], 'boxes as flat quadruples xmin, ymin, xmax, ymax [m]',
+                                 low=-1000.0, high=1000.0, kind=float)
+
+    def __post_init__(self):
+        if self.min_range_m >= self.max_range_m:
+            raise ConfigError(f'min_range_m: {self.min_range_m} must be < max_range_m '
+                              f'({self.max_range_m})')
+        for name, k in (('circle_obstacles', 3), ('box_obstacles', 4)):
+            v = getattr(self, name)
+            if len(v) % k:
+                raise ConfigError(f'{name}: needs a multiple of {k} numbers, got {len(v)}')
+
+    def circles(self) -> np.ndarray:
+        """Circle obstacles as an (n, 3) array."""
+        v = self.circle_obstacles
+        return np.asarray(v, dtype=float).reshape(-1, 3)
+
+    def boxes(self) -> np.ndarray:
+        """Box obstacles as an (n, 4) array."""
+        v = self.box_obstacles
+        return np.asarray(v, dtype=float).reshape(-1, 4)
+
+
+def _ray_box(ox, oy, dx, dy, xmin, ymin, xmax, ymax, inside: bool) -> np.ndarray:
+    """Distance along rays (vectorised) to an axis-aligned box (from inside or outside)."""
+    with np.errstate(divide='ignore', invalid='ignore'):
+        tx1, tx2 = (xmin - ox) / dx, (xmax - ox) / dx
+        ty1, ty2 = (ymin - oy) / dy, (ymax - oy) / dy
+    tmin = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
+    tmax = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
+    if inside:
+        return np.where(tmax >= 0.0, tmax, np.inf)
+    hit = (tmax >= np.maximum(tmin, 0.0)) & (tmin >= 0.0)
+    return np.where(hit, tmin, np.inf)
+
+
+def _ray_circle(ox, oy, dx, dy, cx, cy, radius) -> np.ndarray:
+    fx, fy = ox - cx, oy - cy
+    b = fx * dx + fy * dy
+    c = fx * fx + fy * fy - radius * radius
+    disc = b * b - c
+    t = -b - np.sqrt(np.maximum(disc, 0.0))
+    return np.where((disc >= 0.0) & (t >= 0.0), t, np.inf)
+
+
+class IRArray:
+    """Ray-cast the eight sensors for a robot pose."""
+
+    def __init__(self, config: RangingConfig, rng: np.random.Generator | None = None):
+        self.config = config
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self._mx = np.array([m[1] for m in SENSOR_MOUNTS])
+        self._my = np.array([m[2] for m in SENSOR_MOUNTS])
+        self._circles = config.circles()
+        self._boxes = config.boxes()
+
+    def true_distances(self, pose) -> np.ndarray:
+        """Noise-free distance from each sensor to the first surface along its ray, (8,)."""
+        x, y, phi = float(pose[0]), float(pose[1]), float(pose[2])
+        c, s = math.cos(phi), math.sin(phi)
+        ox = x + c * self._mx - s * self._my
+        oy = y + s * self._mx + c * self._my
+        dx, dy = np.cos(phi + SENSOR_YAWS), np.sin(phi + SENSOR_YAWS)
+        cfg = self.config
+        d = _ray_box(ox, oy, dx, dy, 0.0, 0.0, cfg.area_width_m, cfg.area_height_m, True)
+        for cx, cy, r in self._circles:
+            d = np.minimum(d, _ray_circle(ox, oy, dx, dy, cx, cy, r))
+        for box in self._boxes:
+            d = np.minimum(d, _ray_box(ox, oy, dx, dy, *box, False))
+        return d
+
+    def ranges(self, pose) -> np.ndarray:
+        """Sensor readings (8,) in metres: noisy, ``-inf`` below and ``+inf`` beyond range."""
+        cfg = self.config
+        d = self.true_distances(pose) + cfg.noise_m * self.rng.normal(size=8)
+        out = np.where(d > cfg.max_range_m, np.inf, d)
+        return np.where(out < cfg.min_range_m, -np.inf, out)
+
+
+# Sharp GP2Y0A21-like output: V = k / (d + d0); 2.3 V at 0.10 m, 0.4 V at 0.80 m.
+SHARP_K_VM = 0.33895
+SHARP_D0_M = 0.04737
+
+
+def sharp_voltage(distance_m, k_vm: float = SHARP_K_VM, d0_m: float = SHARP_D0_M):
+    """Sensor output voltage for a distance [m] (array-friendly)."""
+    return k_vm / (np.asarray(distance_m, dtype=float) + d0_m)
+
+
+def sharp_distance(voltage_v, k_vm: float = SHARP_K_VM, d0_m: float = SHARP_D0_M):
+    """Inverse of :func:`sharp_voltage`: distance [m] for a voltage (array-friendly)."""
+    v = np.asarray(voltage_v, dtype=float)
+    with np.errstate(divide='ignore'):
+        return np.where(v > 0.0, k_vm / v - d0_m, np.inf)
