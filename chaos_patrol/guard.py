@@ -1,0 +1,170 @@
+"""Safety guard: never drive into what the IR sensors see, whatever the controller asks.
+
+The guard sits between the velocity command and the base (simulated or real). It looks only at
+the sensors that face the direction of travel -- those whose mounting yaw is within
+``cone_half_angle_rad`` of straight ahead when ``v > 0`` or straight back when ``v < 0`` -- and
+takes the nearest reading ``d`` among them:
+
+* ``d <= stop_distance_m``: linear speed 0 (state ``stopped``); turning on the spot is still
+  allowed, so the controller can turn away;
+* ``stop < d < slowdown_distance_m``: linear speed scaled by ``(d - stop) / (slowdown - stop)``
+  but not below ``creep_speed_mps`` (state ``slowing``), so the robot closes in on the stop
+  distance instead of stalling short of it;
+* otherwise unchanged (state ``clear``).
+
+A stopped direction resumes only when ``d > stop_distance_m + resume_margin_m`` (hysteresis,
+so noise at the threshold does not make the robot stutter). Readings follow REP 117:
+``+inf`` = nothing in range, ``-inf`` = closer than the minimum range (treated as 0 m), NaN =
+no reading, treated as an obstacle at 0 m when ``unknown_is_obstacle`` (fail safe).
+Pure numpy; no ROS.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from chaos_patrol.config import ConfigError, param
+
+STATES = ('disabled', 'clear', 'slowing', 'stopped')
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """Distances and geometry of the safety guard."""
+
+    enabled: bool = param(True, 'apply the IR safety guard to every velocity command')
+    slowdown_distance_m: float = param(0.40, 'start slowing down when an obstacle in the '
+                                       'direction of travel is nearer than this [m]',
+                                       low=0.0, high=10.0)
+    stop_distance_m: float = param(0.15, 'stop linear motion when an obstacle in the '
+                                   'direction of travel is this near [m]', low=0.0, high=10.0)
+    resume_margin_m: float = param(0.05, 'resume only when the obstacle is this much beyond '
+                                   'the stop distance (hysteresis) [m]', low=0.0, high=1.0)
+    creep_speed_mps: float = param(0.02, 'slowest speed while slowing down [m/s]',
+                                   low=0.0, high=1.0)
+    cone_half_angle_rad: float = param(0.8, 'sensors within this angle of the direction of '
+                                       'travel are considered [rad]', low=0.0, high=math.pi)
+    unknown_is_obstacle: bool = param(True, 'treat a NaN (missing) reading in the direction '
+                                      'of travel as an obstacle at 0 m')
+
+    def __post_init__(self):
+        if self.stop_distance_m >= self.slowdown_distance_m:
+            raise ConfigError(f'stop_distance_m: {self.stop_distance_m} must be smaller than '
+                              f'slowdown_distance_m ({self.slowdown_distance_m})')
+
+
+class SafetyGuard:
+    """Filter velocity commands against the IR readings.
+
+    Parameters
+    ----------
+    config
+        Guard distances.
+    sensor_angles_rad : array_like, shape (n,)
+        Mounting yaw of each sensor in base_link (0 = straight ahead, CCW positive), in the
+        order of the ``ranges`` passed to :meth:`filter`.
+
+    Attributes
+    ----------
+    state : str
+        One of :data:`STATES` for the last command.
+    nearest_m : float
+        Nearest reading in the direction of the last command (``inf`` when turning on the
+        spot or nothing is in range).
+    nearest_index : int
+        Sensor index of ``nearest_m`` (-1 if none).
+    scale : float
+        Factor applied to the linear speed of the last command.
+    stops : int
+        How many times the guard went into ``stopped``.
+    """
+
+    def __init__(self, config: GuardConfig, sensor_angles_rad) -> None:
+        angles = np.asarray(sensor_angles_rad, dtype=float).reshape(-1)
+        if angles.size == 0 or not np.all(np.isfinite(angles)):
+            raise ConfigError('sensor_angles_rad: expected a non-empty list of finite angles')
+        self.angles = angles
+        self.config = config
+        self.state = 'clear' if config.enabled else 'disabled'
+        self.nearest_m = math.inf
+        self.nearest_index = -1
+        self.scale = 1.0
+        self.stops = 0
+        self._blocked = {1: False, -1: False}
+        self._set_cones()
+
+    def _set_cones(self) -> None:
+        half = self.config.cone_half_angle_rad
+        ahead = np.abs(np.angle(np.exp(1j * self.angles)))
+        self._cone = {1: ahead <= half + 1e-9, -1: (math.pi - ahead) <= half + 1e-9}
+
+    def reconfigure(self, config: GuardConfig) -> None:
+        """Use new distances (keeps the blocked state)."""
+        self.config = config
+        self._set_cones()
+        if not config.enabled:
+            self.state = 'disabled'
+
+    def nearest(self, ranges, direction: int) -> tuple[float, int]:
+        """Nearest reading [m] and its sensor index among the sensors facing ``direction``.
+
+        ``direction`` is +1 (forward) or -1 (backward); -inf and (if configured) NaN count as
+        0 m, +inf as nothing.
+        """
+        r = np.asarray(ranges, dtype=float).reshape(-1)
+        if r.shape != self.angles.shape:
+            raise ValueError(f'ranges: expected {self.angles.size} readings, got {r.size}')
+        d = np.where(np.isneginf(r), 0.0, r)
+        d = np.where(np.isnan(d), 0.0 if self.config.unknown_is_obstacle else np.inf, d)
+        d = np.where(self._cone[direction], d, np.inf)
+        i = int(np.argmin(d))
+        if not math.isfinite(d[i]):
+            return math.inf, -1
+        return float(d[i]), i
+
+    def filter(self, v: float, w: float, ranges) -> tuple[float, float]:
+        """Return the command (v [m/s], w [rad/s]) made safe for the readings ``ranges`` (n,).
+
+        Non-finite inputs become 0.
+        """
+        v = float(v) if math.isfinite(v) else 0.0
+        w = float(w) if math.isfinite(w) else 0.0
+        cfg = self.config
+        if not cfg.enabled:
+            self.state, self.scale = 'disabled', 1.0
+            self.nearest_m, self.nearest_index = math.inf, -1
+            return v, w
+        if v == 0.0:
+            self.state, self.scale = 'clear', 1.0
+            self.nearest_m, self.nearest_index = math.inf, -1
+            return v, w
+        direction = 1 if v > 0.0 else -1
+        d, i = self.nearest(ranges, direction)
+        self.nearest_m, self.nearest_index = d, i
+        if self._blocked[direction]:
+            if d > cfg.stop_distance_m + cfg.resume_margin_m:
+                self._blocked[direction] = False
+        elif d <= cfg.stop_distance_m:
+            self._blocked[direction] = True
+            self.stops += 1
+        if self._blocked[direction]:
+            self.state, self.scale = 'stopped', 0.0
+            return 0.0, w
+        if d < cfg.slowdown_distance_m:
+            span = cfg.slowdown_distance_m - cfg.stop_distance_m
+            scale = max(0.0, min(1.0, (d - cfg.stop_distance_m) / span))
+            speed = max(abs(v) * scale, min(abs(v), cfg.creep_speed_mps))
+            self.state = 'slowing'
+            self.scale = speed / abs(v)
+            return direction * speed, w
+        self.state, self.scale = 'clear', 1.0
+        return v, w
+
+    def status(self) -> dict[str, object]:
+        """Key/values for diagnostics."""
+        return {'guard_state': self.state, 'guard_nearest_m': self.nearest_m,
+                'guard_nearest_sensor': self.nearest_index, 'guard_scale': self.scale,
+                'guard_stops': self.stops}
