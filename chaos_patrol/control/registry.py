@@ -1,0 +1,33 @@
+"""Choose and build a tracking controller by name from one configuration section."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from chaos_patrol.config import ConfigError, param
+from chaos_patrol.control.base import Limits, TrackingController
+from chaos_patrol.control.kinematic import (KanayamaConfig, KanayamaController,
+                                            PurePursuitConfig, PurePursuitController)
+
+CONTROLLER_NAMES = ('kanayama', 'pure_pursuit')
+
+
+@dataclass(frozen=True)
+class ControllerSuiteConfig:
+    """Which controller runs, the limits every controller meets, and each one's tunables."""
+
+    controller: str = param('kanayama', 'tracking controller', choices=CONTROLLER_NAMES)
+    limits: Limits = field(default_factory=Limits)
+    kanayama: KanayamaConfig = field(default_factory=KanayamaConfig)
+    pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
+
+
+def make_controller(config: ControllerSuiteConfig, name: str | None = None
+                    ) -> TrackingController:
+    """Build the controller ``name`` (default: ``config.controller``)."""
+    name = name or config.controller
+    if name == 'kanayama':
+        return KanayamaController(config.kanayama, config.limits)
+    if name == 'pure_pursuit':
+        return PurePursuitController(config.pure_pursuit, config.limits)
+    raise ConfigError(f'controller: unknown controller {name!r}; known: {CONTROLLER_NAMES}')

@@ -1,0 +1,385 @@
+"""Shared rclpy plumbing: parameters from config dataclasses, diagnostics, message conversion.
+
+This is the one place where arrays become messages and back, and where config dataclasses
+(:mod:`chaos_patrol.config`) become declared ROS parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import signal
+from typing import Any, Callable, Type, TypeVar
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, Quaternion, Twist, TwistStamped
+from nav_msgs.msg import Odometry, Path
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterException)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from chaos_patrol import config as cfg
+
+T = TypeVar('T')
+
+_ROS_TYPES = {bool: Parameter.Type.BOOL, int: Parameter.Type.INTEGER,
+              float: Parameter.Type.DOUBLE, str: Parameter.Type.STRING}
+_ROS_ARRAY_TYPES = {bool: Parameter.Type.BOOL_ARRAY, int: Parameter.Type.INTEGER_ARRAY,
+                    float: Parameter.Type.DOUBLE_ARRAY, str: Parameter.Type.STRING_ARRAY}
+
+
+class StartupError(RuntimeError):
+    """A node cannot start (bad parameter, unreadable key, ...); the message says why."""
+
+
+def _descriptor(name: str, f: dataclasses.Field) -> ParameterDescriptor:
+    meta = f.metadata
+    kind = cfg.field_kind(f)
+    desc = ParameterDescriptor(name=name, description=meta.get('description', ''),
+                               read_only=bool(meta.get('read_only')))
+    low, high = meta.get('low'), meta.get('high')
+    if kind is float and low is not None and high is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                        to_value=float(high), step=0.0)]
+    elif kind is int and low is not None and high is not None:
+        desc.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=0)]
+    if meta.get('choices'):
+        desc.additional_constraints = 'one of: ' + ', '.join(map(str, meta['choices']))
+    elif kind in (int, float) and (low is not None or high is not None):
+        desc.additional_constraints = f'range [{low}, {high}]'
+    return desc
+
+
+def _walk(cls: type, prefix: str):
+    """Yield (ros_name, field, path) for every scalar field, nested sections dotted."""
+    for f in dataclasses.fields(cls):
+        sub = cfg._nested_type(f)
+        name = f'{prefix}{f.name}'
+        if sub is not None:
+            for item in _walk(sub, name + '.'):
+                yield item
+        else:
+            yield name, f
+
+
+def _ros_value(f: dataclasses.Field, value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value
+
+
+def _nest(flat: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        parts = key.split('.')
+        d = out
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+        d[parts[-1]] = value
+    return out
+
+
+class ConfigParameters:
+    """Declare a config dataclass as ROS parameters and keep the validated config current.
+
+    One parameter per field (nested sections become ``section.field``) with a descriptor
+    (description, range, read_only). An on-set callback, registered before declaring, checks
+    each value with :func:`chaos_patrol.config.coerce` and the whole config's cross-field checks,
+    and returns the reason on rejection; accepted changes are applied afterwards and
+    ``on_change(new_config)`` is called.
+
+    Parameters
+    ----------
+    node
+        The node that owns the parameters.
+    cls
+        The config dataclass.
+    prefix
+        Name prefix for the parameters ('' for top level).
+    on_change
+        Called with the new config after an accepted runtime change.
+
+    Raises
+    ------
+    StartupError
+        If a start-up value (from a parameter file or ``-p``) is rejected; the message names
+        the parameter, the value and the allowed range.
+    """
+
+    def __init__(self, node: Node, cls: Type[T], prefix: str = '',
+                 on_change: Callable[[T], None] | None = None):
+        self.node = node
+        self.cls = cls
+        self.on_change = on_change
+        self._fields = {name: f for name, f in _walk(cls, prefix)}
+        self._prefix = prefix
+        self._values: dict[str, Any] = {}
+        self._declared = False
+        self._pending: T | None = None
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._post_set)
+        defaults = cfg.to_dict(cls())
+        for name, f in self._fields.items():
+            default = defaults
+            for part in name[len(prefix):].split('.'):
+                default = default[part]
+            kind = cfg.field_kind(f)
+            ptype = _ROS_ARRAY_TYPES[kind] if cfg.is_list_field(f) else _ROS_TYPES[kind]
+            try:
+                if isinstance(default, list) and not default:
+                    node.declare_parameter(name, ptype, _descriptor(name, f))
+                    value = node.get_parameter(name).value
+                    value = [] if value is None else value
+                else:
+                    value = node.declare_parameter(name, default, _descriptor(name, f)).value
+            except InvalidParameterTypeException as exc:
+                raise StartupError(f'parameter {name!r}: wrong type ({exc}); expected '
+                                   f'{_type_word(f)}') from None
+            except InvalidParameterValueException as exc:
+                raise StartupError(f'parameter {name!r}: {exc}') from None
+            except ParameterException as exc:
+                raise StartupError(f'parameter {name!r}: {exc}') from None
+            self._values[name] = cfg.coerce('', f, value)
+        try:
+            self.config: T = self._build(self._values)
+        except cfg.ConfigError as exc:
+            raise StartupError(f'parameters: {exc}') from None
+        self._declared = True
+
+    def _build(self, values: dict[str, Any]) -> T:
+        plain = {k[len(self._prefix):]: v for k, v in values.items()}
+        return cfg.build(self.cls, _nest(plain), self._prefix.rstrip('.'))
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        mine = [p for p in params if p.name in self._fields]
+        if not mine:
+            return SetParametersResult(successful=True)
+        values = dict(self._values)
+        for p in mine:
+            f = self._fields[p.name]
+            value = p.value
+            if value is None and cfg.is_list_field(f):
+                value = []
+            try:
+                values[p.name] = cfg.coerce('', f, value)
+            except cfg.ConfigError as exc:
+                return SetParametersResult(successful=False,
+                                           reason=f'{self._prefix}{exc}'.replace('..', '.'))
+        if self._declared:
+            try:
+                self._pending = self._build(values)
+            except cfg.ConfigError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        self._candidate = values
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, params: list[Parameter]) -> None:
+        if not any(p.name in self._fields for p in params) or not self._declared:
+            return
+        self._values = self._candidate
+        if self._pending is not None:
+            self.config, self._pending = self._pending, None
+            if self.on_change is not None:
+                self.on_change(self.config)
+
+
+def _type_word(f: dataclasses.Field) -> str:
+    kind = cfg.field_kind(f)
+    word = {bool: 'true/false', int: 'an integer', float: 'a double (write 1.0, not 1)',
+            str: 'a string'}[kind]
+    return f'a list of {word}' if cfg.is_list_field(f) else word
+
+
+class Diagnostics:
+    """Publish one DiagnosticStatus of this node on the absolute ``/diagnostics`` topic."""
+
+    OK = DiagnosticStatus.OK
+    WARN = DiagnosticStatus.WARN
+    ERROR = DiagnosticStatus.ERROR
+    STALE = DiagnosticStatus.STALE
+
+    def __init__(self, node: Node, hardware_id: str = 'chaos_patrol'):
+        self.node = node
+        self.hardware_id = hardware_id
+        self.name = f'{node.get_namespace().rstrip("/")}/{node.get_name()}'.lstrip('/')
+        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+
+    def publish(self, level: int, message: str, values: dict[str, Any] | None = None) -> None:
+        """Publish the node's status with key/value details."""
+        msg = DiagnosticArray()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        status = DiagnosticStatus(level=level, name=self.name, message=message,
+                                  hardware_id=self.hardware_id)
+        status.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in (values or {}).items()]
+        msg.status = [status]
+        self._pub.publish(msg)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f'{v:.6g}'
+    return str(v)
+
+
+# ---------------------------------------------------------------------- conversions
+def stamp_to_s(stamp) -> float:
+    """builtin_interfaces/Time -> seconds."""
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def s_to_stamp(t: float, msg_stamp) -> None:
+    """Write seconds ``t`` into a builtin_interfaces/Time."""
+    sec = math.floor(t)
+    msg_stamp.sec = int(sec)
+    msg_stamp.nanosec = int(round((t - sec) * 1e9)) % 1_000_000_000
+
+
+def yaw_to_quaternion(yaw: float) -> Quaternion:
+    """Planar yaw [rad] -> quaternion."""
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+
+
+def quaternion_to_yaw(q: Quaternion) -> float:
+    """Quaternion -> planar yaw [rad]."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def odometry_msg(stamp, pose, twist, frame_id: str, child_frame_id: str,
+                 position_var: float, heading_var: float, speed_var: float,
+                 yaw_rate_var: float) -> Odometry:
+    """Build nav_msgs/Odometry from pose (x, y, yaw) and body twist (v, w) with covariances.
+
+    Unobserved components (z, roll, pitch, lateral speed) get a large variance.
+    """
+    msg = Odometry()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.child_frame_id = child_frame_id
+    msg.pose.pose.position.x = float(pose[0])
+    msg.pose.pose.position.y = float(pose[1])
+    msg.pose.pose.orientation = yaw_to_quaternion(float(pose[2]))
+    big = 1e6
+    msg.pose.covariance = _diag6(position_var, position_var, big, big, big, heading_var)
+    msg.twist.twist.linear.x = float(twist[0])
+    msg.twist.twist.angular.z = float(twist[1])
+    msg.twist.covariance = _diag6(speed_var, 1e-6, big, big, big, yaw_rate_var)
+    return msg
+
+
+def _diag6(*d: float) -> list[float]:
+    cov = [0.0] * 36
+    for i, v in enumerate(d):
+        cov[7 * i] = float(max(v, 1e-9))
+    return cov
+
+
+def pose_from_odometry(msg: Odometry) -> tuple[np.ndarray, float]:
+    """nav_msgs/Odometry -> (pose (3,), stamp [s])."""
+    p = msg.pose.pose
+    return (np.array([p.position.x, p.position.y, quaternion_to_yaw(p.orientation)]),
+            stamp_to_s(msg.header.stamp))
+
+
+def path_msg(stamp, frame_id: str, times, points) -> Path:
+    """Reference preview (times (n,) [s], points (n, 2)) -> nav_msgs/Path with stamped poses."""
+    msg = Path()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    poses = []
+    for t, (x, y) in zip(times, points):
+        ps = PoseStamped()
+        ps.header.frame_id = frame_id
+        s_to_stamp(float(t), ps.header.stamp)
+        ps.pose.position.x = float(x)
+        ps.pose.position.y = float(y)
+        ps.pose.orientation.w = 1.0
+        poses.append(ps)
+    msg.poses = poses
+    return msg
+
+
+def path_arrays(msg: Path) -> tuple[np.ndarray, np.ndarray]:
+    """nav_msgs/Path -> (times (n,) [s], points (n, 2))."""
+    n = len(msg.poses)
+    times = np.empty(n)
+    pts = np.empty((n, 2))
+    for i, ps in enumerate(msg.poses):
+        times[i] = stamp_to_s(ps.header.stamp)
+        pts[i, 0] = ps.pose.position.x
+        pts[i, 1] = ps.pose.position.y
+    return times, pts
+
+
+def twist_from_msg(msg) -> tuple[float, float]:
+    """Twist or TwistStamped -> (v, w)."""
+    t = msg.twist if isinstance(msg, TwistStamped) else msg
+    return float(t.linear.x), float(t.angular.z)
+
+
+def twist_msg(stamped: bool, stamp, frame_id: str, v: float, w: float):
+    """(v, w) -> TwistStamped (or Twist)."""
+    if stamped:
+        msg = TwistStamped()
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_id
+        msg.twist.linear.x = float(v)
+        msg.twist.angular.z = float(w)
+        return msg
+    msg = Twist()
+    msg.linear.x = float(v)
+    msg.angular.z = float(w)
+    return msg
+
+
+def cmd_vel_type(stamped: bool):
+    """Message type of cmd_vel: TwistStamped (default) or Twist."""
+    return TwistStamped if stamped else Twist
+
+
+def run_node(factory: Callable[[], Node], args=None) -> int:
+    """Run a node the ROS way: init, spin, clean shutdown; report start-up errors clearly.
+
+    Returns the process exit code (2 for a start-up error such as a bad parameter).
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except StartupError as exc:
+        import sys
+        print(f'[chaos_patrol] cannot start: {exc}', file=sys.stderr, flush=True)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            shutdown = getattr(node, 'on_shutdown', None)
+            if shutdown is not None:
+                shutdown()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    return code
+
+
+def exit_on_sigterm() -> None:
+    """Turn SIGTERM into KeyboardInterrupt so nodes stop the robot before they exit."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, handler)
+
+
+def domain_id_from_env(default: int = 0) -> int:
+    """The ROS_DOMAIN_ID in effect (for logs and diagnostics)."""
+    try:
+        return int(os.environ.get('ROS_DOMAIN_ID', default))
+    except ValueError:
+        return default
