@@ -19,7 +19,7 @@ from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
-                              ParameterException)
+                              ParameterException, ParameterUninitializedException)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -131,8 +131,10 @@ class ConfigParameters:
             try:
                 if isinstance(default, list) and not default:
                     node.declare_parameter(name, ptype, _descriptor(name, f))
-                    value = node.get_parameter(name).value
-                    value = [] if value is None else value
+                    try:
+                        value = node.get_parameter(name).value
+                    except ParameterUninitializedException:
+                        value = []
                 else:
                     value = node.declare_parameter(name, default, _descriptor(name, f)).value
             except InvalidParameterTypeException as exc:

@@ -5,6 +5,8 @@ Publishes (all names relative, so the graph runs under a namespace):
 * ``reference/path`` (nav_msgs/Path): the preview, poses stamped with their future times;
 * ``reference/point`` (geometry_msgs/PointStamped): the reference point now;
 * ``reference/mode`` (std_msgs/Int32): the active switching mode;
+* ``reference/switching_signal`` (std_msgs/Float64): only with the public demo key and
+  ``publish_switching_signal``, for plots;
 * ``/diagnostics``.
 
 The secret key is read from the file named by ``key_file``; neither the key nor anything derived
@@ -19,7 +21,7 @@ from dataclasses import dataclass, field
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
-from std_msgs.msg import Int32
+from std_msgs.msg import Float64, Int32
 
 from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, param
@@ -46,6 +48,9 @@ class ReferenceNodeConfig:
     preview_step_s: float = param(0.02, 'spacing of the preview poses [s]',
                                   low=0.005, high=1.0)
     frame_id: str = param('odom', 'frame of the published path')
+    publish_switching_signal: bool = param(False, 'publish reference/switching_signal for '
+                                           'plots; honoured only with the public demo key',
+                                           read_only=True)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
 
@@ -70,6 +75,12 @@ class ReferenceNode(Node):
         self.pub_path = self.create_publisher(Path, 'reference/path', 10)
         self.pub_point = self.create_publisher(PointStamped, 'reference/point', 10)
         self.pub_mode = self.create_publisher(Int32, 'reference/mode', 10)
+        self.pub_switch = None
+        if c.publish_switching_signal and self.demo_key:
+            self.pub_switch = self.create_publisher(Float64, 'reference/switching_signal', 10)
+        elif c.publish_switching_signal:
+            self.get_logger().warning('publish_switching_signal ignored: with a secret key the '
+                                      'chaotic state is never published')
         self.diag = Diagnostics(self)
         self.start = self.get_clock().now().nanoseconds * 1e-9
         self.published = 0
@@ -102,7 +113,9 @@ class ReferenceNode(Node):
         point.header.frame_id = c.frame_id
         point.point.x, point.point.y = float(pts[0, 0]), float(pts[0, 1])
         self.pub_point.publish(point)
-        mode, _ = self.buffer.mode_at(t)
+        mode, value = self.buffer.mode_at(t)
+        if self.pub_switch is not None:
+            self.pub_switch.publish(Float64(data=value))
         if mode != self.last_mode:
             self.get_logger().info(f'mode {mode} at t = {t:.1f} s')
             self.last_mode = mode

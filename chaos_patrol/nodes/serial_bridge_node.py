@@ -1,0 +1,128 @@
+"""serial_bridge_node: the real robot behind a serial port, a drop-in for sim_base_node.
+
+Same topics and types as :mod:`chaos_patrol.nodes.sim_base_node`: subscribes ``cmd_vel``
+(TwistStamped, or Twist if ``use_stamped_cmd_vel`` is false); publishes ``odom``
+(nav_msgs/Odometry, odom -> base_link), ``imu`` (sensor_msgs/Imu, yaw rate only),
+``ir/<sensor>`` (sensor_msgs/Range, INFRARED) and ``/diagnostics`` with the link health.
+(``ground_truth`` exists only in simulation.)
+
+The node is a thin adapter: the serial port lives in the I/O thread of
+:class:`chaos_patrol.link.host.SerialLink` and the session logic in
+:class:`chaos_patrol.link.host.BridgeCore`; the timers here only move data between them and
+ROS messages, so no callback ever waits for the port. The protocol is docs/protocol.md.
+"""
+
+from __future__ import annotations
+
+import time
+
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.time import Duration
+from sensor_msgs.msg import Imu, Range
+
+from chaos_patrol.link import protocol as p
+from chaos_patrol.link.host import BridgeConfig, BridgeCore, SerialLink, TelemetrySample
+from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, cmd_vel_type,
+                                       odometry_msg, run_node, twist_from_msg)
+from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS
+
+_LEVELS = {'ok': Diagnostics.OK, 'warn': Diagnostics.WARN, 'error': Diagnostics.ERROR}
+
+
+class SerialBridgeNode(Node):
+    """ROS adapter around :class:`chaos_patrol.link.host.BridgeCore`."""
+
+    def __init__(self, **kwargs):
+        super().__init__('serial_bridge_node', **kwargs)
+        self.params = ConfigParameters(self, BridgeConfig, on_change=self.on_config)
+        c = self.params.config
+        self.link = SerialLink(c.port, c.baud, c.reconnect_period_s)
+        self.core = BridgeCore(c, self.link, SENSOR_YAWS)
+        self.create_subscription(cmd_vel_type(c.use_stamped_cmd_vel), 'cmd_vel', self.on_cmd,
+                                 QoSProfile(depth=1))
+        self.pub_odom = self.create_publisher(Odometry, 'odom', 10)
+        self.pub_imu = self.create_publisher(Imu, 'imu', 10)
+        self.pub_ir = [self.create_publisher(Range, f'ir/{name}', 10) for name in SENSOR_NAMES]
+        self.diag = Diagnostics(self, hardware_id=f'chaos_patrol serial {c.port}')
+        self._link_state = None
+        self.link.start()
+        self.create_timer(1.0 / c.command_rate_hz, self.core.command_tick)
+        self.create_timer(0.01, self.on_poll)
+        self.create_timer(1.0 / c.heartbeat_rate_hz, self.core.heartbeat)
+        self.create_timer(1.0, self.on_diagnostics)
+        self.get_logger().info(f'serial bridge on {c.port} at {c.baud} baud')
+
+    def on_config(self, config: BridgeConfig) -> None:
+        """Apply accepted runtime parameter changes."""
+        self.core.apply_config(config)
+
+    def on_cmd(self, msg) -> None:
+        """Latest velocity command (checked by the core)."""
+        v, w = twist_from_msg(msg)
+        if not self.core.on_cmd_vel(v, w):
+            self.get_logger().warning(f'rejected cmd_vel ({v!r}, {w!r}): commanding zero',
+                                      throttle_duration_sec=1.0)
+
+    def on_poll(self) -> None:
+        """Handle received frames, publish telemetry, report link changes at once."""
+        for sample in self.core.poll():
+            self.publish(sample)
+        state = (self.core.link_up, self.link.connected)
+        if state != self._link_state:
+            if self._link_state is not None:
+                self.get_logger().warning('link up' if state[0] else 'link down')
+            self._link_state = state
+            self.on_diagnostics()
+
+    def _stamp(self, t_mono: float):
+        age = max(0.0, time.monotonic() - t_mono)
+        return (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
+
+    def publish(self, s: TelemetrySample) -> None:
+        """Publish odometry, IMU and the eight ranges of one telemetry frame."""
+        c = self.params.config
+        stamp = self._stamp(s.t)
+        self.pub_odom.publish(odometry_msg(stamp, s.pose, s.twist, c.odom_frame_id,
+                                           c.base_frame_id, c.odom_position_var_m2,
+                                           c.odom_heading_var_rad2, c.odom_speed_var,
+                                           c.gyro_var_rps2))
+        imu = Imu()
+        imu.header.stamp = stamp
+        imu.header.frame_id = c.base_frame_id
+        imu.orientation_covariance[0] = -1.0
+        imu.angular_velocity.z = float(s.yaw_rate)
+        imu.angular_velocity_covariance = [1e6, 0.0, 0.0, 0.0, 1e6, 0.0, 0.0, 0.0,
+                                           max(c.gyro_var_rps2, 1e-9)]
+        imu.linear_acceleration_covariance[0] = -1.0
+        self.pub_imu.publish(imu)
+        for name, pub, value in zip(SENSOR_NAMES, self.pub_ir, s.ranges):
+            msg = Range()
+            msg.header.stamp = stamp
+            msg.header.frame_id = f'ir_{name}'
+            msg.radiation_type = Range.INFRARED
+            msg.field_of_view = c.ir_field_of_view_rad
+            msg.min_range = c.ir_min_range_m
+            msg.max_range = c.ir_max_range_m
+            msg.range = float(value)
+            pub.publish(msg)
+
+    def on_diagnostics(self) -> None:
+        """Publish the link health and the guard state on /diagnostics."""
+        level, message, values = self.core.health()
+        self.diag.publish(_LEVELS[level], message, values)
+
+    def on_shutdown(self) -> None:
+        """Disable the motors (best effort) and close the port."""
+        frame = p.encode(p.Command(0, 0, 0), self.core.tx_seq)
+        self.link.stop(final=frame)
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run chaos_patrol serial_bridge_node``."""
+    return run_node(SerialBridgeNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,73 @@
+# Simulated patrol: reference_node + controller_node + sim_base_node.
+# Run: scripts/dev.sh demo            (venv, no ROS install needed)
+#  or: ros2 launch chaos_patrol patrol_sim.launch.py
+# Every value is checked at start-up and on runtime set; a bad one names the parameter and
+# the allowed range. Doubles must be written with a decimal point (1.0, not 1).
+reference_node:
+  ros__parameters:
+    key_file: ''                 # empty = public demo key (a loud warning); see README
+    publish_rate_hz: 20.0
+    preview_horizon_s: 1.0
+    preview_step_s: 0.02
+    frame_id: odom
+    reference:
+      systems: [hyper_lorenz, hyper_chen]
+      switching_signal: '1.1'
+      mode_thresholds: [-10.0, 0.0, 10.0]
+      mode_x_signals: ['1.4', '2.3', '2.2', '2.1']
+      mode_y_signals: ['2.1', '1.3', '2.3', '2.2']
+      switching_period_s: 5.0
+      switching: bumpless
+      area_width_m: 10.0
+      area_height_m: 10.0
+      margin_m: 1.0
+      max_speed_mps: 0.12
+      speed_cap_mps: 0.25
+      start_x_m: 1.0
+      start_y_m: 1.0
+
+controller_node:
+  ros__parameters:
+    rate_hz: 50.0
+    preview_s: 0.6
+    odom_timeout_s: 0.25
+    reference_timeout_s: 0.5
+    use_stamped_cmd_vel: true
+    control:
+      controller: kanayama
+      limits:
+        v_max_mps: 0.3
+        w_max_rps: 2.0
+        a_max_mps2: 0.6
+        alpha_max_rps2: 4.0
+        wheel_speed_max_mps: 0.4
+        half_track_m: 0.09
+
+sim_base_node:
+  ros__parameters:
+    rate_hz: 100.0
+    odom_rate_hz: 50.0
+    ir_rate_hz: 20.0
+    cmd_timeout_s: 0.3
+    use_stamped_cmd_vel: true
+    initial_x_m: 1.0
+    initial_y_m: 1.0
+    initial_yaw_rad: 0.0
+    seed: 1
+    robot:
+      wheel_radius_m: 0.033
+      half_track_m: 0.09
+      mass_kg: 1.5
+      inertia_kgm2: 0.01
+      com_offset_m: 0.01
+      delay_s: 0.02
+      fault_wheel: none
+      position_noise_m: 0.003
+    ranging:
+      area_width_m: 10.0
+      area_height_m: 10.0
+      circle_obstacles: [6.0, 4.0, 0.3]
+    guard:
+      enabled: true
+      slowdown_distance_m: 0.4
+      stop_distance_m: 0.15
