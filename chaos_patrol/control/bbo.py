@@ -1,0 +1,169 @@
+"""Biogeography-based optimisation (BBO), vectorised over the population (METHOD.md section 5).
+
+Rows of a population are sorted best first. Row j (1-based) immigrates with probability
+lambda_j = (j-1)/N and emigrates with weight gamma_j = 1 - (j-1)/N. An immigrating row takes
+a partner j' != j drawn with probability proportional to gamma_j' and moves towards it,
+``P'_j = P_j + eta (P_j' - P_j)``, 0 < eta <= 1. Optionally a row is also mutated (Gaussian
+step, clipped to the box), so that a warm-started population keeps its diversity. Every
+candidate is evaluated once and kept only if it is strictly better (the best row never gets
+worse). Leading batch axes (e.g. one population per control channel) are supported.
+
+All random numbers of one generation are drawn up front, in a fixed order, so that the loop
+oracle in :mod:`chaos_patrol.control.reference_impl` reproduces a generation exactly.
+Pure numpy.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+
+def bbo_rates(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Immigration lambda_j = (j-1)/N and emigration gamma_j = 1 - (j-1)/N, shape (N,)."""
+    rank = np.arange(n) / n
+    return rank, 1.0 - rank
+
+
+def partner_cdf(n: int) -> np.ndarray:
+    """Cumulative partner probabilities: row j of the (N, N) result is the CDF over j'.
+
+    Proportional to the emigration rates gamma_j', with j' = j excluded.
+    """
+    _, emig = bbo_rates(n)
+    w = np.tile(emig, (n, 1))
+    np.fill_diagonal(w, 0.0)
+    cdf = np.cumsum(w, axis=1)
+    cdf /= cdf[:, -1:]
+    cdf[:, -1] = 1.0
+    return cdf
+
+
+class Draws(NamedTuple):
+    """Random numbers of one generation, shape (..., N) or (..., N, D)."""
+
+    migrate: np.ndarray
+    partner: np.ndarray
+    mutate: np.ndarray
+    noise: np.ndarray
+
+
+class BBO:
+    """Biogeography-based optimiser on a box.
+
+    Parameters
+    ----------
+    n_population : int
+        N >= 2.
+    low, high : float
+        Box of every decision variable.
+    eta : float
+        Migration step, 0 < eta <= 1.
+    mutation_rate : float
+        Probability that a row is mutated in a generation (0 disables mutation).
+    mutation_scale : float
+        Standard deviation of the mutation step, as a fraction of (high - low) / 2.
+    seed : int or numpy Generator
+        Seeds the generator (``np.random.default_rng(seed)``).
+    """
+
+    def __init__(self, n_population: int, low: float, high: float, eta: float = 0.5,
+                 mutation_rate: float = 0.0, mutation_scale: float = 0.1,
+                 seed: int | np.random.Generator = 0):
+        if n_population < 2:
+            raise ValueError(f'n_population must be >= 2, got {n_population}')
+        if not (0.0 < eta <= 1.0):
+            raise ValueError(f'eta must lie in (0, 1], got {eta!r}')
+        if not high > low:
+            raise ValueError(f'need high > low, got [{low}, {high}]')
+        if not (0.0 <= mutation_rate <= 1.0):
+            raise ValueError(f'mutation_rate must lie in [0, 1], got {mutation_rate!r}')
+        self.n = int(n_population)
+        self.low = float(low)
+        self.high = float(high)
+        self.eta = float(eta)
+        self.mutation_rate = float(mutation_rate)
+        self.mutation_sigma = float(mutation_scale) * (self.high - self.low) / 2.0
+        self.immigration, self.emigration = bbo_rates(self.n)
+        self.cdf = partner_cdf(self.n)
+        self.rng = (seed if isinstance(seed, np.random.Generator)
+                    else np.random.default_rng(seed))
+
+    def draws(self, shape: tuple) -> Draws:
+        """Draw the random numbers of one generation for a population of ``shape`` (..., N, D)."""
+        lead = shape[:-1]
+        return Draws(self.rng.random(lead), self.rng.random(lead), self.rng.random(lead),
+                     self.rng.standard_normal(shape))
+
+    def candidates(self, pop: np.ndarray, draws: Draws) -> tuple[np.ndarray, np.ndarray]:
+        """Migrated/mutated candidates of a sorted population.
+
+        Parameters
+        ----------
+        pop : ndarray, shape (..., N, D)
+            Sorted best first.
+
+        Returns
+        -------
+        cand : ndarray, shape (..., N, D)
+        changed : ndarray of bool, shape (..., N)
+        """
+        migrate = draws.migrate < self.immigration
+        partner = np.minimum((self.cdf < draws.partner[..., None]).sum(axis=-1), self.n - 1)
+        source = np.take_along_axis(pop, partner[..., None], axis=-2)
+        cand = np.where(migrate[..., None], pop + self.eta * (source - pop), pop)
+        mutate = draws.mutate < self.mutation_rate
+        if self.mutation_rate > 0.0:
+            cand = np.where(mutate[..., None],
+                            np.clip(cand + self.mutation_sigma * draws.noise,
+                                    self.low, self.high), cand)
+        return cand, migrate | mutate
+
+    def select(self, pop, cost, cand, cand_cost) -> tuple[np.ndarray, np.ndarray]:
+        """Keep each candidate only if strictly better, then sort best first."""
+        better = cand_cost < cost
+        pop = np.where(better[..., None], cand, pop)
+        cost = np.where(better, cand_cost, cost)
+        return sort_population(pop, cost)
+
+    def generation(self, pop: np.ndarray, cost: np.ndarray,
+                   objective: Callable[[np.ndarray], np.ndarray]
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """One BBO generation of a sorted population with known costs.
+
+        Parameters
+        ----------
+        pop : ndarray, shape (..., N, D)
+        cost : ndarray, shape (..., N)
+        objective : callable, (..., N, D) -> (..., N)
+            Vectorised objective (minimised); non-finite costs count as +inf.
+
+        Returns
+        -------
+        pop, cost : the new sorted population and its costs.
+        """
+        cand, _ = self.candidates(pop, self.draws(pop.shape))
+        cand_cost = _finite_cost(objective(cand))
+        return self.select(pop, cost, cand, cand_cost)
+
+    def minimize(self, objective: Callable[[np.ndarray], np.ndarray], pop: np.ndarray,
+                 generations: int) -> tuple[np.ndarray, np.ndarray]:
+        """Evaluate ``pop``, sort it and run ``generations`` generations."""
+        pop, cost = sort_population(np.asarray(pop, dtype=float),
+                                    _finite_cost(objective(pop)))
+        for _ in range(generations):
+            pop, cost = self.generation(pop, cost, objective)
+        return pop, cost
+
+
+def sort_population(pop: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sort rows best (lowest cost) first along axis -2 (stable)."""
+    order = np.argsort(cost, axis=-1, kind='stable')
+    return (np.take_along_axis(pop, order[..., None], axis=-2),
+            np.take_along_axis(cost, order, axis=-1))
+
+
+def _finite_cost(cost) -> np.ndarray:
+    cost = np.asarray(cost, dtype=float)
+    return np.where(np.isfinite(cost), cost, np.inf)

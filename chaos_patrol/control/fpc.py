@@ -1,0 +1,575 @@
+"""The fuzzy fractional predictive controller (T3FPC, and T2FPC with ``fuzzy_type='t2'``).
+
+METHOD.md sections 4-6, per output channel (x and y of the point P a distance d_p ahead of
+the wheel axle), vectorised over both channels:
+
+* channel units: positions are divided by the length unit ``ell = U * 1 s`` (U the bound of
+  |u|, m/s), so that the nominal kinematics of P, dP/dt = u, read D^1 xi = u/U -- the form
+  of the fractional model of section 4;
+* estimator: ``D^q xi_hat = f[X_f, theta_f] + u/U + k_o e_hat`` with X_f = [xi_hat(t),
+  xi_hat(t-tau), xi_hat(t-2tau), xi_hat(t-3tau)], discretised by Grünwald–Letnikov on a
+  short memory; adaptation ``D^q theta_f = mu e_hat xi_f`` projected onto a box. The output
+  injection k_o e_hat (``observer_gain``; 0 gives the model of METHOD.md verbatim) adds
+  -k_o e_hat^2 to the derivative of V = e_hat^2/2 + ...: without it the error dynamics of the
+  identifier are only marginally damped;
+* compensator: ``u_c = U [xi_bar + f_bar + u_p_bar/U + delta_bar |e_hat|/(|e|+eps)]
+  e/(|e|+eps)`` (sign(e) smoothed), with f_bar and u_p_bar the projection bounds of the two
+  consequent vectors (|f| <= max|theta| since the regressor sums to 1);
+* predictive part: u_p = g[X_g, theta_g], X_g = [xi, e, D^q e, D^-q e]; a population of
+  theta_g (warm-started between steps, kept sorted best first) is tuned by BBO: each
+  candidate's control u_j = sat(g(X_g | P_j) + u_c) is held over the horizon, xi_hat is
+  predicted by the fractional ABM method restarted at t and scored by
+  J_j = sum_x (xi_d(t+x) - xi_hat(t+x))^2. In a generation the migrants are drawn from the
+  rates of the current ranking, so the rows and their migrants are scored in one batch;
+* mapping (section 6): [v, w] = M(phi)^-1 [u_x, u_y], then :func:`limit_command`.
+
+The horizon prediction is the hot path: along the horizon only the inputs of X_f that are
+predicted values vary from row to row; the history inputs are contracted with theta_f once
+per step, so each evaluation of f for the whole population is a few small array operations
+(see :class:`HorizonModel`). :mod:`chaos_patrol.control.reference_impl` holds loop versions.
+
+Pure numpy; no ROS.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from chaos_patrol.config import ConfigError, param
+from chaos_patrol.control.base import Limits, limit_command
+from chaos_patrol.control.bbo import BBO, sort_population
+from chaos_patrol.control.fractional import GLOperator, abm_tables
+from chaos_patrol.control.fuzzy import _TINY, N_INPUTS, LevelFLS, make_fls
+
+
+@dataclass(frozen=True)
+class FPCConfig:
+    """Tunables of the fuzzy fractional predictive controller (METHOD.md sections 3-6)."""
+
+    fractional_order: float = param(0.95, 'fractional order q of the model, the adaptation '
+                                    'law and the error operators (0 < q <= 1)',
+                                    low=0.05, high=1.0)
+    delay_samples: int = param(5, 'delay tau between the inputs of X_f [samples]',
+                               low=1, high=200)
+    horizon_steps: int = param(10, 'prediction horizon pi [control periods]', low=1, high=100)
+    population: int = param(20, 'BBO population size N', low=2, high=500)
+    generations: int = param(2, 'BBO generations per control step', low=0, high=50)
+    migration_eta: float = param(0.5, 'BBO migration step eta, P_j + eta (P_j\' - P_j)',
+                                 low=0.01, high=1.0)
+    mutation_rate: float = param(0.2, 'probability that a BBO row is mutated per generation',
+                                 low=0.0, high=1.0)
+    mutation_scale: float = param(0.3, 'BBO mutation step, fraction of the consequent bound',
+                                  low=0.0, high=2.0)
+    init_spread: float = param(0.2, 'initial population: uniform within this fraction of '
+                               'the consequent bound', low=0.0, high=1.0)
+    adaptation_rate: float = param(0.5, 'adaptation gain mu of D^q theta_f = mu e_hat xi_f',
+                                   low=0.0, high=1.0)
+    observer_gain: float = param(4.0, 'output injection k_o of the estimator model '
+                                 '[1/s^q]; 0 = METHOD.md model verbatim', low=0.0, high=100.0)
+    theta_f_bound: float = param(1.0, 'projection box |theta_f| <= bound of the estimator '
+                                 'consequents [channel units / s^q]', low=0.01, high=100.0)
+    theta_g_bound: float = param(1.0, 'box |theta_g| <= bound of the predictive consequents '
+                                 '(u_p / U)', low=0.01, high=10.0)
+    ref_rate_bound: float = param(0.5, 'xi_bar, bound of |D^q xi_d| in channel units',
+                                  low=0.0, high=100.0)
+    approx_error_bound: float = param(0.1, 'delta_bar, bound of the approximation error',
+                                      low=0.0, high=100.0)
+    eps_m: float = param(0.05, 'eps of the smoothed sign e/(|e|+eps) [m]', low=1e-4, high=10.0)
+    u_bound_mps: float = param(0.0, 'U, bound of each channel velocity |u| [m/s]; '
+                               '0 = the linear velocity limit', low=0.0, high=10.0)
+    alpha_levels: tuple = param([0.2, 0.5, 0.5, 0.9], 'type-3 slice levels as (lo, hi) pairs, '
+                                'n_alpha = len / 2', low=0.01, high=1.0)
+    t2_alpha: float = param(0.5, 'level of the footprint of the type-2 counterpart',
+                            low=0.01, high=1.0)
+    mf_half_width: float = param(2.0, 'half-width of the two MFs on the normalised input',
+                                 low=1.05, high=10.0)
+    memory_window: int = param(50, 'short-memory window of the Grünwald–Letnikov operators '
+                               '[samples]', low=1, high=1000)
+    position_center_m: tuple = param([5.0, 5.0], 'centre of the position inputs, x and y '
+                                     'channel [m]', low=-1e4, high=1e4)
+    position_halfspan_m: float = param(6.0, 'half-span of the position inputs [m]',
+                                       low=0.01, high=1e4)
+    error_scale_m: float = param(0.2, 'scale of the tracking-error input e [m]',
+                                 low=1e-4, high=100.0)
+    error_rate_scale: float = param(0.3, 'scale of the D^q e input [m/s^q]',
+                                    low=1e-4, high=100.0)
+    error_integral_scale: float = param(0.2, 'scale of the D^-q e input [m s^q]',
+                                        low=1e-4, high=100.0)
+    offset_m: float = param(0.1, 'distance d_p of the controlled point ahead of the axle [m]',
+                            low=0.005, high=2.0)
+    nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
+                                    'dt [s]', low=1e-4, high=1.0)
+    seed: int = param(0, 'seed of the BBO random generator', low=0, high=2**31 - 1)
+
+    def __post_init__(self):
+        levels = self.alpha_levels
+        if len(levels) < 2 or len(levels) % 2:
+            raise ConfigError(f'alpha_levels: needs (lo, hi) pairs, got {list(levels)}')
+        for k in range(0, len(levels), 2):
+            if not 0.0 < levels[k] < levels[k + 1] <= 1.0:
+                raise ConfigError(f'alpha_levels: slice {k // 2} needs 0 < lo < hi <= 1, '
+                                  f'got ({levels[k]}, {levels[k + 1]})')
+        if len(self.position_center_m) != 2:
+            raise ConfigError(f'position_center_m: needs 2 values (x, y), got '
+                              f'{list(self.position_center_m)}')
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            values = value if isinstance(value, tuple) else (value,)
+            for v in values:
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise ConfigError(f'{f.name}: expected a finite number, got {v!r}')
+
+    @property
+    def alpha_slices(self) -> tuple:
+        """The (lo, hi) pairs of ``alpha_levels``."""
+        lv = self.alpha_levels
+        return tuple((lv[k], lv[k + 1]) for k in range(0, len(lv), 2))
+
+
+def channel_memberships(fls: LevelFLS, y: np.ndarray, gain: np.ndarray,
+                        offset: np.ndarray) -> np.ndarray:
+    """Memberships of raw channel values in both MFs, flattened over (level, bound).
+
+    Parameters
+    ----------
+    y : ndarray, shape (C, ...)
+        Channel values; the normalisation z = (y - centre)/scale is folded into ``gain`` and
+        ``offset`` of the MF distances.
+    gain, offset : ndarray, shape (C, 1, ..., 2)
+        d = clip(y * gain + offset).
+
+    Returns
+    -------
+    ndarray, shape (C, ..., 2, 2 n_levels)
+    """
+    d = y[..., None] * gain
+    d += offset
+    np.clip(d, _TINY, fls._d_max, out=d)
+    out = np.log(d)[..., None] * fls.exponents.ravel()
+    np.exp(out, out=out)
+    np.subtract(1.0, out, out=out)
+    return out
+
+
+class HorizonModel:
+    """Fast prediction of the channel model over the horizon, for a population of controls.
+
+    Predicts ``D^q xi_hat = f[X_f(t+i), theta_f(t)] + nu`` (nu held) by the ABM method
+    restarted at t. For horizon step i the inputs k of X_f(t+i) with i - k tau <= 0 are
+    history values common to all rows: :meth:`prepare` contracts theta_f with their
+    memberships once per step into one matrix per step, G_i (C, 2^v K, 2 n_levels), v the
+    number of varying inputs. Then f for all rows is ``x @ G_i`` (x the product of the
+    varying inputs' memberships) followed by ``sum(num / den)``.
+
+    Parameters
+    ----------
+    fls : LevelFLS
+    order : float
+        q.
+    n_steps : int
+        Horizon pi.
+    delay : int
+        tau [samples].
+    """
+
+    def __init__(self, fls: LevelFLS, order: float, n_steps: int, delay: int):
+        self.fls = fls
+        self.order = float(order)
+        self.n_steps = int(n_steps)
+        self.delay = int(delay)
+        self.n_hist = N_INPUTS - 1
+        L = fls.n_levels
+        K = 2 * L
+        self.K = K
+        # number of varying inputs at step i (input 0 always varies for i >= 1)
+        i = np.arange(1, self.n_steps + 1)
+        self.n_vary = 1 + np.minimum(self.n_hist, (i - 1) // self.delay)
+        # selector of level per flattened (level, bound), weighted for the numerator
+        sel = np.zeros((K, L))
+        sel[np.arange(K), np.arange(K) // 2] = 1.0
+        self._sel = sel
+        self._sel_w = sel * fls.weights
+        self.set_step(1.0)
+        self._G = [None] * (self.n_steps + 1)
+
+    def set_step(self, h: float) -> None:
+        """Set the step h [s] of the ABM tables."""
+        pred, corr, new = abm_tables(self.order, self.n_steps)
+        s = float(h) ** self.order
+        self.h = float(h)
+        self._pred = pred * s
+        self._corr = corr * s
+        self._new = new * s
+
+    def prepare(self, theta: np.ndarray, hist_memb: np.ndarray) -> None:
+        """Contract theta_f with the memberships of the history inputs.
+
+        Parameters
+        ----------
+        theta : ndarray, shape (C, n_params)
+        hist_memb : ndarray, shape (C, 3 tau + 1, 2, K)
+            Memberships of xi_hat(t - j), j = 0..3 tau.
+        """
+        C = theta.shape[0]
+        K = self.K
+        L = K // 2
+        th = theta.reshape(C, 2, 2, 2, 2, K)
+        letters = 'abde'
+        for v in np.unique(self.n_vary):
+            steps = np.nonzero(self.n_vary == v)[0] + 1
+            operands = [th]
+            subs = ['c' + letters + 'l']
+            rest = None
+            for k in range(v, N_INPUTS):
+                m = hist_memb[:, k * self.delay - steps]          # (C, G, 2, K)
+                operands.append(m)
+                subs.append('cg' + letters[k] + 'l')
+                s = m.sum(axis=2)
+                rest = s if rest is None else rest * s
+            out = 'cg' + letters[:v] + 'l'
+            if len(operands) == 1:
+                tv = np.broadcast_to(th[:, None], (C, len(steps)) + th.shape[1:])
+                rest = np.ones((C, len(steps), K))
+            else:
+                tv = np.einsum(','.join(subs) + '->' + out, *operands, optimize=True)
+            tv = tv.reshape(C, len(steps), 2 ** v, K)
+            num = (tv[..., None] * self._sel_w).reshape(C, len(steps), 2 ** v * K, L)
+            den = np.broadcast_to(rest[:, :, None, :, None] * self._sel,
+                                  (C, len(steps), 2 ** v, K, L))
+            den = den.reshape(C, len(steps), 2 ** v * K, L)
+            G = np.concatenate([num, den], axis=-1)
+            for g, i in enumerate(steps):
+                self._G[i] = np.ascontiguousarray(G[:, g])
+
+    def _f(self, i: int, memb: np.ndarray, cache: list) -> np.ndarray:
+        C, M = memb.shape[:2]
+        x = memb
+        for k in range(1, self.n_vary[i - 1]):
+            x = (x[:, :, :, None, :] * cache[i - k * self.delay][:, :, None, :, :])
+            x = x.reshape(C, M, -1, self.K)
+        r = x.reshape(C, M, -1) @ self._G[i]
+        L = self.K // 2
+        return (r[..., :L] / r[..., L:]).sum(axis=-1)
+
+    def predict(self, y0: np.ndarray, f0: np.ndarray, nu: np.ndarray, gain: np.ndarray,
+                offset: np.ndarray) -> np.ndarray:
+        """Predicted xi_hat over the horizon for every held control.
+
+        Parameters
+        ----------
+        y0, f0 : ndarray, shape (C,)
+            xi_hat(t) and f[X_f(t), theta_f(t)].
+        nu : ndarray, shape (C, M)
+            Held controls u_j / U.
+        gain, offset : ndarray, shape (C, 1, 2)
+            MF distance map of the position inputs (see :func:`channel_memberships`).
+
+        Returns
+        -------
+        ndarray, shape (C, M, pi + 1), column 0 = y0.
+        """
+        C, M = nu.shape
+        n = self.n_steps
+        F = np.zeros((C, M, n + 1))
+        Y = np.empty((C, M, n + 1))
+        base = np.broadcast_to(y0[:, None], (C, M))
+        Y[..., 0] = base
+        F[..., 0] = f0[:, None] + nu
+        cache = [None] * (n + 1)
+        fls = self.fls
+        for x in range(1, n + 1):
+            yp = base + F @ self._pred[x]
+            fp = self._f(x, channel_memberships(fls, yp, gain, offset), cache) + nu
+            y = base + F @ self._corr[x] + self._new * fp
+            m = channel_memberships(fls, y, gain, offset)
+            cache[x] = m
+            F[..., x] = self._f(x, m, cache) + nu
+            Y[..., x] = y
+        return Y
+
+
+class FuzzyPredictiveController:
+    """Type-3 (or type-2) fuzzy fractional predictive controller of the offset point.
+
+    Parameters
+    ----------
+    config : FPCConfig
+    limits : Limits
+        Velocity limits; the command is limited with :func:`limit_command`.
+    fuzzy_type : {'t3', 't2'}
+        The only difference between T3FPC and T2FPC.
+
+    Attributes
+    ----------
+    name : str
+        ``'t3fpc'`` or ``'t2fpc'``.
+    estimate : ndarray, shape (2,)
+        The estimator's xi_hat of the x and y channel at the last step, as positions of the
+        offset point [m] (NaN before the first valid pose).
+    measured : ndarray, shape (2,)
+        The measured offset point used at the last step [m] (NaN when missing).
+    """
+
+    def __init__(self, config: FPCConfig | None = None, limits: Limits | None = None,
+                 fuzzy_type: str = 't3'):
+        self.config = config if config is not None else FPCConfig()
+        self.limits = limits if limits is not None else Limits()
+        if fuzzy_type not in ('t3', 't2'):
+            raise ConfigError(f"fuzzy_type: expected 't3' or 't2', got {fuzzy_type!r}")
+        cfg = self.config
+        self.fuzzy_type = fuzzy_type
+        self.name = fuzzy_type + 'fpc'
+        self.fls = make_fls(fuzzy_type, cfg.alpha_slices, cfg.t2_alpha, cfg.mf_half_width)
+        self.u_bound = cfg.u_bound_mps if cfg.u_bound_mps > 0.0 else self.limits.v_max_mps
+        if not self.u_bound > 0.0:
+            raise ConfigError('u_bound_mps: the channel bound U must be > 0 (set it or a '
+                              'positive v_max_mps)')
+        self.length_unit = self.u_bound * 1.0
+        ell = self.length_unit
+        q = cfg.fractional_order
+        self.n_hist = 3 * cfg.delay_samples + 1
+        # MF distance maps (gain, offset) of the channel inputs, folded normalisation
+        centre = np.asarray(cfg.position_center_m) / ell
+        pos_scale = cfg.position_halfspan_m / ell
+        fg, fo = self.fls._d_gain, self.fls._d_offset
+        self._pos_gain = np.broadcast_to(fg / pos_scale, (2, 1, 2)).copy()
+        self._pos_offset = (fo - fg * centre[:, None] / pos_scale)[:, None, :]
+        self._g_center = np.zeros((2, N_INPUTS))
+        self._g_center[:, 0] = centre
+        self._g_scale = np.array([pos_scale, cfg.error_scale_m / ell,
+                                  cfg.error_rate_scale / ell, cfg.error_integral_scale / ell])
+        self._f_center = np.repeat(centre[:, None], N_INPUTS, axis=1)
+        self._eps = cfg.eps_m / ell
+        self._comp_gain = cfg.ref_rate_bound + cfg.theta_f_bound + cfg.theta_g_bound
+        self._delays = np.arange(N_INPUTS) * cfg.delay_samples
+        self.horizon = HorizonModel(self.fls, q, cfg.horizon_steps, cfg.delay_samples)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget all internal state (start of a run); reseeds the optimiser."""
+        cfg = self.config
+        q = cfg.fractional_order
+        P = self.fls.n_params
+        self._rng = np.random.default_rng(cfg.seed)
+        self.bbo = BBO(cfg.population, -cfg.theta_g_bound, cfg.theta_g_bound,
+                       cfg.migration_eta, cfg.mutation_rate, cfg.mutation_scale, self._rng)
+        spread = cfg.init_spread * cfg.theta_g_bound
+        self.population = self._rng.uniform(-spread, spread, (2, cfg.population, P))
+        self._theta_op = GLOperator(q, cfg.memory_window, (2, P))
+        self._theta_op.push(np.zeros((2, P)))
+        self._model_op = GLOperator(q, cfg.memory_window, (2,))
+        self._de_op = GLOperator(q, cfg.memory_window, (2,))
+        self._ie_op = GLOperator(-q, cfg.memory_window, (2,))
+        self._hist = np.zeros((2, self.n_hist))
+        self._hist_memb = np.zeros((2, self.n_hist, 2, 2 * self.fls.n_levels))
+        self._started = False
+        self._dt = cfg.nominal_period_s
+        self.horizon.set_step(self._dt)
+        self._prev_cmd = np.zeros(2)
+        self._phi = None
+        self._last_ref = None
+        self.estimate = np.full(2, np.nan)
+        self.measured = np.full(2, np.nan)
+        self.theta_f = np.zeros((2, P))
+
+    def _start(self, xi: np.ndarray) -> None:
+        self._model_op.reset()
+        self._model_op.push(xi)
+        self._hist[:] = xi[:, None]
+        m = channel_memberships(self.fls, xi[:, None], self._pos_gain, self._pos_offset)
+        self._hist_memb[:] = m
+        self._started = True
+
+    def _push_hist(self, xi_hat: np.ndarray) -> None:
+        self._hist[:, 1:] = self._hist[:, :-1]
+        self._hist[:, 0] = xi_hat
+        self._hist_memb[:, 1:] = self._hist_memb[:, :-1]
+        self._hist_memb[:, 0] = channel_memberships(self.fls, xi_hat[:, None],
+                                                    self._pos_gain, self._pos_offset)[:, 0]
+
+    # ------------------------------------------------------------------ inputs
+    def _sanitize_ref(self, ref, fallback: np.ndarray) -> np.ndarray:
+        """Reference preview (pi + 1, 2) with non-finite rows forward-filled."""
+        n = self.config.horizon_steps + 1
+        ref = np.asarray(ref, dtype=float)
+        if ref.ndim == 1:
+            ref = ref.reshape(1, -1)
+        if ref.ndim != 2 or ref.shape[1] != 2 or ref.shape[0] < 1:
+            raise ValueError(f'ref must have shape (H+1, 2), got {ref.shape}')
+        out = np.empty((n, 2))
+        m = min(n, ref.shape[0])
+        out[:m] = ref[:m]
+        out[m:] = ref[m - 1]
+        good = np.isfinite(out).all(axis=1)
+        if not good.all():
+            last = self._last_ref if self._last_ref is not None else fallback
+            for k in range(n):
+                if good[k]:
+                    last = out[k]
+                else:
+                    out[k] = last
+        self._last_ref = out[0].copy()
+        return out
+
+    # ------------------------------------------------------------------ step
+    def step(self, pose, ref, dt: float) -> np.ndarray:
+        """Return the limited command [v, w] for the measured pose and the reference preview.
+
+        Parameters
+        ----------
+        pose : array_like, shape (3,)
+            [x, y, phi] [m, m, rad]; non-finite values mean "no measurement".
+        ref : array_like, shape (H+1, 2)
+            Reference points of P at t + k dt [m]; non-finite rows are held from the last
+            finite one.
+        dt : float
+            Time since the previous step [s].
+        """
+        cfg = self.config
+        ell = self.length_unit
+        if isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0:
+            if abs(dt - self._dt) > 1e-9 * self._dt:
+                self._dt = float(dt)
+                self.horizon.set_step(self._dt)
+        h = self._dt
+        pose = np.asarray(pose, dtype=float).reshape(-1)
+        pose_ok = pose.shape == (3,) and bool(np.isfinite(pose).all())
+        if pose_ok:
+            self._phi = float(pose[2])
+            point = pose[:2] + cfg.offset_m * np.array([math.cos(pose[2]), math.sin(pose[2])])
+            xi = point / ell
+            if not self._started:
+                self._start(xi)
+        elif not self._started or self._phi is None:
+            self.measured = np.full(2, np.nan)
+            return self._command(np.zeros(2), h)
+        xi_hat = self._model_op.last
+        if pose_ok:
+            e_hat = xi - xi_hat
+            self.measured = point
+        else:
+            e_hat = np.zeros(2)
+            xi = xi_hat
+            self.measured = np.full(2, np.nan)
+        self.estimate = xi_hat * ell
+        ref_n = self._sanitize_ref(ref, xi_hat * ell) / ell
+
+        # estimator: regressor of X_f(t) from the cached history memberships
+        fls = self.fls
+        memb_f = self._hist_memb[:, self._delays]                 # (2, 4, 2, K)
+        xi_f = regressor_from_memberships(fls, memb_f)            # (2, P)
+        rhs = cfg.adaptation_rate * e_hat[:, None] * xi_f
+        theta = self._theta_op.solve(rhs, h)
+        np.clip(theta, -cfg.theta_f_bound, cfg.theta_f_bound, out=theta)
+        self._theta_op.set_last(theta)
+        self.theta_f = theta
+        f0 = np.einsum('cp,cp->c', theta, xi_f)
+
+        # tracking error, its fractional derivative and integral, the g regressor
+        e = ref_n[0] - xi_hat
+        de = self._de_op.step(e, h)
+        ie = self._ie_op.step(e, h)
+        z_g = (np.stack([xi, e, de, ie], axis=1) - self._g_center) / self._g_scale
+        xi_g = fls.regressor(z_g)                                 # (2, P)
+
+        # compensator
+        ae = np.abs(e) + self._eps
+        gain = self._comp_gain + cfg.approx_error_bound * np.abs(e_hat) / ae
+        nu_c = gain * e / ae
+
+        # predictive tuning of g by BBO over the horizon
+        self.horizon.prepare(theta, self._hist_memb)
+        target = ref_n[1:]                                        # (pi, 2)
+
+        def cost(g_values: np.ndarray) -> np.ndarray:
+            nu = np.clip(g_values + nu_c[:, None], -1.0, 1.0)
+            Y = self.horizon.predict(xi_hat, f0, nu, self._pos_gain, self._pos_offset)
+            err = Y[..., 1:] - target.T[:, None, :]
+            return np.einsum('cmx,cmx->cm', err, err)
+
+        self.population, _ = bbo_step(self.bbo, self.population, xi_g, cost,
+                                      cfg.generations)
+        u_p = np.einsum('cp,cp->c', self.population[:, 0], xi_g)
+        nu = np.clip(u_p + nu_c, -1.0, 1.0)
+        cmd = self._command(nu * self.u_bound, h)
+
+        # model step with the applied control: xi_hat(t + h)
+        c, s = math.cos(self._phi), math.sin(self._phi)
+        d = cfg.offset_m
+        applied = np.array([c * cmd[0] - d * s * cmd[1], s * cmd[0] + d * c * cmd[1]])
+        F = f0 + applied / self.u_bound + cfg.observer_gain * e_hat
+        nxt = self._model_op.solve(F, h)
+        if not np.isfinite(nxt).all():
+            nxt = xi.copy()
+            self._model_op.set_last(nxt)
+        self._push_hist(nxt)
+        return cmd
+
+    def _command(self, u: np.ndarray, h: float) -> np.ndarray:
+        """Map channel velocities u (2,) [m/s] to [v, w] with M(phi)^-1 and limit."""
+        if self._phi is None:
+            raw = np.zeros(2)
+        else:
+            c, s = math.cos(self._phi), math.sin(self._phi)
+            d = self.config.offset_m
+            raw = np.array([c * u[0] + s * u[1], (-s * u[0] + c * u[1]) / d])
+        cmd = limit_command(raw, self._prev_cmd, self.limits, h)
+        self._prev_cmd = cmd
+        return cmd
+
+
+def regressor_from_memberships(fls: LevelFLS, memb: np.ndarray) -> np.ndarray:
+    """Regressor xi (C, n_params) from flattened memberships (C, 4, 2, K) of the four inputs."""
+    C, _, _, K = memb.shape
+    m0, m1, m2, m3 = memb[:, 0], memb[:, 1], memb[:, 2], memb[:, 3]
+    fire = (m0[:, :, None, None, None, :] * m1[:, None, :, None, None, :]
+            * m2[:, None, None, :, None, :] * m3[:, None, None, None, :, :])
+    fire = fire.reshape(C, 16, fls.n_levels, 2)
+    scale = fls.weights / fire.sum(axis=(1, 3))
+    return (fire * scale[:, None, :, None]).reshape(C, fls.n_params)
+
+
+def bbo_step(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost, generations: int
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Warm-started BBO of one control step (METHOD.md section 5).
+
+    The stored population is sorted best first from the previous step, so the rates of the
+    first generation come from that ranking; rows and migrants are scored in one batch.
+
+    Parameters
+    ----------
+    population : ndarray, shape (C, N, P)
+    xi_g : ndarray, shape (C, P)
+        Regressor of g at X_g(t): a row's output is ``P_j @ xi_g``.
+    cost : callable, g values (C, M) -> costs (C, M)
+    generations : int
+
+    Returns
+    -------
+    population (sorted best first) and its costs (C, N).
+    """
+    n = population.shape[1]
+    if generations == 0:
+        return sort_population(population, cost(np.einsum('cnp,cp->cn', population, xi_g)))
+    cand, _ = bbo.candidates(population, bbo.draws(population.shape))
+    both = np.concatenate([population, cand], axis=1)
+    c = _finite(cost(np.einsum('cnp,cp->cn', both, xi_g)))
+    pop, pcost = bbo.select(population, c[:, :n], cand, c[:, n:])
+    for _ in range(generations - 1):
+        cand, _ = bbo.candidates(pop, bbo.draws(pop.shape))
+        ccost = _finite(cost(np.einsum('cnp,cp->cn', cand, xi_g)))
+        pop, pcost = bbo.select(pop, pcost, cand, ccost)
+    return pop, pcost
+
+
+def _finite(cost: np.ndarray) -> np.ndarray:
+    return np.where(np.isfinite(cost), cost, np.inf)
+
+
+__all__ = ['FPCConfig', 'FuzzyPredictiveController', 'HorizonModel', 'bbo_step',
+           'channel_memberships', 'regressor_from_memberships']
