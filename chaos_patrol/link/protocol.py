@@ -393,7 +393,7 @@ class StreamDecoder:
         """Forget any partial frame (e.g. after the port was reopened); keep the counters."""
         self._buf.clear()
         self._hunting = False
-        self._in_sync = False
+        self._in_sync = True
 
     def feed(self, data: bytes | bytearray) -> list[Frame]:
         """Consume ``data``; return the frames completed by it, in order."""

@@ -14,6 +14,7 @@ ROS messages, so no callback ever waits for the port. The protocol is docs/proto
 
 from __future__ import annotations
 
+import functools
 import time
 
 from nav_msgs.msg import Odometry
@@ -29,6 +30,23 @@ from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, cmd_vel_ty
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS
 
 _LEVELS = {'ok': Diagnostics.OK, 'warn': Diagnostics.WARN, 'error': Diagnostics.ERROR}
+
+
+def _contained(method):
+    """Run a callback so that an unexpected error is logged and counted, never fatal.
+
+    The bridge is what stands between the controller and the motors: a bug in one frame's
+    handling must not take the node (and the watchdog's feeder) down with it.
+    """
+    @functools.wraps(method)
+    def wrapper(self, *args):
+        try:
+            return method(self, *args)
+        except Exception as exc:      # noqa: B902 - logged with its type, counted, reported
+            self.internal_errors += 1
+            self.get_logger().error(f'{method.__name__}: {type(exc).__name__}: {exc}',
+                                    throttle_duration_sec=1.0)
+    return wrapper
 
 
 class SerialBridgeNode(Node):
@@ -47,10 +65,11 @@ class SerialBridgeNode(Node):
         self.pub_ir = [self.create_publisher(Range, f'ir/{name}', 10) for name in SENSOR_NAMES]
         self.diag = Diagnostics(self, hardware_id=f'chaos_patrol serial {c.port}')
         self._link_state = None
+        self.internal_errors = 0
         self.link.start()
-        self.create_timer(1.0 / c.command_rate_hz, self.core.command_tick)
+        self.create_timer(1.0 / c.command_rate_hz, self.on_command_timer)
         self.create_timer(0.01, self.on_poll)
-        self.create_timer(1.0 / c.heartbeat_rate_hz, self.core.heartbeat)
+        self.create_timer(1.0 / c.heartbeat_rate_hz, self.on_heartbeat_timer)
         self.create_timer(1.0, self.on_diagnostics)
         self.get_logger().info(f'serial bridge on {c.port} at {c.baud} baud')
 
@@ -58,6 +77,17 @@ class SerialBridgeNode(Node):
         """Apply accepted runtime parameter changes."""
         self.core.apply_config(config)
 
+    @_contained
+    def on_command_timer(self) -> None:
+        """Send the guarded wheel command to the MCU."""
+        self.core.command_tick()
+
+    @_contained
+    def on_heartbeat_timer(self) -> None:
+        """Send a heartbeat (round-trip time)."""
+        self.core.heartbeat()
+
+    @_contained
     def on_cmd(self, msg) -> None:
         """Latest velocity command (checked by the core)."""
         v, w = twist_from_msg(msg)
@@ -65,6 +95,7 @@ class SerialBridgeNode(Node):
             self.get_logger().warning(f'rejected cmd_vel ({v!r}, {w!r}): commanding zero',
                                       throttle_duration_sec=1.0)
 
+    @_contained
     def on_poll(self) -> None:
         """Handle received frames, publish telemetry, report link changes at once."""
         for sample in self.core.poll():
@@ -72,7 +103,11 @@ class SerialBridgeNode(Node):
         state = (self.core.link_up, self.link.connected)
         if state != self._link_state:
             if self._link_state is not None:
-                self.get_logger().warning('link up' if state[0] else 'link down')
+                if state[0]:
+                    self.get_logger().info('link up')
+                else:
+                    self.get_logger().warning('link down' if state[1] else
+                                              'link down: port not open')
             self._link_state = state
             self.on_diagnostics()
 
@@ -108,9 +143,11 @@ class SerialBridgeNode(Node):
             msg.range = float(value)
             pub.publish(msg)
 
+    @_contained
     def on_diagnostics(self) -> None:
         """Publish the link health and the guard state on /diagnostics."""
         level, message, values = self.core.health()
+        values['internal_errors'] = self.internal_errors
         self.diag.publish(_LEVELS[level], message, values)
 
     def on_shutdown(self) -> None:
