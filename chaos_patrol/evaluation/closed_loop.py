@@ -1,0 +1,283 @@
+"""The headless closed loop: reference, controller and simulated base without ROS.
+
+One control step does what the three nodes do between them, with the same core code:
+
+1. the odometry pose is the true pose of :class:`~chaos_patrol.robot.DiffDriveSim` plus the
+   seed's measurement noise (sim_base_node publishes a localised pose the same way);
+2. the preview ``ref`` comes from :class:`~chaos_patrol.reference.ReferenceBuffer` over the
+   :class:`~chaos_patrol.reference.SecureReference` of the seed's key (reference_node);
+3. the controller of :func:`~chaos_patrol.control.registry.make_controller` turns pose and
+   preview into ``[v, w]``, :func:`~chaos_patrol.control.base.limit_command` limits it, and a
+   non-finite measurement, a non-finite output or a controller error give a zero command and
+   reset the controller, as controller_node does;
+4. the serial bridge maps the twist to wheel rates with the *nominal* wheel radius and track
+   (the true, mismatched ones are unknown to it) and the simulator integrates one period.
+
+All controllers of a paired run (:func:`run_paired`) see the same reference samples, the same
+true robot and the same noise draws. Pure numpy/stdlib; no ROS, no plotting.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from chaos_patrol.config import check
+from chaos_patrol.control.base import TrackingController, limit_command
+from chaos_patrol.control.registry import ControllerSuiteConfig, make_controller
+from chaos_patrol.evaluation.scenario import (STREAM_ROBOT, NamedReference, Scenario,
+                                              noise_draws, reference_key, true_robot)
+from chaos_patrol.reference import ReferenceBuffer, ReferenceConfig, Sample, SecureReference
+from chaos_patrol.robot import DiffDriveSim, wheel_rates_from_twist
+
+
+class RecordedReference:
+    """Replays the samples of a :class:`SecureReference` through the generator interface.
+
+    :class:`ReferenceBuffer` only uses ``config`` and ``advance(t)``; this class answers both
+    exactly as the generator it recorded would have, so one generated path serves every
+    controller of a paired run at no extra cost.
+
+    Parameters
+    ----------
+    config
+        The generator's configuration.
+    samples
+        Its samples from t = 0, in order.
+    """
+
+    def __init__(self, config: ReferenceConfig, samples: Sequence[Sample]):
+        self.config = config
+        self._samples = list(samples)
+        self._k = 0
+
+    @classmethod
+    def record(cls, generator: SecureReference, duration_s: float) -> RecordedReference:
+        """Run a fresh ``generator`` up to ``duration_s`` and keep its samples."""
+        return cls(generator.config, generator.advance(duration_s))
+
+    def fresh(self) -> RecordedReference:
+        """A replay from the start (the recorded samples are shared, not copied)."""
+        return RecordedReference(self.config, self._samples)
+
+    def advance(self, t: float) -> list[Sample]:
+        """Return the samples up to the first one at or after ``t`` not returned before."""
+        start = self._k
+        n = len(self._samples)
+        while self._k == 0 or self._samples[self._k - 1].t < t:
+            if self._k >= n:
+                raise RuntimeError(f'recorded reference ends at {self._samples[-1].t:.3f} s, '
+                                   f'asked for {t:.3f} s')
+            self._k += 1
+        return self._samples[start:self._k]
+
+
+@dataclass
+class RunRecord:
+    """Everything one closed-loop run recorded, one row per control step.
+
+    Attributes
+    ----------
+    t : (n,) control instants [s]
+    ref : (n, 2) reference point at t (preview row 0) [m]
+    mode : (n,) active switching mode
+    pose : (n, 3) true pose (x, y, phi) before the step [m, m, rad]
+    measured : (n, 3) the odometry pose handed to the controller
+    raw_command : (n, 2) controller output [v, w] (NaN where it was not called)
+    command : (n, 2) the limited command sent to the plant [m/s, rad/s]
+    step_time_s : (n,) wall time of ``controller.step`` (NaN where not called) [s]
+    estimate : (n, 2) the controller's estimator output (NaN if it has none) [m]
+    stopped : (n,) a zero command was sent because of a problem
+    """
+
+    controller: str
+    reference: str
+    seed: int
+    sigma_m: float
+    dt: float
+    t: np.ndarray
+    ref: np.ndarray
+    mode: np.ndarray
+    pose: np.ndarray
+    measured: np.ndarray
+    raw_command: np.ndarray
+    command: np.ndarray
+    step_time_s: np.ndarray
+    estimate: np.ndarray
+    stopped: np.ndarray
+    wall_time_s: float = 0.0
+    state_finite: bool = True
+
+    @property
+    def has_estimate(self) -> bool:
+        """True if the controller exposed an estimate at some step."""
+        return bool(np.any(np.isfinite(self.estimate[:, 0])))
+
+
+def seeded_suite(config: ControllerSuiteConfig, seed: int) -> ControllerSuiteConfig:
+    """Offset the ``seed`` of every controller section that has one by the run seed."""
+    changes = {}
+    for f in dataclasses.fields(config):
+        section = getattr(config, f.name)
+        if dataclasses.is_dataclass(section) and any(
+                g.name == 'seed' for g in dataclasses.fields(section)):
+            changes[f.name] = check(section, 'seed', (int(section.seed) + seed) % (2**31 - 1))
+    return dataclasses.replace(config, **changes) if changes else config
+
+
+def build_controller(scenario: Scenario, name: str, seed: int) -> TrackingController:
+    """The controller ``name`` of the scenario for run ``seed``."""
+    suite = scenario.control
+    if scenario.controller_seed_per_run:
+        suite = seeded_suite(suite, seed)
+    return make_controller(suite, name)
+
+
+def record_reference(scenario: Scenario, reference: NamedReference, seed: int
+                     ) -> RecordedReference:
+    """Generate the seed's reference path once, long enough for a run and its preview."""
+    generator = SecureReference(reference.config, reference_key(seed))
+    horizon = scenario.duration_s + scenario.preview_s + 3.0 * reference.config.sample_period_s
+    return RecordedReference.record(generator, horizon)
+
+
+def _read_estimate(controller: TrackingController) -> np.ndarray | None:
+    est = getattr(controller, 'estimate', None)
+    if est is None:
+        return None
+    est = np.asarray(est, dtype=float).ravel()
+    return est[:2] if est.size >= 2 else None
+
+
+def run_closed_loop(scenario: Scenario, reference: NamedReference, seed: int, sigma_m: float,
+                    controller: TrackingController | str, *,
+                    recorded: RecordedReference | None = None,
+                    noise: tuple[np.ndarray, np.ndarray] | None = None,
+                    name: str | None = None) -> RunRecord:
+    """Run one controller on one reference, seed and noise level.
+
+    Parameters
+    ----------
+    scenario
+        Duration, rate, robot, mismatch, noise and limits.
+    reference
+        The reference path (its generator config).
+    seed
+        The paired seed: reference key, parameter mismatch and noise draws follow from it.
+    sigma_m
+        Standard deviation of the position noise [m].
+    controller
+        A controller name (built with :func:`build_controller`) or a controller object.
+    recorded, noise
+        The seed's reference samples and noise draws, when the caller shares them between
+        controllers (:func:`run_paired`); generated here otherwise.
+    name
+        Controller name for the record (default: the controller's ``name``).
+    """
+    if isinstance(controller, str):
+        controller = build_controller(scenario, controller, seed)
+    name = name or getattr(controller, 'name', type(controller).__name__)
+    recorded = recorded.fresh() if recorded is not None else record_reference(
+        scenario, reference, seed)
+    z, nonfinite = noise if noise is not None else noise_draws(scenario, seed)
+    dt, n = scenario.dt, scenario.n_steps
+    limits = scenario.control.limits
+    nominal = scenario.robot
+    r_nom, l_nom = nominal.wheel_radius_m, nominal.half_track_m
+    heading_sigma = scenario.noise.heading_sigma_rad
+
+    buffer = ReferenceBuffer(recorded)
+    rc = reference.config
+    start = (rc.start_x_m + scenario.start_offset_m[0], rc.start_y_m + scenario.start_offset_m[1],
+             scenario.start_yaw_rad)
+    sim = DiffDriveSim(true_robot(scenario, seed), np.random.default_rng([seed, STREAM_ROBOT]),
+                       start)
+    controller.reset()
+
+    rec_t = dt * np.arange(n)
+    rec_ref = np.full((n, 2), np.nan)
+    rec_mode = np.zeros(n, dtype=int)
+    rec_pose = np.full((n, 3), np.nan)
+    rec_meas = np.full((n, 3), np.nan)
+    rec_raw = np.full((n, 2), np.nan)
+    rec_cmd = np.zeros((n, 2))
+    rec_step = np.full(n, np.nan)
+    rec_est = np.full((n, 2), np.nan)
+    rec_stop = np.zeros(n, dtype=bool)
+
+    prev = np.zeros(2)
+    last_problem: str | None = None
+    state_finite = True
+    wall0 = time.perf_counter()
+    for k in range(n):
+        t = rec_t[k]
+        pose = sim.pose
+        if not np.all(np.isfinite(pose)):
+            state_finite = False
+            break
+        rec_pose[k] = pose
+        meas = pose.copy()
+        meas[0] += sigma_m * z[k, 0]
+        meas[1] += sigma_m * z[k, 1]
+        meas[2] = math.remainder(meas[2] + heading_sigma * z[k, 2], 2.0 * math.pi)
+        if nonfinite[k]:
+            meas[:] = np.nan
+        rec_meas[k] = meas
+        _, ref = buffer.window(t, scenario.preview_s, dt)
+        rec_ref[k] = ref[0]
+        rec_mode[k] = buffer.mode_at(t)[0]
+
+        problem = None
+        cmd = np.zeros(2)
+        if not np.all(np.isfinite(meas)):
+            problem = 'measurement not finite'
+        else:
+            t0 = time.perf_counter()
+            try:
+                raw = np.asarray(controller.step(meas, ref, dt), dtype=float).reshape(2)
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+                raw = np.zeros(2)
+                problem = 'controller error'
+            rec_step[k] = time.perf_counter() - t0
+            rec_raw[k] = raw
+            est = _read_estimate(controller)
+            if est is not None:
+                rec_est[k] = est
+            cmd = limit_command(raw, prev, limits, dt)
+            if not np.all(np.isfinite(raw)):
+                problem = 'controller output not finite'
+        if problem is not None or not np.all(np.isfinite(cmd)):
+            cmd = np.zeros(2)
+            if problem != last_problem:
+                controller.reset()
+            rec_stop[k] = True
+        last_problem = problem
+        prev = cmd
+        rec_cmd[k] = cmd
+        sim.set_wheel_rates(*wheel_rates_from_twist(cmd[0], cmd[1], r_nom, l_nom))
+        sim.step(dt)
+    wall = time.perf_counter() - wall0
+    return RunRecord(name, reference.name, seed, float(sigma_m), dt, rec_t, rec_ref, rec_mode,
+                     rec_pose, rec_meas, rec_raw, rec_cmd, rec_step, rec_est, rec_stop,
+                     wall, state_finite)
+
+
+def run_paired(scenario: Scenario, reference: NamedReference, seed: int,
+               controllers: Iterable[str] | None = None,
+               sigmas: Iterable[float] | None = None) -> list[RunRecord]:
+    """Run every controller at every noise level on one seed's shared path and draws.
+
+    Returns one record per (sigma, controller), sigma-major.
+    """
+    controllers = list(controllers if controllers is not None else scenario.controllers)
+    sigmas = list(sigmas if sigmas is not None else scenario.noise.position_sigmas_m)
+    recorded = record_reference(scenario, reference, seed)
+    noise = noise_draws(scenario, seed)
+    return [run_closed_loop(scenario, reference, seed, sigma, name, recorded=recorded,
+                            noise=noise)
+            for sigma in sigmas for name in controllers]

@@ -1,0 +1,197 @@
+"""Metrics of closed-loop runs and their aggregation over paired seeds.
+
+The tracking error of a step is the distance between the true robot position (axle centre)
+and the reference point of that instant; steady state is ``t >= settle_s``. Every controller
+is scored on the same point and the same window. Pure numpy/stdlib; no ROS, no plotting.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from chaos_patrol.evaluation.closed_loop import RunRecord
+
+
+def rmse(values: np.ndarray) -> float:
+    """Root mean square of ``values`` (NaN for an empty array)."""
+    values = np.asarray(values, dtype=float)
+    return float(np.sqrt(np.mean(values ** 2))) if values.size else math.nan
+
+
+def tracking_error(pose: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Euclidean position error ``|ref - pose[:, :2]|``, shape (n,) [m]."""
+    pose = np.asarray(pose, dtype=float)
+    ref = np.asarray(ref, dtype=float)
+    return np.hypot(ref[:, 0] - pose[:, 0], ref[:, 1] - pose[:, 1])
+
+
+def per_mode_rmse(error: np.ndarray, mode: np.ndarray) -> dict[str, float]:
+    """RMSE of ``error`` over the steps of each switching mode, keyed by the mode (str)."""
+    error, mode = np.asarray(error, dtype=float), np.asarray(mode)
+    return {str(int(m)): rmse(error[mode == m]) for m in np.unique(mode)}
+
+
+def chatter(command: np.ndarray) -> np.ndarray:
+    """Mean absolute step-to-step change of each command component, shape (m,)."""
+    command = np.asarray(command, dtype=float)
+    if len(command) < 2:
+        return np.zeros(command.shape[1])
+    return np.mean(np.abs(np.diff(command, axis=0)), axis=0)
+
+
+def effort(command: np.ndarray) -> np.ndarray:
+    """Root mean square of each command component, shape (m,)."""
+    command = np.asarray(command, dtype=float)
+    return np.sqrt(np.mean(command ** 2, axis=0))
+
+
+def quantiles_ms(step_time_s: np.ndarray) -> tuple[float, float]:
+    """Median and 99th percentile of the finite step times, in milliseconds."""
+    st = np.asarray(step_time_s, dtype=float)
+    st = st[np.isfinite(st)]
+    if not st.size:
+        return math.nan, math.nan
+    return float(np.median(st) * 1e3), float(np.quantile(st, 0.99) * 1e3)
+
+
+def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
+                ) -> dict[str, Any]:
+    """Scalar metrics of one run (JSON-ready; NaN stands for "not applicable").
+
+    Keys: ``rmse_m`` and ``max_error_m`` (steady state), ``rmse_all_m`` (whole run),
+    ``rmse_per_mode_m`` (steady state, per mode), ``effort_v_mps`` / ``effort_w_rps`` (RMS
+    command), ``chatter_v_mps`` / ``chatter_w_rps`` (mean |delta u| per step),
+    ``estimator_rmse_m`` (estimate vs true position, steady state), ``step_ms_median`` /
+    ``step_ms_p99``, ``stopped_steps``, ``diverged``, ``realtime_factor``.
+    """
+    error = tracking_error(record.pose, record.ref)
+    finite = np.isfinite(error)
+    steady = (record.t >= settle_s) & finite
+    e_ss = error[steady]
+    cmd_ss = record.command[steady]
+    est_err = math.nan
+    if record.has_estimate:
+        ok = steady & np.all(np.isfinite(record.estimate), axis=1)
+        est_err = rmse(tracking_error(record.pose[ok], record.estimate[ok]))
+    med, p99 = quantiles_ms(record.step_time_s)
+    max_err = float(e_ss.max()) if e_ss.size else math.nan
+    diverged = (not record.state_finite or not bool(finite.all())
+                or not (max_err <= divergence_error_m))
+    eff, cha = effort(cmd_ss), chatter(cmd_ss)
+    simulated = len(record.t) * record.dt
+    return {
+        'controller': record.controller,
+        'reference': record.reference,
+        'seed': record.seed,
+        'sigma_m': record.sigma_m,
+        'rmse_m': rmse(e_ss),
+        'max_error_m': max_err,
+        'rmse_all_m': rmse(error[finite]),
+        'rmse_per_mode_m': per_mode_rmse(e_ss, record.mode[steady]),
+        'effort_v_mps': float(eff[0]),
+        'effort_w_rps': float(eff[1]),
+        'chatter_v_mps': float(cha[0]),
+        'chatter_w_rps': float(cha[1]),
+        'estimator_rmse_m': est_err,
+        'step_ms_median': med,
+        'step_ms_p99': p99,
+        'stopped_steps': int(record.stopped.sum()),
+        'diverged': bool(diverged),
+        'realtime_factor': simulated / record.wall_time_s if record.wall_time_s > 0 else math.nan,
+    }
+
+
+def _mean_ci(values: Sequence[float]) -> tuple[float, float, float]:
+    """Mean, sample standard deviation and the half-width of a normal 95 % interval."""
+    v = np.asarray([x for x in values if math.isfinite(x)], dtype=float)
+    if not v.size:
+        return math.nan, math.nan, math.nan
+    sd = float(v.std(ddof=1)) if v.size > 1 else 0.0
+    return float(v.mean()), sd, 1.96 * sd / math.sqrt(v.size)
+
+
+def aggregate(runs: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Aggregate run metrics per (reference, sigma, controller) over the seeds.
+
+    Each row also counts ``wins``: the seeds on which this controller had the lowest steady
+    RMSE of all controllers at the same reference, seed and sigma (paired comparison). A
+    pooled row with reference ``all`` aggregates over the references.
+    """
+    runs = list(runs)
+    best: dict[tuple, float] = {}
+    for r in runs:
+        key = (r['reference'], r['seed'], r['sigma_m'])
+        if math.isfinite(r['rmse_m']):
+            best[key] = min(best.get(key, math.inf), r['rmse_m'])
+    groups: dict[tuple, list] = defaultdict(list)
+    for r in runs:
+        groups[(r['reference'], r['sigma_m'], r['controller'])].append(r)
+        groups[('all', r['sigma_m'], r['controller'])].append(r)
+    rows = []
+    for (ref, sigma, ctl), members in groups.items():
+        mean, sd, ci = _mean_ci([m['rmse_m'] for m in members])
+        wins = sum(1 for m in members
+                   if m['rmse_m'] == best.get((m['reference'], m['seed'], m['sigma_m'])))
+        rows.append({
+            'reference': ref, 'sigma_m': sigma, 'controller': ctl, 'n': len(members),
+            'rmse_mean_m': mean, 'rmse_sd_m': sd, 'rmse_ci95_m': ci,
+            'max_error_m': float(np.nanmax([m['max_error_m'] for m in members])),
+            'chatter_w_rps': float(np.nanmean([m['chatter_w_rps'] for m in members])),
+            'effort_v_mps': float(np.nanmean([m['effort_v_mps'] for m in members])),
+            'estimator_rmse_m': _nanmean([m['estimator_rmse_m'] for m in members]),
+            'step_ms_median': _nanmean([m['step_ms_median'] for m in members]),
+            'step_ms_p99': _nanmax([m['step_ms_p99'] for m in members]),
+            'diverged': sum(1 for m in members if m['diverged']),
+            'wins': wins,
+        })
+    rows.sort(key=lambda r: (r['reference'] == 'all', r['reference'], r['sigma_m'],
+                             r['controller']))
+    return rows
+
+
+def _nanmean(values: Sequence[float]) -> float:
+    v = np.asarray(values, dtype=float)
+    return float(np.nanmean(v)) if np.isfinite(v).any() else math.nan
+
+
+def _nanmax(values: Sequence[float]) -> float:
+    v = np.asarray(values, dtype=float)
+    return float(np.nanmax(v)) if np.isfinite(v).any() else math.nan
+
+
+def noise_table(rows: Sequence[Mapping[str, Any]], reference: str = 'all',
+                controllers: Sequence[str] | None = None) -> str:
+    """Markdown table of steady RMSE (mean +- 95 % CI, in mm) per controller and sigma.
+
+    The best mean of each column is bold; a controller that diverged on any seed is marked
+    with the count of divergent runs.
+    """
+    sel = [r for r in rows if r['reference'] == reference]
+    sigmas = sorted({r['sigma_m'] for r in sel})
+    names = list(controllers) if controllers else sorted({r['controller'] for r in sel})
+    cell = {(r['controller'], r['sigma_m']): r for r in sel}
+    best = {s: min((cell[(c, s)]['rmse_mean_m'] for c in names if (c, s) in cell),
+                   default=math.nan) for s in sigmas}
+    head = '| controller | ' + ' | '.join(f'sigma = {s * 1e3:g} mm' for s in sigmas) + \
+        ' | wins | diverged |'
+    lines = [head, '|' + '---|' * (len(sigmas) + 3)]
+    for c in names:
+        cells, wins, div, n = [], 0, 0, 0
+        for s in sigmas:
+            r = cell.get((c, s))
+            if r is None:
+                cells.append('-')
+                continue
+            text = f'{r["rmse_mean_m"] * 1e3:.1f} ± {r["rmse_ci95_m"] * 1e3:.1f}'
+            if r['rmse_mean_m'] == best[s]:
+                text = f'**{text}**'
+            cells.append(text)
+            wins += r['wins']
+            div += r['diverged']
+            n += r['n']
+        lines.append(f'| {c} | ' + ' | '.join(cells) + f' | {wins}/{n} | {div} |')
+    return '\n'.join(lines) + '\n'
