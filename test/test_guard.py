@@ -1,0 +1,113 @@
+"""Safety guard: direction of travel, slow-down ramp, stop, hysteresis, fail-safe readings."""
+
+import math
+
+import numpy as np
+import pytest
+
+from chaos_patrol.config import ConfigError, build
+from chaos_patrol.guard import GuardConfig, SafetyGuard
+from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS
+
+FRONT = [SENSOR_NAMES.index('front_left'), SENSOR_NAMES.index('front_right')]
+BACK = [SENSOR_NAMES.index('back_left'), SENSOR_NAMES.index('back_right')]
+LEFT = SENSOR_NAMES.index('left_front')
+
+
+def readings(**by_name):
+    r = np.full(len(SENSOR_NAMES), np.inf)
+    for name, value in by_name.items():
+        r[SENSOR_NAMES.index(name)] = value
+    return r
+
+
+@pytest.fixture
+def guard():
+    return SafetyGuard(GuardConfig(slowdown_distance_m=0.4, stop_distance_m=0.15,
+                                   resume_margin_m=0.05, creep_speed_mps=0.02), SENSOR_YAWS)
+
+
+def test_clear_passes_command_unchanged(guard):
+    assert guard.filter(0.3, 0.5, readings()) == (0.3, 0.5)
+    assert guard.state == 'clear' and guard.nearest_m == math.inf
+
+
+def test_slows_linearly_inside_the_slowdown_distance(guard):
+    v, w = guard.filter(0.3, 0.2, readings(front_left=0.275))
+    # (0.275 - 0.15) / (0.4 - 0.15) = 0.5
+    assert v == pytest.approx(0.15) and w == 0.2
+    assert guard.state == 'slowing' and guard.nearest_index == FRONT[0]
+    # close to the stop distance the creep speed keeps it closing in
+    v, _ = guard.filter(0.3, 0.0, readings(front_right=0.155))
+    assert v == pytest.approx(0.02)
+
+
+def test_stops_in_the_direction_of_travel_only(guard):
+    wall = readings(front_left=0.12, front_right=0.13)
+    assert guard.filter(0.3, 0.4, wall) == (0.0, 0.4)      # turning away stays allowed
+    assert guard.state == 'stopped' and guard.stops == 1
+    assert guard.filter(-0.2, 0.0, wall) == (-0.2, 0.0)    # backing off is allowed
+    assert guard.state == 'clear'
+
+
+def test_side_obstacle_does_not_stop_straight_motion(guard):
+    assert guard.filter(0.3, 0.0, readings(left_front=0.05)) == (0.3, 0.0)
+
+
+def test_backward_motion_watches_the_rear_sensors(guard):
+    v, _ = guard.filter(-0.3, 0.0, readings(back_left=0.10))
+    assert v == 0.0 and guard.nearest_index in BACK
+
+
+def test_resumes_only_beyond_the_hysteresis_margin(guard):
+    guard.filter(0.2, 0.0, readings(front_left=0.14))
+    assert guard.state == 'stopped'
+    v, _ = guard.filter(0.2, 0.0, readings(front_left=0.19))  # < 0.15 + 0.05
+    assert v == 0.0 and guard.state == 'stopped'
+    v, _ = guard.filter(0.2, 0.0, readings(front_left=0.21))
+    assert v > 0.0 and guard.state == 'slowing'
+    assert guard.stops == 1
+
+
+def test_too_near_and_missing_readings_are_obstacles(guard):
+    assert guard.filter(0.2, 0.0, readings(front_left=-math.inf))[0] == 0.0
+    g = SafetyGuard(GuardConfig(), SENSOR_YAWS)
+    assert g.filter(0.2, 0.0, readings(front_right=math.nan))[0] == 0.0
+    lax = SafetyGuard(GuardConfig(unknown_is_obstacle=False), SENSOR_YAWS)
+    assert lax.filter(0.2, 0.0, readings(front_right=math.nan))[0] == 0.2
+
+
+def test_disabled_guard_and_non_finite_commands():
+    g = SafetyGuard(GuardConfig(enabled=False), SENSOR_YAWS)
+    assert g.filter(0.3, 0.0, readings(front_left=0.0)) == (0.3, 0.0)
+    assert g.state == 'disabled'
+    g = SafetyGuard(GuardConfig(), SENSOR_YAWS)
+    assert g.filter(math.nan, math.inf, readings()) == (0.0, 0.0)
+
+
+def test_guarded_robot_never_gets_closer_than_the_stop_distance(guard):
+    # drive at a wall with a kinematic point robot: the gap closes, then stops near 'stop'
+    gap, dt = 1.0, 0.02
+    for _ in range(2000):
+        v, _ = guard.filter(0.3, 0.0, readings(front_left=gap if gap <= 0.8 else math.inf))
+        gap -= v * dt
+    assert guard.state == 'stopped'
+    assert 0.15 - 0.3 * dt <= gap <= 0.151
+
+
+def test_config_checks_name_the_field():
+    with pytest.raises(ConfigError, match='stop_distance_m'):
+        GuardConfig(slowdown_distance_m=0.2, stop_distance_m=0.3)
+    with pytest.raises(ConfigError, match='cone_half_angle_rad'):
+        build(GuardConfig, {'cone_half_angle_rad': 4.0})
+    with pytest.raises(ConfigError, match='sensor_angles_rad'):
+        SafetyGuard(GuardConfig(), [])
+    with pytest.raises(ValueError, match='readings'):
+        SafetyGuard(GuardConfig(), SENSOR_YAWS).filter(0.1, 0.0, [1.0, 2.0])
+
+
+def test_cone_selects_sensors_by_angle():
+    g = SafetyGuard(GuardConfig(cone_half_angle_rad=math.pi / 2), SENSOR_YAWS)
+    # with a 90 degree half cone the side sensors count for forward travel as well
+    assert g.filter(0.2, 0.0, readings(left_front=0.1))[0] == 0.0
+    assert g.nearest_index == LEFT
