@@ -165,11 +165,11 @@ class ConfigParameters:
             value = p.value
             if value is None and cfg.is_list_field(f):
                 value = []
+            section = p.name.rpartition('.')[0]
             try:
-                values[p.name] = cfg.coerce('', f, value)
+                values[p.name] = cfg.coerce(section, f, value)
             except cfg.ConfigError as exc:
-                return SetParametersResult(successful=False,
-                                           reason=f'{self._prefix}{exc}'.replace('..', '.'))
+                return SetParametersResult(successful=False, reason=str(exc))
         if self._declared:
             try:
                 self._pending = self._build(values)

@@ -1,0 +1,90 @@
+"""Integration: the real node processes on their own ROS domain, under a namespace.
+
+Bound chosen for "follows the reference": steady-state RMSE below 0.15 m and no error above
+0.5 m after the first 5 s. The robot's footprint is about 0.2 m across and the reference moves
+at up to 0.25 m/s, so 0.15 m RMS means the robot stays on the path within its own width, while
+a robot that stands still or drives off loses the reference by metres within seconds (the
+patrol covers a 10 m square). The Kanayama baseline runs here; the predictive controllers are
+checked headless and in their own node tests.
+"""
+
+import numpy as np
+import pytest
+
+from chaos_patrol.bringup import SIM_NODES, NodeProcesses, free_domain_id
+from chaos_patrol.patrol_sim import Recorder
+from chaos_patrol.report import resample, rmse
+
+FOLLOW_S = 22.0
+
+
+@pytest.fixture(scope='module')
+def graph(tmp_path_factory, config_dir):
+    domain = (free_domain_id() + 37) % 100 + 1
+    logs = tmp_path_factory.mktemp('logs')
+    procs = NodeProcesses(SIM_NODES, [config_dir / 'sim.yaml'], domain, namespace='robot1',
+                          log_dir=logs)
+    procs.start()
+    rec = Recorder('robot1', domain)
+    try:
+        up = rec.spin_until(lambda: rec.data['truth'] and rec.data['reference'] and
+                            rec.data['cmd'], 60.0)
+        assert up, f'graph did not come up; exited: {procs.exited()}; logs in {logs}'
+        yield procs, rec, logs
+    finally:
+        procs.stop()
+        rec.close()
+
+
+def test_robot_follows_the_reference_for_20_s(graph):
+    procs, rec, logs = graph
+    t0 = rec.now()
+    rec.spin_for(FOLLOW_S)
+    data = resample(rec.series(), t0, rec.now(), 0.02)
+    assert not procs.exited(), procs.exited()
+    err = data['error'][data['t'] >= 5.0]
+    assert np.isfinite(err).mean() > 0.95
+    assert rmse(err) < 0.15, f'steady RMSE {rmse(err):.3f} m'
+    assert np.nanmax(err) < 0.5
+    travelled = np.nansum(np.hypot(np.diff(data['x']), np.diff(data['y'])))
+    assert travelled > 1.0  # it really moved along the chaotic path
+    levels = {name: level for name, (level, _) in rec.diagnostics.items()}
+    assert levels.get('robot1/controller_node') == 0
+    assert levels.get('robot1/sim_base_node') == 0
+
+
+def test_killing_the_reference_stops_the_robot(graph):
+    procs, rec, logs = graph
+    rec.spin_for(1.0)
+    procs.kill('reference_node')
+    t_kill = rec.now()
+    rec.spin_for(2.5)
+    cmds = rec.series()['cmd']
+    after = cmds[0] > t_kill + 0.5 + 0.1  # reference_timeout_s + one control period + latency
+    assert after.sum() > 50
+    assert np.all(cmds[1][after] == 0.0)
+    before = (cmds[0] > t_kill - 1.0) & (cmds[0] < t_kill)
+    assert np.abs(cmds[1][before, 0]).max() > 0.0  # it was moving before
+    truth_t, truth = rec.series()['truth']
+    late = truth_t > t_kill + 1.5
+    speed = np.hypot(*np.diff(truth[late, :2], axis=0).T) / np.diff(truth_t[late])
+    assert speed.max() < 0.01
+    assert 'robot1/controller_node' in rec.diagnostics
+    assert rec.diagnostics['robot1/controller_node'][0] == 1  # WARN: reference stale
+
+
+def test_killing_the_controller_lets_the_base_stop_the_wheels(graph):
+    procs, rec, logs = graph
+    procs.start('reference_node')
+    ok = rec.spin_until(lambda: rec.diagnostics.get('robot1/controller_node', (1, ''))[0] == 0,
+                        30.0)
+    assert ok, 'controller did not resume after the reference came back'
+    rec.spin_for(2.0)
+    procs.kill('controller_node')
+    t_kill = rec.now()
+    rec.spin_for(2.0)
+    truth_t, truth = rec.series()['truth']
+    late = truth_t > t_kill + 0.3 + 0.4  # cmd_timeout_s + wheel ramp-down and lag
+    speed = np.hypot(*np.diff(truth[late, :2], axis=0).T) / np.diff(truth_t[late])
+    assert speed.max() < 0.01
+    assert rec.diagnostics['robot1/sim_base_node'][0] == 1  # WARN: no fresh cmd_vel
