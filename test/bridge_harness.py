@@ -51,9 +51,9 @@ class Received:
 class BridgeHarness:
     """Emulator + bridge node + a probe node that commands and listens, spun in a thread."""
 
-    def __init__(self, tmp_path, faults: LinkFaults | None = None, params: dict | None = None,
-                 pose=(1.0, 1.0, 0.0), ranging=None, robot=None, emulator_config=None,
-                 seed: int = 0, start_emulator: bool = True):
+    def __init__(self, context, tmp_path, faults: LinkFaults | None = None,
+                 params: dict | None = None, pose=(1.0, 1.0, 0.0), ranging=None, robot=None,
+                 emulator_config=None, seed: int = 0, start_emulator: bool = True):
         self.link = str(tmp_path / 'robot_tty')
         self.emu = make_emulator(robot_params=robot, ranging_config=ranging,
                                  config=emulator_config or EmulatorConfig(), faults=faults,
@@ -63,8 +63,8 @@ class BridgeHarness:
         overrides = [Parameter('port', value=self.link)]
         for name, value in (params or {}).items():
             overrides.append(Parameter(name, value=value))
-        self.node = SerialBridgeNode(parameter_overrides=overrides)
-        self.probe = rclpy.create_node('bridge_probe')
+        self.node = SerialBridgeNode(context=context, parameter_overrides=overrides)
+        self.probe = rclpy.create_node('bridge_probe', context=context)
         self.rx = Received()
         self._lock = threading.Lock()
         self.cmd = None                       # (v, w) published at 20 Hz, None = silent
@@ -76,7 +76,7 @@ class BridgeHarness:
             self.probe.create_subscription(Range, f'ir/{name}',
                                            lambda m, n=name: self._on_range(n, m), 10)
         self.probe.create_timer(0.05, self._publish_cmd)
-        self.executor = MultiThreadedExecutor(num_threads=2)
+        self.executor = MultiThreadedExecutor(num_threads=2, context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
         self._thread = threading.Thread(target=self._spin, daemon=True)
