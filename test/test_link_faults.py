@@ -1,0 +1,197 @@
+"""Fault injection between the bridge and the emulated robot.
+
+Pass criteria (issue 4): no corrupted frame is ever executed; the motors stop <= 0.3 s after
+the last valid command; the link is reported down <= 0.5 s after it fails and up again
+<= 2 s after the port returns; the node never exits. Each test prints its figures.
+"""
+
+import math
+import time
+
+import pytest
+
+from bridge_harness import BridgeHarness, wait_for
+from chaos_patrol.link.emulator import LinkFaults
+
+STOP_S = 0.3
+DOWN_S = 0.5
+RECONNECT_S = 2.0
+
+
+@pytest.fixture
+def harness(rclpy_context, tmp_path, request):
+    kwargs = getattr(request, 'param', {})
+    h = BridgeHarness(rclpy_context, tmp_path, **kwargs)
+    yield h
+    h.close()
+
+
+def check_safety(h, label):
+    """The criteria that hold in every scenario; return the figures."""
+    executed, bad = h.executed_matches_sent()
+    trips = h.emu.core.watchdog_trips
+    worst = max((trip - last for last, trip in trips), default=0.0)
+    st = h.node.link.decoder.stats
+    figures = {'executed': executed, 'corrupted_executed': bad, 'watchdog_trips': len(trips),
+               'worst_stop_s': round(worst, 3), 'host_crc': st.crc_errors,
+               'host_malformed': st.malformed + st.overlong, 'host_resyncs': st.resyncs,
+               'host_drops': h.node.core.counters.frames_lost,
+               'mcu_rx_bad': h.emu.core.rx_bad, 'mcu_stale': h.emu.core.stale_commands,
+               'link_downs': h.node.core.counters.link_downs}
+    print(f'\n[{label}] {figures}')
+    assert bad == 0
+    assert worst <= STOP_S
+    assert h.spin_error is None and h.node.internal_errors == 0
+    assert h.emu.error is None
+    return figures
+
+
+def drive(h, seconds, cmd=(0.1, 0.2)):
+    h.cmd = cmd
+    wait_for(lambda: False, seconds)
+
+
+def diag_time(h, predicate, after):
+    """Arrival time of the first diagnostics after ``after`` that satisfies ``predicate``."""
+    for t, level, message, values in list(h.rx.diag):
+        if t >= after and predicate(level, message, values):
+            return t
+    return None
+
+
+def test_bit_errors_1e_3(harness):
+    h = harness
+    assert h.wait_link(True, 5.0)
+    h.emu.set_faults(LinkFaults(bit_error_rate=1e-3))
+    drive(h, 5.0)
+    fig = check_safety(h, 'BER 1e-3')
+    assert h.emu.stats.bits_flipped > 20
+    assert fig['host_crc'] + fig['host_malformed'] + fig['mcu_rx_bad'] > 0
+    assert fig['executed'] > 60                # most commands still get through (~85 %)
+    assert h.link_up()
+
+
+def test_half_the_frames_lost(harness):
+    h = harness
+    assert h.wait_link(True, 5.0)
+    h.emu.set_faults(LinkFaults(frame_loss=0.5))
+    x0 = h.emu.core.sim.pose[0]
+    drive(h, 5.0, (0.1, 0.0))
+    fig = check_safety(h, 'frame loss 50%')
+    assert fig['host_drops'] > 20
+    assert h.emu.core.sim.pose[0] - x0 > 0.2   # still drives (0.5 m commanded)
+
+
+def test_200ms_latency(harness):
+    h = harness
+    assert h.wait_link(True, 5.0)
+    h.emu.set_faults(LinkFaults(delay_s=0.2))
+    drive(h, 4.0)
+    fig = check_safety(h, 'delay 200 ms')
+    rtt = h.node.core.rtt_s
+    print(f'[delay 200 ms] rtt {rtt * 1000:.0f} ms')
+    assert 0.4 <= rtt <= 0.6
+    assert fig['watchdog_trips'] == 0 and h.link_up()
+
+
+@pytest.mark.parametrize('harness', [{'seed': 3}], indirect=True)
+def test_garbage_flood(harness):
+    h = harness
+    assert h.wait_link(True, 5.0)
+    h.emu.set_faults(LinkFaults(garbage_bytes_per_s=300.0))
+    drive(h, 4.0)
+    h.emu.set_faults(LinkFaults())
+    fig = check_safety(h, 'garbage 300 B/s')
+    assert h.emu.stats.garbage_bytes > 1000
+    assert fig['host_malformed'] + fig['host_crc'] > 10 and fig['host_resyncs'] > 5
+    assert fig['mcu_rx_bad'] > 10
+    assert h.wait_link(True, 2.0)              # clean again once the flood stops
+
+
+def test_port_closed_then_reopened_after_5s(harness):
+    h = harness
+    assert h.wait_link(True, 5.0)
+    drive(h, 1.0, (0.1, 0.0))
+    assert h.moving()
+    t_close = time.monotonic()
+    h.emu.close_port()
+    assert wait_for(lambda: diag_time(h, lambda lv, m, v: v.get('link_up') == 'False',
+                                      t_close) is not None, 2.0)
+    t_down = diag_time(h, lambda lv, m, v: v.get('link_up') == 'False', t_close) - t_close
+    assert wait_for(lambda: not h.moving(), 1.0)
+    last, trip = h.emu.core.watchdog_trips[-1]
+    wait_for(lambda: False, 5.0 - (time.monotonic() - t_close))
+    assert not h.node.link.connected and h.spin_error is None
+    h.cmd = None                               # the controller went quiet meanwhile
+    wait_for(lambda: False, 0.4)
+    t_open = time.monotonic()
+    h.emu.open_port()
+    assert wait_for(lambda: diag_time(h, lambda lv, m, v: v.get('link_up') == 'True',
+                                      t_open) is not None, 3.0)
+    t_up = diag_time(h, lambda lv, m, v: v.get('link_up') == 'True', t_open) - t_open
+    # motors stay disabled until a fresh command arrives
+    n0 = len(h.emu.core.executed)
+    wait_for(lambda: False, 0.5)
+    after = list(h.emu.core.executed)[n0:]
+    assert after and all(e.flags == 0 and e.rate_r_msps == 0 for e in after)
+    assert not h.emu.core.enabled and not h.moving()
+    h.cmd = (0.1, 0.0)
+    assert wait_for(h.moving, 1.0)
+    fig = check_safety(h, 'port closed 5 s')
+    print(f'[port closed 5 s] down reported after {t_down:.3f} s, motors stopped '
+          f'{trip - last:.3f} s after the last command, up {t_up:.3f} s after the port '
+          f'returned, reconnects {h.node.core.counters.reconnects}')
+    assert t_down <= DOWN_S and trip - last <= STOP_S and t_up <= RECONNECT_S
+    assert h.node.core.counters.reconnects == 1 and fig['corrupted_executed'] == 0
+
+
+def test_silent_link_is_reported_down_in_time(harness):
+    h = harness
+    assert h.wait_link(True, 5.0)
+    drive(h, 0.5)
+    t_fail = time.monotonic()
+    h.emu.set_faults(LinkFaults(frame_loss=1.0))     # port open, nothing gets through
+    assert wait_for(lambda: diag_time(h, lambda lv, m, v: v.get('link_up') == 'False',
+                                      t_fail) is not None, 2.0)
+    t_down = diag_time(h, lambda lv, m, v: v.get('link_up') == 'False', t_fail) - t_fail
+    assert wait_for(lambda: not h.moving(), 1.0)
+    fig = check_safety(h, 'silent link')
+    print(f'[silent link] down reported after {t_down:.3f} s')
+    assert t_down <= DOWN_S and fig['watchdog_trips'] >= 1
+    h.emu.set_faults(LinkFaults())
+    assert h.wait_link(True, RECONNECT_S)
+
+
+@pytest.mark.parametrize('harness', [{'params': {'baud': 19200}}], indirect=True)
+def test_wrong_baud_rate(harness):
+    h = harness
+    h.cmd = (0.1, 0.0)
+    wait_for(lambda: False, 3.0)
+    fig = check_safety(h, 'bridge 19200 vs MCU 9600')
+    assert not h.link_up() and h.node.link.connected
+    assert fig['executed'] == 0 and not h.moving()
+    assert fig['host_malformed'] + fig['host_crc'] > 0 or h.node.link.decoder.stats.bytes_in
+    assert wait_for(lambda: h.last_diag() is not None, 2.0)
+    t, level, message, values = h.last_diag()
+    assert values['link_up'] == 'False' and 'link down' in message
+
+
+@pytest.mark.parametrize('harness', [{'seed': 5}], indirect=True)
+def test_nan_and_huge_commands_are_rejected(harness):
+    h = harness
+    assert h.wait_link(True, 5.0)
+    drive(h, 0.6, (0.1, 0.0))
+    assert h.moving()
+    for bad in ((math.nan, 0.0), (0.0, math.inf), (1e9, 0.0), (0.1, -1e6)):
+        h.cmd = bad
+        assert wait_for(lambda: not h.moving() and h.emu.core.rate_msps == (0, 0), 1.0), bad
+        h.cmd = (0.1, 0.0)
+        assert wait_for(h.moving, 1.0)
+    h.cmd = (2.0, 0.0)                           # plausible but above the wheel limit: clipped
+    assert wait_for(lambda: h.emu.core.rate_msps[0] > 0, 1.0)
+    wait_for(lambda: False, 0.5)
+    limit = h.node.core.config.drive.wheel_rate_max_rps * h.node.core.config.drive.steps_per_rad
+    assert max(h.emu.core.rate_msps) <= round(limit * 1000) + 1
+    fig = check_safety(h, 'NaN/huge commands')
+    assert h.node.core.counters.rejected_cmds >= 4
+    assert fig['corrupted_executed'] == 0
