@@ -41,3 +41,47 @@ controller_node:
         alpha_max_rps2: 3.0
         wheel_speed_max_mps: 0.2
         half_track_m: 0.09
+
+serial_bridge_node:               # docs/serial.md (port, udev, emulator), docs/protocol.md
+  ros__parameters:
+    port: /dev/ttyUSB0            # prefer /dev/serial/by-id/usb-...; robot.launch.py port:=...
+    baud: 9600
+    command_rate_hz: 20.0         # 16-byte commands: 33 % of the 960 B/s downlink
+    telemetry_rate_hz: 15.0       # 31-byte telemetry: 48 % of the uplink
+    heartbeat_rate_hz: 2.0
+    watchdog_s: 0.25              # MCU stops the motors 0.25 s after the last valid command
+    link_timeout_s: 0.4
+    reconnect_period_s: 0.5
+    hello_retry_s: 0.5
+    cmd_timeout_s: 0.3
+    reject_linear_mps: 5.0
+    reject_angular_rps: 20.0
+    use_stamped_cmd_vel: true
+    initial_x_m: 0.5              # = reference start_x_m / start_y_m above
+    initial_y_m: 0.5
+    initial_yaw_rad: 0.0
+    gyro_weight: 0.8
+    gyro_bias_gain: 0.05
+    ir_adc_ref_v: 5.0
+    # Sharp GP2Y0A21 table; measure yours (voltage at each distance) and replace it
+    ir_calibration_voltage_v: [2.3, 2.0252, 1.7173, 1.3702, 1.1398, 0.9758, 0.7577, 0.6192,
+                               0.5236, 0.4535, 0.4]
+    ir_calibration_distance_m: [0.10, 0.12, 0.15, 0.20, 0.25, 0.30, 0.40, 0.50, 0.60, 0.70,
+                                0.80]
+    ir_min_range_m: 0.10
+    ir_max_range_m: 0.80
+    drive:
+      wheel_radius_m: 0.033
+      half_track_m: 0.09
+      steps_per_rev: 200
+      microsteps: 8
+      wheel_rate_max_rps: 6.0     # 0.2 m/s rim speed, = controller wheel_speed_max_mps
+      wheel_accel_max_rps2: 20.0
+    guard:
+      enabled: true
+      slowdown_distance_m: 0.40
+      stop_distance_m: 0.15
+      resume_margin_m: 0.05
+      creep_speed_mps: 0.02
+      cone_half_angle_rad: 0.8
+      unknown_is_obstacle: true

@@ -102,7 +102,7 @@ def test_odometry_follows_the_emulated_robot(harness_factory):
     assert wait_for(lambda: not h.moving(), 2.0)
     wait_for(lambda: False, 0.3)                          # let the last telemetry arrive
     truth = h.emu.core.sim.pose
-    est = h.node.core.odometry.pose + np.array([1.0, 1.0, 0.0])
+    est = h.node.core.odometry.pose                      # starts at initial_x/y_m = 1, 1
     travelled = 0.12 * 3.0
     assert math.hypot(*(truth[:2] - est[:2])) < 0.03 * travelled + 0.005
     assert abs(math.remainder(truth[2] - est[2], 2 * math.pi)) < 0.03

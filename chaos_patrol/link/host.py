@@ -83,6 +83,12 @@ class BridgeConfig:
                                       '(zero) and counted [rad/s]', low=0.01, high=1000.0)
     use_stamped_cmd_vel: bool = param(True, 'cmd_vel is TwistStamped (true) or Twist (false)',
                                       read_only=True)
+    initial_x_m: float = param(1.0, 'odometry x at start-up [m]', low=-1000.0, high=1000.0,
+                               read_only=True)
+    initial_y_m: float = param(1.0, 'odometry y at start-up [m]', low=-1000.0, high=1000.0,
+                               read_only=True)
+    initial_yaw_rad: float = param(0.0, 'odometry heading at start-up [rad]', low=-math.pi,
+                                   high=math.pi, read_only=True)
     odom_frame_id: str = param('odom', 'frame of the odometry', read_only=True)
     base_frame_id: str = param('base_link', 'frame of the robot body', read_only=True)
     gyro_weight: float = param(0.8, 'weight of the gyro in the fused yaw rate (0 = wheels '
@@ -227,11 +233,12 @@ class StepOdometry:
     mid-step heading. The gyro bias is tracked while both counters stand still.
     """
 
-    def __init__(self, drive: DriveConfig, gyro_weight: float, bias_gain: float) -> None:
+    def __init__(self, drive: DriveConfig, gyro_weight: float, bias_gain: float,
+                 pose=(0.0, 0.0, 0.0)) -> None:
         self.drive = drive
         self.gyro_weight = gyro_weight
         self.bias_gain = bias_gain
-        self.pose = np.zeros(3)
+        self.pose = np.array(pose, dtype=float)
         self.twist = np.zeros(2)
         self.gyro_bias = 0.0
         self.yaw_rate = 0.0
@@ -511,7 +518,8 @@ class BridgeCore:
         self.config = config
         self.converter = StepRateConverter(config.drive)
         self.odometry = getattr(self, 'odometry', None) or StepOdometry(
-            config.drive, config.gyro_weight, config.gyro_bias_gain)
+            config.drive, config.gyro_weight, config.gyro_bias_gain,
+            (config.initial_x_m, config.initial_y_m, config.initial_yaw_rad))
         self.odometry.drive = config.drive
         self.odometry.gyro_weight = config.gyro_weight
         self.odometry.bias_gain = config.gyro_bias_gain
