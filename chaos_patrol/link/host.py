@@ -466,6 +466,7 @@ class TelemetrySample:
     yaw_rate: float
     ranges: np.ndarray
     status: int
+    mcu_time_ms: int
 
 
 class BridgeCore:
@@ -666,7 +667,8 @@ class BridgeCore:
         self.ranges = self.calibration.ranges(msg.ir_adc, c.ir_adc_ref_v, p.IR_BITS,
                                               c.ir_min_range_m, c.ir_max_range_m)
         return TelemetrySample(t, self.odometry.pose.copy(), self.odometry.twist.copy(),
-                               self.odometry.yaw_rate, self.ranges.copy(), msg.status)
+                               self.odometry.yaw_rate, self.ranges.copy(), msg.status,
+                               msg.mcu_time_ms)
 
     # ------------------------------------------------------------------ health
     def constants_mismatch(self) -> list[str]:
