@@ -99,7 +99,7 @@ SYSTEMS: dict[str, ChaoticSystem] = {s.name: s for s in (
     ChaoticSystem('hyper_lu', _hyper_lu,
                   {'a': 36.0, 'b': 3.0, 'c': 20.0, 'd': 1.0},
                   (5.0, 8.0, -1.0, -3.0), 1.0,
-                  'hyperchaotic Lu (Chen, Lu, Lu, Yu 2006); largest exponent ~1.0 as measured here'),
+                  'hyperchaotic Lu (Chen, Lu, Lu, Yu 2006); largest exponent ~1.0 (measured)'),
     ChaoticSystem('lorenz63', _lorenz63,
                   {'sigma': 10.0, 'rho': 28.0, 'beta': 8.0 / 3.0},
                   (1.0, 1.0, 1.0), 0.906,

@@ -91,23 +91,24 @@ class RobotParams:
         return self.steps_per_rev * self.microsteps / (2.0 * math.pi)
 
 
-def wheel_rates_from_twist(v: float, w: float, r: float, l: float) -> tuple[float, float]:
+def wheel_rates_from_twist(v: float, w: float, r: float, half_track: float
+                           ) -> tuple[float, float]:
     """Inverse kinematics: wheel rates (right, left) [rad/s] for a twist (v [m/s], w [rad/s])."""
-    return (v + w * l) / r, (v - w * l) / r
+    return (v + w * half_track) / r, (v - w * half_track) / r
 
 
-def twist_from_wheel_rates(eta_r: float, eta_l: float, r: float, l: float
+def twist_from_wheel_rates(eta_r: float, eta_l: float, r: float, half_track: float
                            ) -> tuple[float, float]:
     """Forward kinematics: (v, w) from the wheel rates (right, left) [rad/s]."""
-    return r * (eta_r + eta_l) / 2.0, r * (eta_r - eta_l) / (2.0 * l)
+    return r * (eta_r + eta_l) / 2.0, r * (eta_r - eta_l) / (2.0 * half_track)
 
 
 def _rhs(x, u, p: RobotParams, efficiency: tuple[float, float], lost: list | None = None):
     """Unchecked right-hand side; ``u`` = pulse rates (right, left) [rad/s]; returns a tuple."""
     _, _, phi, eta_r, eta_l, sh_r, sh_l = x
-    r, l = p.wheel_radius_m, p.half_track_m
+    r, lt = p.wheel_radius_m, p.half_track_m  # METHOD.md's r and l
     v = r * (eta_r + eta_l) / 2.0
-    w = r * (eta_r - eta_l) / (2.0 * l)
+    w = r * (eta_r - eta_l) / (2.0 * lt)
     torques = []
     for eta, sh in ((eta_r, sh_r), (eta_l, sh_l)):
         demand = p.traction_gain_nms * (sh - eta)
@@ -118,9 +119,9 @@ def _rhs(x, u, p: RobotParams, efficiency: tuple[float, float], lost: list | Non
     tau_r, tau_l = torques
     mcd = p.platform_mass_kg * p.com_offset_m
     v_dot = (tau_r + tau_l) / (p.mass_kg * r) + mcd * w * w / p.mass_kg
-    w_dot = l * (tau_r - tau_l) / (p.inertia_kgm2 * r) - mcd * v * w / p.inertia_kgm2
-    eta_r_dot = (v_dot + l * w_dot) / r
-    eta_l_dot = (v_dot - l * w_dot) / r
+    w_dot = lt * (tau_r - tau_l) / (p.inertia_kgm2 * r) - mcd * v * w / p.inertia_kgm2
+    eta_r_dot = (v_dot + lt * w_dot) / r
+    eta_l_dot = (v_dot - lt * w_dot) / r
     sh_r_dot = (efficiency[0] * u[0] - sh_r) / p.motor_lag_s
     sh_l_dot = (efficiency[1] * u[1] - sh_l) / p.motor_lag_s
     return (v * math.cos(phi), v * math.sin(phi), w, eta_r_dot, eta_l_dot, sh_r_dot, sh_l_dot)

@@ -53,12 +53,12 @@ def test_kinetic_energy_is_conserved_without_torque():
     """m v_dot - m_c d w^2 = F, I w_dot + m_c d v w = T conserve m v^2/2 + I w^2/2 at F = T = 0."""
     p = build(RobotParams, {'traction_gain_nms': 1e-4, 'viscous_friction_nms': 0.0,
                             'coulomb_friction_nm': 0.0, 'com_offset_m': 0.05})
-    r, l = p.wheel_radius_m, p.half_track_m
-    er, el = wheel_rates_from_twist(0.3, 1.5, r, l)
+    r, lt = p.wheel_radius_m, p.half_track_m
+    er, el = wheel_rates_from_twist(0.3, 1.5, r, lt)
     x = [0.0, 0.0, 0.0, er, el, er, el]  # shafts match the wheels: no tyre torque
     deriv = _rhs(x, (er, el), p, (1.0, 1.0))
-    v, w = twist_from_wheel_rates(er, el, r, l)
-    v_dot, w_dot = twist_from_wheel_rates(deriv[3], deriv[4], r, l)
+    v, w = twist_from_wheel_rates(er, el, r, lt)
+    v_dot, w_dot = twist_from_wheel_rates(deriv[3], deriv[4], r, lt)
     assert abs(w_dot) > 1e-3  # the Coriolis coupling is active
     assert p.mass_kg * v * v_dot + p.inertia_kgm2 * w * w_dot == pytest.approx(0.0, abs=1e-12)
 

@@ -6,18 +6,22 @@ from dataclasses import dataclass, field
 
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.control.base import Limits, TrackingController
+from chaos_patrol.control.fpc import FPCConfig, FuzzyPredictiveController
 from chaos_patrol.control.kinematic import (KanayamaConfig, KanayamaController,
                                             PurePursuitConfig, PurePursuitController)
 
-CONTROLLER_NAMES = ('kanayama', 'pure_pursuit')
+CONTROLLER_NAMES = ('t3fpc', 't2fpc', 'kanayama', 'pure_pursuit')
 
 
 @dataclass(frozen=True)
 class ControllerSuiteConfig:
     """Which controller runs, the limits every controller meets, and each one's tunables."""
 
-    controller: str = param('kanayama', 'tracking controller', choices=CONTROLLER_NAMES)
+    controller: str = param('t3fpc', 'tracking controller: t3fpc (type-3 fuzzy fractional '
+                            'predictive), t2fpc (its type-2 peer), kanayama, pure_pursuit',
+                            choices=CONTROLLER_NAMES)
     limits: Limits = field(default_factory=Limits)
+    fpc: FPCConfig = field(default_factory=FPCConfig)
     kanayama: KanayamaConfig = field(default_factory=KanayamaConfig)
     pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
 
@@ -26,6 +30,8 @@ def make_controller(config: ControllerSuiteConfig, name: str | None = None
                     ) -> TrackingController:
     """Build the controller ``name`` (default: ``config.controller``)."""
     name = name or config.controller
+    if name in ('t3fpc', 't2fpc'):
+        return FuzzyPredictiveController(config.fpc, config.limits, fuzzy_type=name[:2])
     if name == 'kanayama':
         return KanayamaController(config.kanayama, config.limits)
     if name == 'pure_pursuit':

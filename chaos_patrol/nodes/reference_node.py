@@ -26,7 +26,7 @@ from std_msgs.msg import Float64, Int32
 from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, StartupError, path_msg,
-                                       run_node, s_to_stamp)
+                                       run_node)
 from chaos_patrol.reference import ReferenceBuffer, ReferenceConfig, SecureReference
 
 #: Longest preview the node publishes: a controller needs a horizon, not the future path.
