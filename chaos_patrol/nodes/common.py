@@ -379,6 +379,44 @@ def exit_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
+class OdomTf:
+    """Broadcast odom -> base_link on /tf when tf2_ros is installed (no-op otherwise).
+
+    The PyPI ROS wheels have no tf2_ros; a robot laptop with ROS from apt has it, and RViz
+    needs the transform there.
+    """
+
+    def __init__(self, node: Node, enabled: bool = True):
+        self._broadcaster = None
+        if not enabled:
+            return
+        try:
+            from geometry_msgs.msg import TransformStamped
+            from tf2_ros import TransformBroadcaster
+        except ImportError:
+            return
+        self._msg_type = TransformStamped
+        self._broadcaster = TransformBroadcaster(node)
+
+    @property
+    def available(self) -> bool:
+        """True if transforms are being broadcast."""
+        return self._broadcaster is not None
+
+    def send(self, stamp, pose, frame_id: str, child_frame_id: str) -> None:
+        """Broadcast the planar pose (x, y, yaw) as frame_id -> child_frame_id."""
+        if self._broadcaster is None:
+            return
+        t = self._msg_type()
+        t.header.stamp = stamp
+        t.header.frame_id = frame_id
+        t.child_frame_id = child_frame_id
+        t.transform.translation.x = float(pose[0])
+        t.transform.translation.y = float(pose[1])
+        t.transform.rotation = yaw_to_quaternion(float(pose[2]))
+        self._broadcaster.sendTransform(t)
+
+
 def domain_id_from_env(default: int = 0) -> int:
     """The ROS_DOMAIN_ID in effect (for logs and diagnostics)."""
     try:

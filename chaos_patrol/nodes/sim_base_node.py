@@ -22,7 +22,7 @@ from sensor_msgs.msg import Imu, Range
 
 from chaos_patrol.config import param
 from chaos_patrol.guard import GuardConfig, SafetyGuard
-from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, cmd_vel_type,
+from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, cmd_vel_type,
                                        odometry_msg, run_node, twist_from_msg)
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS, IRArray, RangingConfig
 from chaos_patrol.robot import DiffDriveSim, RobotParams
@@ -48,6 +48,8 @@ class SimBaseConfig:
     seed: int = param(1, 'seed of the sensor noise', low=0, high=2**31 - 1, read_only=True)
     odom_frame_id: str = param('odom', 'frame of the odometry', read_only=True)
     base_frame_id: str = param('base_link', 'frame of the robot body', read_only=True)
+    publish_tf: bool = param(True, 'broadcast odom -> base_link on /tf (when tf2_ros is '
+                             'installed)', read_only=True)
     robot: RobotParams = field(default_factory=RobotParams)
     ranging: RangingConfig = field(default_factory=RangingConfig)
     guard: GuardConfig = field(default_factory=GuardConfig)
@@ -78,6 +80,7 @@ class SimBaseNode(Node):
         self.pub_imu = self.create_publisher(Imu, 'imu', 10)
         self.pub_ir = [self.create_publisher(Range, f'ir/{name}', 10) for name in SENSOR_NAMES]
         self.diag = Diagnostics(self)
+        self.tf = OdomTf(self, c.publish_tf)
         self.last_tick = self.now_s()
         self.create_timer(1.0 / c.rate_hz, self.on_sim)
         self.create_timer(1.0 / c.odom_rate_hz, self.on_odom)
@@ -123,9 +126,11 @@ class SimBaseNode(Node):
         c = self.params.config
         stamp = self.get_clock().now().to_msg()
         twist = self.sim.twist
+        measured = self.sim.measured_pose()
         self.pub_odom.publish(odometry_msg(
-            stamp, self.sim.measured_pose(), twist, c.odom_frame_id, c.base_frame_id,
+            stamp, measured, twist, c.odom_frame_id, c.base_frame_id,
             p.position_noise_m ** 2, p.heading_noise_rad ** 2, 1e-4, p.gyro_noise_rps ** 2))
+        self.tf.send(stamp, measured, c.odom_frame_id, c.base_frame_id)
         self.pub_truth.publish(odometry_msg(stamp, self.sim.pose, twist, c.odom_frame_id,
                                             c.base_frame_id, 0.0, 0.0, 0.0, 0.0))
         imu = Imu()
