@@ -88,7 +88,8 @@ def trace_of(record: RunRecord) -> dict[str, Any]:
     return {'controller': record.controller, 'reference': record.reference,
             'seed': record.seed, 'sigma_m': record.sigma_m, 't': record.t, 'ref': record.ref,
             'mode': record.mode, 'pose': record.pose, 'measured': record.measured,
-            'command': record.command, 'estimate': record.estimate}
+            'command': record.command, 'estimate': record.estimate,
+            'estimate_offset_m': record.estimate_offset_m}
 
 
 _SCENARIO: Scenario | None = None

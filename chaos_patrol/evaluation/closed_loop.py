@@ -93,6 +93,8 @@ class RunRecord:
     step_time_s : (n,) wall time of ``controller.step`` (NaN where not called) [s]
     estimate : (n, 2) the controller's estimator output (NaN if it has none) [m]
     stopped : (n,) a zero command was sent because of a problem
+    estimate_offset_m : distance ahead of the axle of the point the estimator tracks (the
+        offset point P of METHOD.md section 6 for the fuzzy controllers) [m]
     """
 
     controller: str
@@ -112,6 +114,7 @@ class RunRecord:
     stopped: np.ndarray
     wall_time_s: float = 0.0
     state_finite: bool = True
+    estimate_offset_m: float = 0.0
 
     @property
     def has_estimate(self) -> bool:
@@ -144,6 +147,16 @@ def record_reference(scenario: Scenario, reference: NamedReference, seed: int
     generator = SecureReference(reference.config, reference_key(seed))
     horizon = scenario.duration_s + scenario.preview_s + 3.0 * reference.config.sample_period_s
     return RecordedReference.record(generator, horizon)
+
+
+def estimate_offset(controller: TrackingController) -> float:
+    """Distance ahead of the axle of the point a controller's ``estimate`` refers to [m].
+
+    The fuzzy predictive controllers estimate the offset point P (``config.offset_m``);
+    a controller without an ``offset_m`` setting estimates the axle centre.
+    """
+    value = getattr(getattr(controller, 'config', None), 'offset_m', 0.0)
+    return float(value) if isinstance(value, (int, float)) else 0.0
 
 
 def _read_estimate(controller: TrackingController) -> np.ndarray | None:
@@ -264,7 +277,7 @@ def run_closed_loop(scenario: Scenario, reference: NamedReference, seed: int, si
     wall = time.perf_counter() - wall0
     return RunRecord(name, reference.name, seed, float(sigma_m), dt, rec_t, rec_ref, rec_mode,
                      rec_pose, rec_meas, rec_raw, rec_cmd, rec_step, rec_est, rec_stop,
-                     wall, state_finite)
+                     wall, state_finite, estimate_offset(controller))
 
 
 def run_paired(scenario: Scenario, reference: NamedReference, seed: int,

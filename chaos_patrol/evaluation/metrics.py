@@ -29,6 +29,14 @@ def tracking_error(pose: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return np.hypot(ref[:, 0] - pose[:, 0], ref[:, 1] - pose[:, 1])
 
 
+def estimated_point(pose: np.ndarray, offset_m: float) -> np.ndarray:
+    """True position of the point ``offset_m`` ahead of the axle, shape (n, 3) (phi kept)."""
+    pose = np.array(pose, dtype=float)
+    pose[:, 0] += offset_m * np.cos(pose[:, 2])
+    pose[:, 1] += offset_m * np.sin(pose[:, 2])
+    return pose
+
+
 def per_mode_rmse(error: np.ndarray, mode: np.ndarray) -> dict[str, float]:
     """RMSE of ``error`` over the steps of each switching mode, keyed by the mode (str)."""
     error, mode = np.asarray(error, dtype=float), np.asarray(mode)
@@ -65,7 +73,8 @@ def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
     Keys: ``rmse_m`` and ``max_error_m`` (steady state), ``rmse_all_m`` (whole run),
     ``rmse_per_mode_m`` (steady state, per mode), ``effort_v_mps`` / ``effort_w_rps`` (RMS
     command), ``chatter_v_mps`` / ``chatter_w_rps`` (mean |delta u| per step),
-    ``estimator_rmse_m`` (estimate vs true position, steady state), ``step_ms_median`` /
+    ``estimator_rmse_m`` (estimate vs the true position of the estimated point, steady
+    state), ``step_ms_median`` /
     ``step_ms_p99``, ``stopped_steps``, ``diverged``, ``realtime_factor``.
     """
     error = tracking_error(record.pose, record.ref)
@@ -76,7 +85,9 @@ def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
     est_err = math.nan
     if record.has_estimate:
         ok = steady & np.all(np.isfinite(record.estimate), axis=1)
-        est_err = rmse(tracking_error(record.pose[ok], record.estimate[ok]))
+        est_err = rmse(tracking_error(estimated_point(record.pose[ok],
+                                                      record.estimate_offset_m),
+                                      record.estimate[ok]))
     med, p99 = quantiles_ms(record.step_time_s)
     max_err = float(e_ss.max()) if e_ss.size else math.nan
     diverged = (not record.state_finite or not bool(finite.all())

@@ -91,6 +91,8 @@ def plot_controls(traces: Sequence[Trace], path: str | Path, title: str = '') ->
 def plot_estimation(traces: Sequence[Trace], path: str | Path, title: str = '') -> Path:
     """Estimator output against the true and measured position, x and y channels."""
     with_est = [tr for tr in traces if np.isfinite(np.asarray(tr['estimate'])).any()]
+    # the estimators track the point estimate_offset_m ahead of the axle
+    truth = {id(tr): _point(tr) for tr in with_est}
     fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
     if not with_est:
         for ax in axes:
@@ -98,7 +100,7 @@ def plot_estimation(traces: Sequence[Trace], path: str | Path, title: str = '') 
                     ha='center', va='center', transform=ax.transAxes)
     else:
         first = with_est[0]
-        pose, meas = np.asarray(first['pose']), np.asarray(first['measured'])
+        pose, meas = truth[id(first)], _point(first, 'measured')
         for i, (ax, axis) in enumerate(zip(axes[:2], 'xy')):
             ax.plot(first['t'], meas[:, i], '.', ms=1.0, color='0.6', label='measured')
             ax.plot(first['t'], pose[:, i], 'k-', lw=1.2, label='true')
@@ -108,7 +110,7 @@ def plot_estimation(traces: Sequence[Trace], path: str | Path, title: str = '') 
             ax.set_ylabel(f'{axis} [m]')
             ax.legend(fontsize=8, ncol=4)
         for tr in with_est:
-            est, pose = np.asarray(tr['estimate']), np.asarray(tr['pose'])
+            est, pose = np.asarray(tr['estimate']), truth[id(tr)]
             err = np.hypot(est[:, 0] - pose[:, 0], est[:, 1] - pose[:, 1])
             axes[2].plot(tr['t'], err * 1e3, lw=0.8, label=tr['controller'])
         axes[2].set_ylabel('estimation error [mm]')
@@ -117,6 +119,13 @@ def plot_estimation(traces: Sequence[Trace], path: str | Path, title: str = '') 
     fig.suptitle(title or 'estimation')
     fig.tight_layout()
     return _save(fig, path)
+
+
+def _point(trace: Trace, key: str = 'pose') -> np.ndarray:
+    """Position of the estimated point (``estimate_offset_m`` ahead of the axle), (n, 2)."""
+    pose = np.asarray(trace[key], dtype=float)
+    d = float(trace.get('estimate_offset_m', 0.0))
+    return pose[:, :2] + d * np.column_stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
 
 
 def plot_noise_table(rows: Sequence[Mapping[str, Any]], path: str | Path,

@@ -38,7 +38,10 @@ from chaos_patrol.robot import RobotParams
 #: The paper's Example 1 (METHOD.md section 2): one hyperchaotic Lorenz system; every 5 s,
 #: zeta_11 <= 0 selects (x, y) = (zeta_14, zeta_13), zeta_11 > 0 selects (zeta_13, zeta_14).
 #: A 5 m x 5 m room at a typical path speed of 0.15 m/s gives a few switching instants per
-#: minute at a speed the robot can follow.
+#: minute at a speed the robot can follow. The switching is bumpless (``config/example1.yaml``
+#: jumps, as the paper does): after a jump every controller drives at its speed limit for
+#: seconds, which measures the limits, not the tracking; a scenario can ask for jumps with
+#: ``{name: ..., base: example1, config: {switching: jump}}``.
 EXAMPLE_1: dict[str, Any] = {
     'systems': ['hyper_lorenz'],
     'switching_signal': '1.1',
@@ -58,14 +61,14 @@ EXAMPLE_1: dict[str, Any] = {
 
 #: The paper's Example 2: hyperchaotic Lorenz and Chen; every 5 s, zeta_11 <= -10 -> zeta_14,
 #: (-10, 0] -> zeta_23, (0, 10] -> zeta_22, > 10 -> zeta_21 for x (lowest mode first). The
-#: paper tracks x only; the y signals are this project's choice, each from the other system
-#: or another state than x and never the switching signal itself.
+#: paper tracks x only; the y signals are this project's choice (the same as
+#: ``config/example2.yaml``), never the switching signal itself.
 EXAMPLE_2: dict[str, Any] = dict(
     EXAMPLE_1,
     systems=['hyper_lorenz', 'hyper_chen'],
     mode_thresholds=[-10.0, 0.0, 10.0],
     mode_x_signals=['1.4', '2.3', '2.2', '2.1'],
-    mode_y_signals=['1.3', '2.4', '1.2', '2.4'],
+    mode_y_signals=['2.1', '1.3', '2.3', '2.2'],
 )
 
 EXAMPLES: dict[str, dict[str, Any]] = {'example1': EXAMPLE_1, 'example2': EXAMPLE_2}
