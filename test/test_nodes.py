@@ -157,3 +157,62 @@ def test_bad_yaml_is_rejected_at_startup_with_the_name(tmp_path, yaml_text, expe
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert expect in proc.stderr
     assert 'Traceback' not in proc.stderr
+
+
+def test_sim_base_publishes_odometry_imu_and_ranges(rclpy_context):
+    from sensor_msgs.msg import Imu, Range
+
+    from chaos_patrol.nodes.sim_base_node import SimBaseNode
+    from chaos_patrol.ranging import SENSOR_NAMES
+    h = Harness(rclpy_context, SimBaseNode(context=rclpy_context, parameter_overrides=[
+        Parameter('initial_x_m', value=9.5), Parameter('initial_y_m', value=5.0)]))
+    got = {'odom': [], 'imu': [], 'truth': [], 'ir': {}}
+    h.peer.create_subscription(Odometry, 'odom', got['odom'].append, 10)
+    h.peer.create_subscription(Odometry, 'ground_truth', got['truth'].append, 10)
+    h.peer.create_subscription(Imu, 'imu', got['imu'].append, 10)
+    for name in SENSOR_NAMES:
+        h.peer.create_subscription(Range, f'ir/{name}',
+                                   lambda m, n=name: got['ir'].__setitem__(n, m), 10)
+    try:
+        assert h.spin_until(lambda: got['odom'] and got['imu'] and got['truth'] and
+                            len(got['ir']) == 8, 10.0)
+        odom = got['odom'][-1]
+        assert (odom.header.frame_id, odom.child_frame_id) == ('odom', 'base_link')
+        cov = np.array(odom.pose.covariance).reshape(6, 6)
+        assert np.all(np.diag(cov) > 0.0)
+        assert odom.pose.pose.position.x == pytest.approx(9.5, abs=0.05)
+        imu = got['imu'][-1]
+        assert imu.orientation_covariance[0] == -1.0
+        front = got['ir']['front_left']
+        assert front.radiation_type == Range.INFRARED
+        assert (front.min_range, front.max_range) == pytest.approx((0.10, 0.80))
+        assert front.range == pytest.approx(0.42, abs=0.03)  # the x = 10 m wall
+        assert got['ir']['back_left'].range == float('inf')
+    finally:
+        h.close()
+
+
+def test_reference_node_publishes_a_stamped_preview_and_the_mode(rclpy_context):
+    from std_msgs.msg import Int32
+
+    from chaos_patrol.nodes.reference_node import MAX_PREVIEW_S, ReferenceNode
+    h = Harness(rclpy_context, ReferenceNode(context=rclpy_context))
+    paths, modes = [], []
+    h.peer.create_subscription(Path, 'reference/path', paths.append, 10)
+    h.peer.create_subscription(Int32, 'reference/mode', modes.append, 10)
+    try:
+        assert h.spin_until(lambda: len(paths) >= 3 and modes, 15.0)
+        msg = paths[-1]
+        from chaos_patrol.nodes.common import path_arrays, stamp_to_s
+        times, pts = path_arrays(msg)
+        now = stamp_to_s(msg.header.stamp)
+        assert times[0] == pytest.approx(now, abs=1e-3)
+        assert np.all(np.diff(times) > 0)
+        assert times[-1] - now == pytest.approx(1.0, abs=0.05)
+        assert times[-1] - now <= MAX_PREVIEW_S
+        assert np.all((pts >= 1.0 - 1e-9) & (pts <= 9.0 + 1e-9))
+        assert 0 <= modes[-1].data < 2
+        bad = h.node.set_parameters([Parameter('preview_horizon_s', value=10.0)])[0]
+        assert not bad.successful and 'preview_horizon_s' in bad.reason
+    finally:
+        h.close()
