@@ -195,3 +195,75 @@ def test_nan_and_huge_commands_are_rejected(harness):
     fig = check_safety(h, 'NaN/huge commands')
     assert h.node.core.counters.rejected_cmds >= 4
     assert fig['corrupted_executed'] == 0
+
+
+def test_node_process_survives_the_port_coming_and_going(rclpy_context, tmp_path):
+    """The real entry point: starts without a port, links, relinks, exits cleanly."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+
+    from chaos_patrol.link.emulator import make_emulator
+
+    link = tmp_path / 'robot_tty'
+    seen = []
+    probe = rclpy.create_node('fault_probe', context=rclpy_context)
+
+    def on_diag(msg):
+        for s in msg.status:
+            if s.name.endswith('serial_bridge_node'):
+                values = {kv.key: kv.value for kv in s.values}
+                seen.append((time.monotonic(), values.get('link_up'), s.message))
+    probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(probe)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+
+    def reported(state, after):
+        return next((t for t, up, _ in list(seen) if t >= after and up == state), None)
+
+    proc = subprocess.Popen([sys.executable, '-m', 'chaos_patrol.nodes.serial_bridge_node',
+                             '--ros-args', '-p', f'port:={link}'],
+                            env=dict(os.environ), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    emu = make_emulator(link_path=link, seed=11)
+    try:
+        assert wait_for(lambda: reported('False', 0.0) is not None, 15.0), seen
+        assert 'not open' in [m for _, up, m in seen if up == 'False'][0]
+        t_open = time.monotonic()
+        emu.start()
+        assert wait_for(lambda: reported('True', t_open) is not None, 5.0)
+        t_up = reported('True', t_open) - t_open
+        t_close = time.monotonic()
+        emu.close_port()
+        assert wait_for(lambda: reported('False', t_close) is not None, 2.0)
+        t_down = reported('False', t_close) - t_close
+        wait_for(lambda: False, 1.0)
+        t_reopen = time.monotonic()
+        emu.open_port()
+        assert wait_for(lambda: reported('True', t_reopen) is not None, 3.0)
+        t_relink = reported('True', t_reopen) - t_reopen
+        print(f'\n[process] first link {t_up:.3f} s, down reported {t_down:.3f} s, relinked '
+              f'{t_relink:.3f} s after the port returned')
+        assert t_up <= RECONNECT_S and t_down <= DOWN_S and t_relink <= RECONNECT_S
+        assert proc.poll() is None
+        n0 = len(emu.core.executed)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=10.0)
+        assert proc.returncode == 0, out
+        assert wait_for(lambda: len(emu.core.executed) > n0, 1.0)
+        assert emu.core.executed[-1].flags == 0          # the goodbye disables the motors
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        emu.stop()
+        executor.shutdown(timeout_sec=1.0)
+        probe.destroy_node()
