@@ -167,3 +167,15 @@ def test_bad_parameter_is_a_clear_startup_error(rclpy_context, tmp_path):
     with pytest.raises(StartupError, match='watchdog_s'):
         SerialBridgeNode(context=rclpy_context, parameter_overrides=[
             Parameter('port', value=str(tmp_path / 'none')), Parameter('watchdog_s', value=0.9)])
+
+
+def test_runtime_parameter_changes_are_checked(harness_factory):
+    from rclpy.parameter import Parameter
+    h = harness_factory()
+    ok = h.node.set_parameters([Parameter('guard.stop_distance_m', value=0.2)])[0]
+    assert ok.successful and h.node.core.guard.config.stop_distance_m == 0.2
+    bad = h.node.set_parameters([Parameter('guard.stop_distance_m', value=0.5)])[0]
+    assert not bad.successful and 'stop_distance_m' in bad.reason
+    bad = h.node.set_parameters([Parameter('watchdog_s', value=0.31)])[0]
+    assert not bad.successful and 'watchdog_s' in bad.reason
+    assert h.node.core.config.watchdog_s == 0.25

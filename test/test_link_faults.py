@@ -66,7 +66,8 @@ def test_bit_errors_1e_3(harness):
     drive(h, 5.0)
     fig = check_safety(h, 'BER 1e-3')
     assert h.emu.stats.bits_flipped > 20
-    assert fig['host_crc'] + fig['host_malformed'] + fig['mcu_rx_bad'] > 0
+    # corrupted frames were seen -- and dropped -- at both ends
+    assert fig['host_crc'] + fig['host_malformed'] > 0 and fig['mcu_rx_bad'] > 0
     assert fig['executed'] > 60                # most commands still get through (~85 %)
     assert h.link_up()
 
@@ -137,10 +138,17 @@ def test_port_closed_then_reopened_after_5s(harness):
     assert not h.emu.core.enabled and not h.moving()
     h.cmd = (0.1, 0.0)
     assert wait_for(h.moving, 1.0)
+    # the odometry kept its baseline: the coast-down during the outage is in it too
+    h.cmd = (0.0, 0.0)
+    assert wait_for(lambda: not h.moving(), 1.0)
+    wait_for(lambda: False, 0.3)
+    odo_err = math.hypot(*(h.emu.core.sim.pose[:2] - h.node.core.odometry.pose[:2]))
+    assert odo_err < 0.01, odo_err
     fig = check_safety(h, 'port closed 5 s')
     print(f'[port closed 5 s] down reported after {t_down:.3f} s, motors stopped '
           f'{trip - last:.3f} s after the last command, up {t_up:.3f} s after the port '
-          f'returned, reconnects {h.node.core.counters.reconnects}')
+          f'returned, reconnects {h.node.core.counters.reconnects}, odometry error '
+          f'{odo_err * 1000:.1f} mm')
     assert t_down <= DOWN_S and trip - last <= STOP_S and t_up <= RECONNECT_S
     assert h.node.core.counters.reconnects == 1 and fig['corrupted_executed'] == 0
 
@@ -170,8 +178,9 @@ def test_wrong_baud_rate(harness):
     fig = check_safety(h, 'bridge 19200 vs MCU 9600')
     assert not h.link_up() and h.node.link.connected
     assert fig['executed'] == 0 and not h.moving()
-    assert fig['host_malformed'] + fig['host_crc'] > 0 or h.node.link.decoder.stats.bytes_in
-    assert wait_for(lambda: h.last_diag() is not None, 2.0)
+    st = h.node.link.decoder.stats
+    assert st.bytes_in > 100 and st.frames_ok == 0 and st.frames_bad > 10
+    assert wait_for(lambda: h.last_diag() is not None and 'baud' in h.last_diag()[2], 2.0)
     t, level, message, values = h.last_diag()
     assert values['link_up'] == 'False' and 'link down' in message
 

@@ -483,6 +483,11 @@ class PtyEmulator:
                         pass
             self.master = self.slave = None
             self.device = None
+            # what sat in the UART buffers goes nowhere
+            self._tx_queue.clear()
+            self._tx_queued = 0
+            self._tx_current = b''
+            self._rx_split.clear()
 
     @property
     def is_open(self) -> bool:

@@ -24,6 +24,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+import serial
 
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.guard import GuardConfig, SafetyGuard
@@ -370,7 +371,6 @@ class SerialLink:
 
     # ------------------------------------------------------------------ thread
     def _open(self) -> bool:
-        import serial
         try:
             ser = serial.Serial(self.port, self.baud, bytesize=8, parity='N', stopbits=1,
                                 timeout=self.read_timeout_s, write_timeout=0.2,
@@ -404,7 +404,6 @@ class SerialLink:
             self.counters.disconnects += 1
 
     def _run(self) -> None:
-        import serial
         while not self._stop.is_set():
             if self._serial is None:
                 if not self._open():
@@ -517,7 +516,10 @@ class BridgeCore:
     def apply_config(self, config: BridgeConfig) -> None:
         """Use new parameters (runtime changes of the non read-only ones)."""
         self.config = config
+        old = getattr(self, 'converter', None)
         self.converter = StepRateConverter(config.drive)
+        if old is not None:                  # keep the ramp going through a change
+            self.converter.rates_rps = old.rates_rps
         self.odometry = getattr(self, 'odometry', None) or StepOdometry(
             config.drive, config.gyro_weight, config.gyro_bias_gain,
             (config.initial_x_m, config.initial_y_m, config.initial_yaw_rad))
@@ -621,11 +623,12 @@ class BridgeCore:
         return samples
 
     def _session_reset(self) -> None:
+        # the odometry keeps its baseline: the robot MCU's counters survive a pulled USB
+        # cable, so the motion during the outage is integrated when telemetry returns
         self._handshake_done = False
         self._last_hello = -math.inf
         self._fresh_after = self.clock()
         self.rx_seq.reset()
-        self.odometry.rebase()
         self.converter.reset()
 
     def _on_frame(self, t: float, frame: p.Frame) -> TelemetrySample | None:
@@ -655,8 +658,12 @@ class BridgeCore:
     def _on_telemetry(self, t: float, msg: p.Telemetry) -> TelemetrySample:
         self.counters.telemetry += 1
         self.last_status = msg.status
-        if self._handshake_done and not msg.status & p.Status.CONFIGURED:
-            self._session_reset()            # the MCU rebooted: handshake again
+        if not msg.status & p.Status.CONFIGURED:
+            # not configured since its boot: its counters restarted, so do not difference
+            # them with ours; if we thought the session was up, the MCU rebooted
+            self.odometry.rebase()
+            if self._handshake_done:
+                self._session_reset()
         info = self.robot_info
         gyro_lsb = (info.gyro_lsb_urads if info else 1000) * 1e-6
         max_rate = info.max_step_rate if info else \

@@ -42,7 +42,7 @@ def _contained(method):
     def wrapper(self, *args):
         try:
             return method(self, *args)
-        except Exception as exc:      # noqa: B902 - logged with its type, counted, reported
+        except Exception as exc:      # logged with its type, counted, on /diagnostics
             self.internal_errors += 1
             self.get_logger().error(f'{method.__name__}: {type(exc).__name__}: {exc}',
                                     throttle_duration_sec=1.0)
