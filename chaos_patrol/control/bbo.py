@@ -41,7 +41,7 @@ def partner_cdf(n: int) -> np.ndarray:
 
 
 class Draws(NamedTuple):
-    """Random numbers of one generation, shape (..., N) or (..., N, D)."""
+    """Random numbers of one generation: uniforms (..., N) and mutation noise (n_mut, D)."""
 
     migrate: np.ndarray
     partner: np.ndarray
@@ -91,10 +91,17 @@ class BBO:
                     else np.random.default_rng(seed))
 
     def draws(self, shape: tuple) -> Draws:
-        """Draw the random numbers of one generation for a population of ``shape`` (..., N, D)."""
+        """Draw the random numbers of one generation for a population of ``shape`` (..., N, D).
+
+        Order: migration, partner and mutation uniforms (shape (..., N) each), then one
+        standard-normal row of length D per mutated row, in C order of the rows.
+        """
         lead = shape[:-1]
-        return Draws(self.rng.random(lead), self.rng.random(lead), self.rng.random(lead),
-                     self.rng.standard_normal(shape))
+        migrate = self.rng.random(lead)
+        partner = self.rng.random(lead)
+        mutate = self.rng.random(lead)
+        n_mut = int(np.count_nonzero(mutate < self.mutation_rate))
+        return Draws(migrate, partner, mutate, self.rng.standard_normal((n_mut, shape[-1])))
 
     def candidates(self, pop: np.ndarray, draws: Draws) -> tuple[np.ndarray, np.ndarray]:
         """Migrated/mutated candidates of a sorted population.
@@ -111,13 +118,12 @@ class BBO:
         """
         migrate = draws.migrate < self.immigration
         partner = np.minimum((self.cdf < draws.partner[..., None]).sum(axis=-1), self.n - 1)
-        source = np.take_along_axis(pop, partner[..., None], axis=-2)
-        cand = np.where(migrate[..., None], pop + self.eta * (source - pop), pop)
+        source = _gather_rows(pop, partner)
+        cand = pop + (self.eta * migrate)[..., None] * (source - pop)
         mutate = draws.mutate < self.mutation_rate
-        if self.mutation_rate > 0.0:
-            cand = np.where(mutate[..., None],
-                            np.clip(cand + self.mutation_sigma * draws.noise,
-                                    self.low, self.high), cand)
+        if draws.noise.shape[0]:
+            cand[mutate] = np.clip(cand[mutate] + self.mutation_sigma * draws.noise,
+                                   self.low, self.high)
         return cand, migrate | mutate
 
     def select(self, pop, cost, cand, cand_cost) -> tuple[np.ndarray, np.ndarray]:
@@ -160,8 +166,16 @@ class BBO:
 def sort_population(pop: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sort rows best (lowest cost) first along axis -2 (stable)."""
     order = np.argsort(cost, axis=-1, kind='stable')
-    return (np.take_along_axis(pop, order[..., None], axis=-2),
-            np.take_along_axis(cost, order, axis=-1))
+    return _gather_rows(pop, order), _gather_rows(cost[..., None], order)[..., 0]
+
+
+def _gather_rows(pop: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``pop[..., index[..., j], :]`` row by row (fancy indexing for 2-D and 3-D)."""
+    if pop.ndim == 2:
+        return pop[index]
+    if pop.ndim == 3:
+        return pop[np.arange(pop.shape[0])[:, None], index]
+    return np.take_along_axis(pop, index[..., None], axis=-2)
 
 
 def _finite_cost(cost) -> np.ndarray:

@@ -130,31 +130,6 @@ class FPCConfig:
         return tuple((lv[k], lv[k + 1]) for k in range(0, len(lv), 2))
 
 
-def channel_memberships(fls: LevelFLS, y: np.ndarray, gain: np.ndarray,
-                        offset: np.ndarray) -> np.ndarray:
-    """Memberships of raw channel values in both MFs, flattened over (level, bound).
-
-    Parameters
-    ----------
-    y : ndarray, shape (C, ...)
-        Channel values; the normalisation z = (y - centre)/scale is folded into ``gain`` and
-        ``offset`` of the MF distances.
-    gain, offset : ndarray, shape (C, 1, ..., 2)
-        d = clip(y * gain + offset).
-
-    Returns
-    -------
-    ndarray, shape (C, ..., 2, 2 n_levels)
-    """
-    d = y[..., None] * gain
-    d += offset
-    np.clip(d, _TINY, fls._d_max, out=d)
-    out = np.log(d)[..., None] * fls.exponents.ravel()
-    np.exp(out, out=out)
-    np.subtract(1.0, out, out=out)
-    return out
-
-
 class HorizonModel:
     """Fast prediction of the channel model over the horizon, for a population of controls.
 
@@ -162,8 +137,11 @@ class HorizonModel:
     restarted at t. For horizon step i the inputs k of X_f(t+i) with i - k tau <= 0 are
     history values common to all rows: :meth:`prepare` contracts theta_f with their
     memberships once per step into one matrix per step, G_i (C, 2^v K, 2 n_levels), v the
-    number of varying inputs. Then f for all rows is ``x @ G_i`` (x the product of the
-    varying inputs' memberships) followed by ``sum(num / den)``.
+    number of varying inputs. Then the level outputs of f for all rows are ``x @ G_i`` (x the
+    product of the varying inputs' memberships) followed by one division; the level outputs
+    are kept unsummed because the ABM sums are linear in F (the level weights are folded
+    into G_i and the sum over levels into the ABM tables), and the held nu enters the ABM sums
+    through the row sums of the tables.
 
     Parameters
     ----------
@@ -174,36 +152,83 @@ class HorizonModel:
         Horizon pi.
     delay : int
         tau [samples].
+    n_channels : int
+        C.
     """
 
-    def __init__(self, fls: LevelFLS, order: float, n_steps: int, delay: int):
+    def __init__(self, fls: LevelFLS, order: float, n_steps: int, delay: int,
+                 n_channels: int = 2):
         self.fls = fls
         self.order = float(order)
         self.n_steps = int(n_steps)
         self.delay = int(delay)
-        self.n_hist = N_INPUTS - 1
+        self.C = int(n_channels)
         L = fls.n_levels
         K = 2 * L
-        self.K = K
+        self.L, self.K = L, K
+        self._E = fls.exponents.ravel()
         # number of varying inputs at step i (input 0 always varies for i >= 1)
         i = np.arange(1, self.n_steps + 1)
-        self.n_vary = 1 + np.minimum(self.n_hist, (i - 1) // self.delay)
-        # selector of level per flattened (level, bound), weighted for the numerator
+        self.n_vary = 1 + np.minimum(N_INPUTS - 1, (i - 1) // self.delay)
         sel = np.zeros((K, L))
         sel[np.arange(K), np.arange(K) // 2] = 1.0
         self._sel = sel
         self._sel_w = sel * fls.weights
-        self.set_step(1.0)
+        # per group of steps with v varying inputs: buffer (G, C, 2^v, K, 2L); G_i are views
+        self._groups = []
         self._G = [None] * (self.n_steps + 1)
+        for v in np.unique(self.n_vary):
+            steps = np.nonzero(self.n_vary == v)[0] + 1
+            buf = np.zeros((len(steps), self.C, 2 ** v, K, 2 * L))
+            self._groups.append((int(v), steps, buf))
+            flat = buf.reshape(len(steps), self.C, 2 ** v * K, 2 * L)
+            for g, step in enumerate(steps):
+                self._G[step] = flat[g]
+        self.set_step(1.0)
+        self.set_inputs(np.zeros(self.C), 1.0)
 
     def set_step(self, h: float) -> None:
         """Set the step h [s] of the ABM tables."""
         pred, corr, new = abm_tables(self.order, self.n_steps)
         s = float(h) ** self.order
+        n = self.n_steps
         self.h = float(h)
-        self._pred = pred * s
-        self._corr = corr * s
-        self._new = new * s
+        corr = corr.copy()
+        corr[np.arange(1, n + 1), np.arange(1, n + 1)] = new   # slot x holds F^p_x
+        self._pred_rep = np.repeat(pred * s, self.L, axis=1)
+        self._corr_rep = np.repeat(corr * s, self.L, axis=1)
+        self._pred_sum = pred.sum(axis=1) * s
+        self._corr_sum = corr.sum(axis=1) * s
+        self._reach = max(np.abs(pred).sum(axis=1).max(), np.abs(corr).sum(axis=1).max()) * s
+
+    def set_inputs(self, centre: np.ndarray, scale: float) -> None:
+        """Normalisation z = (y - centre[c]) / scale of the position inputs of each channel."""
+        fls = self.fls
+        centre = np.asarray(centre, dtype=float).reshape(self.C)
+        self._centre = centre
+        self._scale = float(scale)
+        self.gain = np.broadcast_to(fls._d_gain / scale, (self.C, 1, 2)).copy()
+        self.offset = (fls._d_offset - fls._d_gain * centre[:, None] / scale)[:, None, :]
+        self._ylo = (centre - scale)[:, None]
+        self._yhi = (centre + scale)[:, None]
+
+    def memberships(self, y: np.ndarray, clip: bool = True) -> np.ndarray:
+        """Memberships of channel values y (C, M) -> (C, M, 2, K); see LevelFLS.
+
+        ``clip=False`` skips the input clipping; only valid when every y lies strictly
+        inside the input range and the MF half-width is >= 2.
+        """
+        if clip:
+            y = np.minimum(np.maximum(y, self._ylo), self._yhi)
+        d = y[..., None] * self.gain
+        d += self.offset
+        if clip:
+            np.clip(d, _TINY, self.fls._d_max, out=d)
+        np.log(d, out=d)
+        out = d[..., None] * self._E
+        np.exp(out, out=out)
+        np.subtract(1.0, out, out=out)
+        return out
 
     def prepare(self, theta: np.ndarray, hist_memb: np.ndarray) -> None:
         """Contract theta_f with the memberships of the history inputs.
@@ -214,49 +239,36 @@ class HorizonModel:
         hist_memb : ndarray, shape (C, 3 tau + 1, 2, K)
             Memberships of xi_hat(t - j), j = 0..3 tau.
         """
-        C = theta.shape[0]
-        K = self.K
-        L = K // 2
-        th = theta.reshape(C, 2, 2, 2, 2, K)
-        letters = 'abde'
-        for v in np.unique(self.n_vary):
-            steps = np.nonzero(self.n_vary == v)[0] + 1
-            operands = [th]
-            subs = ['c' + letters + 'l']
-            rest = None
+        C, K, L = self.C, self.K, self.L
+        for v, steps, buf in self._groups:
+            G = len(steps)
+            w = None
             for k in range(v, N_INPUTS):
-                m = hist_memb[:, k * self.delay - steps]          # (C, G, 2, K)
-                operands.append(m)
-                subs.append('cg' + letters[k] + 'l')
-                s = m.sum(axis=2)
-                rest = s if rest is None else rest * s
-            out = 'cg' + letters[:v] + 'l'
-            if len(operands) == 1:
-                tv = np.broadcast_to(th[:, None], (C, len(steps)) + th.shape[1:])
-                rest = np.ones((C, len(steps), K))
+                m = hist_memb[:, k * self.delay - steps]            # (C, G, 2, K)
+                w = m if w is None else (w[:, :, :, None, :] * m[:, :, None, :, :]
+                                         ).reshape(C, G, -1, K)
+            th = theta.reshape(C, 1, 2 ** v, 2 ** (N_INPUTS - v), K)
+            if w is None:
+                tv = np.broadcast_to(th[:, :, :, 0], (C, G, 2 ** v, K))
+                rest = np.ones((C, G, K))
             else:
-                tv = np.einsum(','.join(subs) + '->' + out, *operands, optimize=True)
-            tv = tv.reshape(C, len(steps), 2 ** v, K)
-            num = (tv[..., None] * self._sel_w).reshape(C, len(steps), 2 ** v * K, L)
-            den = np.broadcast_to(rest[:, :, None, :, None] * self._sel,
-                                  (C, len(steps), 2 ** v, K, L))
-            den = den.reshape(C, len(steps), 2 ** v * K, L)
-            G = np.concatenate([num, den], axis=-1)
-            for g, i in enumerate(steps):
-                self._G[i] = np.ascontiguousarray(G[:, g])
+                tv = (th * w[:, :, None]).sum(axis=3)                # (C, G, 2^v, K)
+                rest = w.sum(axis=2)                                 # (C, G, K)
+            np.multiply(tv.transpose(1, 0, 2, 3)[..., None], self._sel_w, out=buf[..., :L])
+            np.multiply(rest.transpose(1, 0, 2)[:, :, None, :, None], self._sel,
+                        out=buf[..., L:])
 
-    def _f(self, i: int, memb: np.ndarray, cache: list) -> np.ndarray:
+    def _level_outputs(self, i: int, memb: np.ndarray, cache: list, out: np.ndarray) -> None:
         C, M = memb.shape[:2]
         x = memb
         for k in range(1, self.n_vary[i - 1]):
             x = (x[:, :, :, None, :] * cache[i - k * self.delay][:, :, None, :, :])
             x = x.reshape(C, M, -1, self.K)
         r = x.reshape(C, M, -1) @ self._G[i]
-        L = self.K // 2
-        return (r[..., :L] / r[..., L:]).sum(axis=-1)
+        np.divide(r[..., :self.L], r[..., self.L:], out=out)
 
-    def predict(self, y0: np.ndarray, f0: np.ndarray, nu: np.ndarray, gain: np.ndarray,
-                offset: np.ndarray) -> np.ndarray:
+    def predict(self, y0: np.ndarray, f0: np.ndarray, nu: np.ndarray,
+                f_bound: float = math.inf) -> np.ndarray:
         """Predicted xi_hat over the horizon for every held control.
 
         Parameters
@@ -265,30 +277,39 @@ class HorizonModel:
             xi_hat(t) and f[X_f(t), theta_f(t)].
         nu : ndarray, shape (C, M)
             Held controls u_j / U.
-        gain, offset : ndarray, shape (C, 1, 2)
-            MF distance map of the position inputs (see :func:`channel_memberships`).
+        f_bound : float
+            A bound of |f| (e.g. the projection bound of theta_f); lets the prediction skip
+            input clipping when no predicted value can leave the input range.
 
         Returns
         -------
-        ndarray, shape (C, M, pi + 1), column 0 = y0.
+        ndarray, shape (pi + 1, C, M); row 0 = y0.
         """
         C, M = nu.shape
-        n = self.n_steps
-        F = np.zeros((C, M, n + 1))
-        Y = np.empty((C, M, n + 1))
-        base = np.broadcast_to(y0[:, None], (C, M))
-        Y[..., 0] = base
-        F[..., 0] = f0[:, None] + nu
+        n, L = self.n_steps, self.L
+        fh = np.zeros((C, M, n + 1, L))
+        fh[:, :, 0, 0] = f0[:, None]
+        flat = fh.reshape(C, M, (n + 1) * L)
+        basep = nu[None] * self._pred_sum[:, None, None]
+        basep += y0[None, :, None]
+        basec = nu[None] * self._corr_sum[:, None, None]
+        basec += y0[None, :, None]
+        Y = np.empty((n + 1, C, M))
+        Y[0] = y0[:, None]
+        reach = (f_bound + float(np.max(np.abs(nu)))) * self._reach
+        clip = not (self.fls.mf_half_width >= 2.0 and np.all(y0 - reach > self._ylo[:, 0])
+                    and np.all(y0 + reach < self._yhi[:, 0]))
         cache = [None] * (n + 1)
-        fls = self.fls
         for x in range(1, n + 1):
-            yp = base + F @ self._pred[x]
-            fp = self._f(x, channel_memberships(fls, yp, gain, offset), cache) + nu
-            y = base + F @ self._corr[x] + self._new * fp
-            m = channel_memberships(fls, y, gain, offset)
+            yp = flat @ self._pred_rep[x]
+            yp += basep[x]
+            slot = fh[:, :, x, :]
+            self._level_outputs(x, self.memberships(yp, clip), cache, slot)
+            y = Y[x]
+            np.add(flat @ self._corr_rep[x], basec[x], out=y)
+            m = self.memberships(y, clip)
             cache[x] = m
-            F[..., x] = self._f(x, m, cache) + nu
-            Y[..., x] = y
+            self._level_outputs(x, m, cache, slot)
         return Y
 
 
@@ -335,9 +356,6 @@ class FuzzyPredictiveController:
         # MF distance maps (gain, offset) of the channel inputs, folded normalisation
         centre = np.asarray(cfg.position_center_m) / ell
         pos_scale = cfg.position_halfspan_m / ell
-        fg, fo = self.fls._d_gain, self.fls._d_offset
-        self._pos_gain = np.broadcast_to(fg / pos_scale, (2, 1, 2)).copy()
-        self._pos_offset = (fo - fg * centre[:, None] / pos_scale)[:, None, :]
         self._g_center = np.zeros((2, N_INPUTS))
         self._g_center[:, 0] = centre
         self._g_scale = np.array([pos_scale, cfg.error_scale_m / ell,
@@ -347,6 +365,7 @@ class FuzzyPredictiveController:
         self._comp_gain = cfg.ref_rate_bound + cfg.theta_f_bound + cfg.theta_g_bound
         self._delays = np.arange(N_INPUTS) * cfg.delay_samples
         self.horizon = HorizonModel(self.fls, q, cfg.horizon_steps, cfg.delay_samples)
+        self.horizon.set_inputs(centre, pos_scale)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -381,16 +400,14 @@ class FuzzyPredictiveController:
         self._model_op.reset()
         self._model_op.push(xi)
         self._hist[:] = xi[:, None]
-        m = channel_memberships(self.fls, xi[:, None], self._pos_gain, self._pos_offset)
-        self._hist_memb[:] = m
+        self._hist_memb[:] = self.horizon.memberships(xi[:, None])
         self._started = True
 
     def _push_hist(self, xi_hat: np.ndarray) -> None:
         self._hist[:, 1:] = self._hist[:, :-1]
         self._hist[:, 0] = xi_hat
         self._hist_memb[:, 1:] = self._hist_memb[:, :-1]
-        self._hist_memb[:, 0] = channel_memberships(self.fls, xi_hat[:, None],
-                                                    self._pos_gain, self._pos_offset)[:, 0]
+        self._hist_memb[:, 0] = self.horizon.memberships(xi_hat[:, None])[:, 0]
 
     # ------------------------------------------------------------------ inputs
     def _sanitize_ref(self, ref, fallback: np.ndarray) -> np.ndarray:
@@ -488,9 +505,10 @@ class FuzzyPredictiveController:
 
         def cost(g_values: np.ndarray) -> np.ndarray:
             nu = np.clip(g_values + nu_c[:, None], -1.0, 1.0)
-            Y = self.horizon.predict(xi_hat, f0, nu, self._pos_gain, self._pos_offset)
-            err = Y[..., 1:] - target.T[:, None, :]
-            return np.einsum('cmx,cmx->cm', err, err)
+            Y = self.horizon.predict(xi_hat, f0, nu, cfg.theta_f_bound)
+            err = Y[1:] - target[:, :, None]
+            err *= err
+            return err.sum(axis=0)
 
         self.population, _ = bbo_step(self.bbo, self.population, xi_g, cost,
                                       cfg.generations)
@@ -572,4 +590,4 @@ def _finite(cost: np.ndarray) -> np.ndarray:
 
 
 __all__ = ['FPCConfig', 'FuzzyPredictiveController', 'HorizonModel', 'bbo_step',
-           'channel_memberships', 'regressor_from_memberships']
+           'regressor_from_memberships']
