@@ -70,18 +70,28 @@ def write_new_key(path: str | os.PathLike, overwrite: bool = False) -> Path:
     """Create a fresh random key file (hex, mode 0600) and return its path.
 
     The file is created with ``O_EXCL`` and mode 0600 from the start, so the key is never
-    readable by others, not even briefly.
+    readable by others, not even briefly; a symbolic link is never followed. With
+    ``overwrite`` an existing file is truncated and set to mode 0600 before the key is written.
+
+    Raises
+    ------
+    KeyFileError
+        If the file exists (without ``overwrite``) or cannot be created.
     """
     path = Path(path)
-    flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
+    flags = (os.O_WRONLY | os.O_CREAT | getattr(os, 'O_NOFOLLOW', 0)
+             | (os.O_TRUNC if overwrite else os.O_EXCL))
     try:
         fd = os.open(path, flags, 0o600)
     except FileExistsError:
         raise KeyFileError(f'key file {path}: already exists (use --force to replace it)') \
             from None
+    except OSError as exc:
+        raise KeyFileError(f'key file {path}: cannot create ({exc.strerror})') from None
     try:
         os.fchmod(fd, 0o600)
         os.write(fd, (os.urandom(KEY_BYTES).hex() + '\n').encode('ascii'))
+        os.fsync(fd)
     finally:
         os.close(fd)
     return path
@@ -111,3 +121,72 @@ def derive_rng(key: bytes, label: str) -> np.random.Generator:
     """Return a numpy generator seeded from the key for the purpose ``label``."""
     seed = int.from_bytes(hkdf(key, label.encode('utf-8'), 32), 'big')
     return np.random.default_rng(seed)
+
+
+def epoch_key(key: bytes, epoch: int) -> bytes:
+    """Return the 256-bit key of re-keying epoch ``epoch`` (epoch 0 is the key itself).
+
+    Later epochs are HKDF outputs bound to the epoch number, so learning the generator state
+    of one epoch tells nothing about the next, and no epoch key reveals the master key.
+    """
+    if epoch < 0:
+        raise ValueError(f'epoch must be >= 0, got {epoch!r}')
+    if epoch == 0:
+        return bytes(key)
+    return hkdf(key, b'epoch/' + int(epoch).to_bytes(8, 'big'), KEY_BYTES)
+
+
+def derive_permutation(key: bytes, label: str, n: int) -> np.ndarray:
+    """Return a key-derived permutation of ``range(n)`` for the purpose ``label``."""
+    return derive_rng(key, label).permutation(n)
+
+
+def derive_initial_state(key: bytes, label: str, x0: np.ndarray, low: np.ndarray,
+                         high: np.ndarray, spread: float) -> tuple[np.ndarray, float]:
+    """Key-derived initial state near ``x0`` and a burn-in fraction in [0, 1).
+
+    Parameters
+    ----------
+    x0 : ndarray, shape (dim,)
+        A public state in the basin of the attractor.
+    low, high : ndarray, shape (dim,)
+        The attractor's range per state; the offset is ``spread * (u - 0.5) * (high - low)``
+        with ``u`` uniform in [0, 1) from the key, so it stays within a safe range.
+    spread
+        Fraction of the range, in [0, 1].
+
+    Returns
+    -------
+    state : ndarray, shape (dim,)
+    burn_in_fraction : float
+        Uniform in [0, 1); the caller scales it to its largest burn-in.
+    """
+    x0 = np.asarray(x0, dtype=float)
+    u = derive_uniform(key, label, x0.size + 1)
+    state = x0 + spread * (u[:-1] - 0.5) * (np.asarray(high) - np.asarray(low))
+    return state, float(u[-1])
+
+
+def derive_thresholds(key: bytes, label: str, thresholds: np.ndarray, jitter: float,
+                      low: float, high: float) -> np.ndarray:
+    """Shift increasing ``thresholds`` by key-derived amounts that keep them safe.
+
+    Each threshold moves by at most ``jitter`` (< 0.5) times the gap to its neighbour on that
+    side; the outermost ones use the distance to ``low`` / ``high`` (the range of the switching
+    signal) as their outer gap. So the thresholds stay strictly increasing, every mode keeps an
+    interval of the signal's range, and no threshold leaves the range.
+
+    Returns
+    -------
+    ndarray, shape like ``thresholds``
+    """
+    th = np.asarray(thresholds, dtype=float)
+    if not 0.0 <= jitter < 0.5:
+        raise ValueError(f'jitter must be in [0, 0.5), got {jitter!r}')
+    if th.size == 0 or jitter == 0.0:
+        return th.copy()
+    edges = np.concatenate([[min(low, th[0])], th, [max(high, th[-1])]])
+    below = th - edges[:-2]
+    above = edges[2:] - th
+    u = derive_uniform(key, label, th.size) * 2.0 - 1.0
+    return th + jitter * np.where(u < 0, u * below, u * above)

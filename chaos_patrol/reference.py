@@ -94,6 +94,36 @@ class ReferenceConfig:
                                low=0.0, high=1000.0, read_only=True)
     randomize_table: bool = param(False, 'permute the signals of the mode table from the key',
                                   read_only=True)
+    guidance: str = param('track', 'track: the path follows the mapped signal pair between '
+                          'switches (the paper); waypoint: the mapped pair picks waypoints '
+                          'among the least recently visited cells, walked at max_speed_mps',
+                          choices=('track', 'waypoint'), read_only=True)
+    chaos_time_per_switch: float = param(1.0, 'waypoint guidance: chaos time run per '
+                                         'switching period when time_scale is 0',
+                                         low=0.01, high=100.0, read_only=True)
+    waypoint_cell_m: float = param(0.5, 'waypoint guidance: cell size of the visit memory [m]',
+                                   low=0.05, high=100.0, read_only=True)
+    waypoint_stale_fraction: float = param(0.2, 'waypoint guidance: waypoints are drawn among '
+                                           'this fraction of the least recently visited '
+                                           'cells', low=0.001, high=1.0, read_only=True)
+    waypoint_min_distance_m: float = param(2.0, 'waypoint guidance: nearest waypoint distance '
+                                           'preferred [m]', low=0.0, high=1000.0,
+                                           read_only=True)
+    waypoint_max_distance_m: float = param(6.0, 'waypoint guidance: farthest waypoint '
+                                           'distance preferred [m]', low=0.0, high=1000.0,
+                                           read_only=True)
+    retarget_on_switch: bool = param(False, 'waypoint guidance: a mode change draws a new '
+                                     'waypoint from the new mode, redirecting the path',
+                                     read_only=True)
+    randomize_thresholds: bool = param(False, 'shift the mode thresholds by key-derived '
+                                       'amounts within threshold_jitter of their gaps',
+                                       read_only=True)
+    threshold_jitter: float = param(0.25, 'largest key-derived threshold shift, as a '
+                                    'fraction of the gap to the neighbouring threshold',
+                                    low=0.0, high=0.45, read_only=True)
+    rekey_period_s: float = param(0.0, 'derive fresh chaotic states (and table, thresholds) '
+                                  'from key + epoch every this many seconds; 0 = never [s]',
+                                  low=0.0, high=1.0e6, read_only=True)
 
     def __post_init__(self):
         dims = [get_system(s).dim for s in self.systems]
@@ -117,6 +147,12 @@ class ReferenceConfig:
         if self.speed_cap_mps < self.max_speed_mps:
             raise ConfigError(f'speed_cap_mps: {self.speed_cap_mps} must be >= '
                               f'max_speed_mps ({self.max_speed_mps})')
+        if self.waypoint_max_distance_m < self.waypoint_min_distance_m:
+            raise ConfigError(f'waypoint_max_distance_m: {self.waypoint_max_distance_m} must '
+                              f'be >= waypoint_min_distance_m ({self.waypoint_min_distance_m})')
+        if 0.0 < self.rekey_period_s < self.switching_period_s:
+            raise ConfigError(f'rekey_period_s: {self.rekey_period_s} must be 0 or >= '
+                              f'switching_period_s ({self.switching_period_s})')
 
     @property
     def n_modes(self) -> int:
@@ -174,51 +210,73 @@ class SecureReference:
         The generator configuration.
     key
         The 256-bit secret key (bytes). Initial conditions and, if configured, the switching
-        table derive from it; neither is exposed by this class.
+        table, the thresholds and the re-keying epochs derive from it; none of them is
+        exposed by this class.
 
     Notes
     -----
     Time ``t`` is seconds since the start of the patrol. Samples lie on the grid
-    ``k * sample_period_s``; :meth:`position` interpolates linearly between them.
+    ``k * sample_period_s``.
+
+    Two guidance laws share the chaotic core (the systems, the switching signal sampled every
+    ``switching_period_s`` and the mode table):
+
+    * ``track`` (the paper): between switches the path follows the active mode's signal pair,
+      normalised and mapped into the area; a mode change jumps or moves bumplessly.
+    * ``waypoint``: the active mode's signal pair, mapped to [0, 1)^2, picks the next waypoint
+      among the least recently visited cells of the area at a preferred distance; the path
+      walks straight to it at ``max_speed_mps``. With ``retarget_on_switch`` a mode change
+      draws a new waypoint at once, so the chaotic switching redirects the path at
+      unpredictable instants.
+      Chaos runs at ``chaos_time_per_switch`` per switching period, far faster than a
+      position-tracking map allows, so successive waypoints are decorrelated.
     """
 
     def __init__(self, config: ReferenceConfig, key: bytes):
         self.config = config
         c = config
         systems = [get_system(s) for s in c.systems]
+        self._systems = systems
         dims = [s.dim for s in systems]
         n = len(systems)
         self._switch = parse_signal(c.switching_signal, n, dims)
-        x_sig = [parse_signal(s, n, dims) for s in c.mode_x_signals]
-        y_sig = [parse_signal(s, n, dims) for s in c.mode_y_signals]
-        if c.randomize_table:
-            rng = keys.derive_rng(key, 'table')
-            x_sig = [x_sig[i] for i in rng.permutation(len(x_sig))]
-            y_sig = [y_sig[i] for i in rng.permutation(len(y_sig))]
-        self._x_sig, self._y_sig = x_sig, y_sig
+        self._base_x = [parse_signal(s, n, dims) for s in c.mode_x_signals]
+        self._base_y = [parse_signal(s, n, dims) for s in c.mode_y_signals]
         self._cal = [calibrate(s.name) for s in systems]
-        self._thresholds = np.asarray(c.mode_thresholds, dtype=float)
+        self._base_thresholds = np.asarray(c.mode_thresholds, dtype=float)
+        self._secret = bytes(key)
+        self._epoch = 0
+        self._derive_table(self._secret)
 
         lo = np.array([c.margin_m, c.margin_m])
         hi = np.array([c.area_width_m - c.margin_m, c.area_height_m - c.margin_m])
         self._box_lo, self._box_hi = lo, hi
-        self.time_scale = c.time_scale if c.time_scale > 0.0 else self._auto_time_scale()
+        if c.time_scale > 0.0:
+            self.time_scale = c.time_scale
+        elif c.guidance == 'waypoint':
+            self.time_scale = c.chaos_time_per_switch / c.switching_period_s
+        else:
+            self.time_scale = self._auto_time_scale()
         chaos_per_sample = self.time_scale * c.sample_period_s
-        self._substeps = max(1, math.ceil(chaos_per_sample / c.chaos_step))
+        self._substeps = max(1, math.ceil(chaos_per_sample / c.chaos_step - 1e-9))
         h = chaos_per_sample / self._substeps
 
         self._steppers = []
         for idx, (system, cal) in enumerate(zip(systems, self._cal)):
-            u = keys.derive_uniform(key, f'ic/{idx}/{system.name}', system.dim + 1)
-            x0 = np.array(system.x0) + c.key_ic_spread * (u[:-1] - 0.5) * (cal.high - cal.low)
+            x0, burn = keys.derive_initial_state(self._secret, f'ic/{idx}/{system.name}',
+                                                 np.array(system.x0), cal.low, cal.high,
+                                                 c.key_ic_spread)
             stepper = RK4(system.rhs, x0, 0.005, system.params)
-            for _ in range(int(u[-1] * c.key_burn_in / 0.005)):
+            for _ in range(int(burn * c.key_burn_in / 0.005)):
                 stepper.step()
             if not np.all(np.isfinite(stepper.x)):  # pragma: no cover - guarded by tests
                 raise RuntimeError(f'system {system.name} diverged during burn-in')
             stepper.dt = h
             self._steppers.append(stepper)
 
+        self._steps_per_switch = max(1, round(c.switching_period_s / c.sample_period_s))
+        self._steps_per_epoch = (round(c.rekey_period_s / c.sample_period_s)
+                                 if c.rekey_period_s > 0.0 else 0)
         self._k = 0
         self._mode = 0
         self._switch_value = 0.0
@@ -226,17 +284,70 @@ class SecureReference:
         self._last: Sample | None = None
         self._prev: Sample | None = None
         self._pending: list[Sample] = []
+        if c.guidance == 'waypoint':
+            self._init_waypoints()
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (f'SecureReference({len(c.systems)} systems, {c.n_modes} modes, '
+                f'{c.guidance} guidance, t = {self._k * c.sample_period_s:.2f} s)')
+
+    # ------------------------------------------------------------------ key material
+    def _derive_table(self, key: bytes) -> None:
+        """Set the mode table and thresholds of the current epoch from its key."""
+        c = self.config
+        x_sig, y_sig = list(self._base_x), list(self._base_y)
+        if c.randomize_table:
+            rng = keys.derive_rng(key, 'table')
+            x_sig = [x_sig[i] for i in rng.permutation(len(x_sig))]
+            y_sig = [y_sig[i] for i in rng.permutation(len(y_sig))]
+        self._x_sig, self._y_sig = x_sig, y_sig
+        th = self._base_thresholds
+        if c.randomize_thresholds:
+            si, sj = self._switch
+            cal = self._cal[si]
+            th = keys.derive_thresholds(key, 'thresholds', th, c.threshold_jitter,
+                                        float(cal.low[sj]), float(cal.high[sj]))
+        self._thresholds = th
+
+    def _rekey(self, epoch: int) -> None:
+        """Enter re-keying epoch ``epoch``: fresh table, thresholds and chaotic states.
+
+        The chaotic states get a key-derived kick of ``key_ic_spread`` of their range and a
+        short settling run; the path itself stays continuous (the bumpless law or the
+        waypoint walk never jump).
+        """
+        c = self.config
+        ek = keys.epoch_key(self._secret, epoch)
+        self._derive_table(ek)
+        for idx, (system, cal, stepper) in enumerate(zip(self._systems, self._cal,
+                                                         self._steppers)):
+            kicked, _ = keys.derive_initial_state(ek, f'ic/{idx}/{system.name}', stepper.x,
+                                                  cal.low, cal.high, c.key_ic_spread)
+            dt = stepper.dt
+            stepper.x = kicked
+            stepper.dt = 0.005
+            for _ in range(200):
+                stepper.step()
+            if not np.all(np.isfinite(stepper.x)):  # pragma: no cover - guarded by tests
+                raise RuntimeError(f'system {system.name} diverged after re-keying')
+            stepper.dt = dt
+        self._epoch = epoch
 
     # ------------------------------------------------------------------ mapping
-    def _map(self, system: int, state: int, value: float, axis: int) -> float:
+    def _frac(self, system: int, state: int, value: float) -> float:
+        """Normalise a signal value to [0, 1] with the configured map."""
         cal = self._cal[system]
-        lo, hi = self._box_lo[axis], self._box_hi[axis]
         if self.config.mapping == 'quantile':
             frac = np.interp(value, cal.quantiles[:, state],
                              np.linspace(0.0, 1.0, cal.quantiles.shape[0]))
         else:
             frac = (value - cal.low[state]) / (cal.high[state] - cal.low[state])
-        return float(lo + np.clip(frac, 0.0, 1.0) * (hi - lo))
+        return float(np.clip(frac, 0.0, 1.0))
+
+    def _map(self, system: int, state: int, value: float, axis: int) -> float:
+        lo, hi = self._box_lo[axis], self._box_hi[axis]
+        return float(lo + self._frac(system, state, value) * (hi - lo))
 
     def _auto_time_scale(self) -> float:
         """Chaos time per second that puts the 95th-percentile path speed at max_speed_mps."""
@@ -250,6 +361,54 @@ class SecureReference:
             speeds.append(np.quantile(step, 0.95))
         return self.config.max_speed_mps / max(max(speeds), 1e-9)
 
+    # ------------------------------------------------------------------ waypoints
+    def _init_waypoints(self) -> None:
+        c = self.config
+        cell = c.waypoint_cell_m
+        nx = max(1, math.ceil(c.area_width_m / cell - 1e-9))
+        ny = max(1, math.ceil(c.area_height_m / cell - 1e-9))
+        i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing='ij')
+        origin = np.column_stack([i.ravel() * cell, j.ravel() * cell])
+        # Keep the cells that intersect the reachable box.
+        inside = np.all((origin < self._box_hi) & (origin + cell > self._box_lo), axis=1)
+        self._cell_ny = ny
+        self._cell_id = np.flatnonzero(inside)
+        self._cell_origin = origin[inside]
+        self._cell_centre = np.clip(origin[inside] + 0.5 * cell, self._box_lo, self._box_hi)
+        self._cell_slot = np.full(nx * ny, -1)
+        self._cell_slot[self._cell_id] = np.arange(len(self._cell_id))
+        self._last_visit = np.full(len(self._cell_id), -np.inf)
+        self._waypoint: np.ndarray | None = None
+
+    def _visit(self, t: float) -> None:
+        c = self.config
+        i = int(self._out[0] // c.waypoint_cell_m)
+        j = int(self._out[1] // c.waypoint_cell_m)
+        flat = i * self._cell_ny + j
+        if 0 <= i and 0 <= j and flat < len(self._cell_slot):
+            slot = self._cell_slot[flat]
+            if slot >= 0:
+                self._last_visit[slot] = t
+
+    def _pick_waypoint(self) -> np.ndarray:
+        """Map the active mode's signal pair to a waypoint in a stale cell."""
+        c = self.config
+        (sx, jx), (sy, jy) = self._x_sig[self._mode], self._y_sig[self._mode]
+        ux = min(self._frac(sx, jx, self._steppers[sx].x[jx]), 1.0 - 1e-12)
+        uy = min(self._frac(sy, jy, self._steppers[sy].x[jy]), 1.0 - 1e-12)
+        d = np.hypot(*(self._cell_centre - self._out).T)
+        ring = np.flatnonzero((d >= c.waypoint_min_distance_m)
+                              & (d <= c.waypoint_max_distance_m))
+        if len(ring) == 0:
+            ring = np.arange(len(d))
+        age = self._last_visit[ring]
+        limit = np.quantile(age, c.waypoint_stale_fraction, method='lower')
+        cand = ring[age <= limit]
+        pos = ux * len(cand)
+        slot = cand[min(int(pos), len(cand) - 1)]
+        offset = np.array([pos - math.floor(pos), uy]) * c.waypoint_cell_m
+        return np.clip(self._cell_origin[slot] + offset, self._box_lo, self._box_hi)
+
     # ------------------------------------------------------------------ generation
     def _generate(self) -> Sample:
         c = self.config
@@ -258,14 +417,26 @@ class SecureReference:
             for stepper in self._steppers:
                 for _ in range(self._substeps):
                     stepper.step()
+        if self._steps_per_epoch and self._k > 0 and self._k % self._steps_per_epoch == 0:
+            self._rekey(self._k // self._steps_per_epoch)
         jumped = False
-        steps_per_switch = max(1, round(c.switching_period_s / c.sample_period_s))
-        if self._k % steps_per_switch == 0:
+        if self._k % self._steps_per_switch == 0:
             si, sj = self._switch
             self._switch_value = float(self._steppers[si].x[sj])
             new_mode = int(np.searchsorted(self._thresholds, self._switch_value, side='left'))
             jumped = new_mode != self._mode or self._k == 0
             self._mode = new_mode
+        if c.guidance == 'waypoint':
+            self._walk(t, jumped)
+        else:
+            self._track(jumped)
+        self._k += 1
+        return Sample(t, float(self._out[0]), float(self._out[1]), self._mode,
+                      self._switch_value)
+
+    def _track(self, jumped: bool) -> None:
+        """Follow the mapped signal pair of the active mode (the paper's law)."""
+        c = self.config
         (sx, jx), (sy, jy) = self._x_sig[self._mode], self._y_sig[self._mode]
         target = np.array([self._map(sx, jx, self._steppers[sx].x[jx], 0),
                            self._map(sy, jy, self._steppers[sy].x[jy], 1)])
@@ -276,9 +447,24 @@ class SecureReference:
             dist = float(np.hypot(d[0], d[1]))
             max_step = c.speed_cap_mps * c.sample_period_s
             self._out = target if dist <= max_step else self._out + d * (max_step / dist)
-        self._k += 1
-        return Sample(t, float(self._out[0]), float(self._out[1]), self._mode,
-                      self._switch_value)
+
+    def _walk(self, t: float, jumped: bool) -> None:
+        """Walk towards the waypoint at max_speed_mps; draw a new one on arrival."""
+        c = self.config
+        if self._waypoint is None or (jumped and c.retarget_on_switch):
+            self._waypoint = self._pick_waypoint()
+        if self._k > 0:
+            target = self._waypoint
+            dx, dy = target[0] - self._out[0], target[1] - self._out[1]
+            dist = math.hypot(dx, dy)
+            step = c.max_speed_mps * c.sample_period_s
+            if dist <= step:
+                self._out = target.copy()
+                self._visit(t)
+                self._waypoint = self._pick_waypoint()
+            else:
+                self._out = self._out + np.array([dx, dy]) * (step / dist)
+        self._visit(t)
 
     def _ensure(self, t: float) -> None:
         while self._last is None or self._last.t < t:
