@@ -134,7 +134,7 @@ class BBO:
         return sort_population(pop, cost)
 
     def generation(self, pop: np.ndarray, cost: np.ndarray,
-                   objective: Callable[[np.ndarray], np.ndarray]
+                   objective: Callable[[np.ndarray], np.ndarray], draws: Draws | None = None
                    ) -> tuple[np.ndarray, np.ndarray]:
         """One BBO generation of a sorted population with known costs.
 
@@ -144,12 +144,14 @@ class BBO:
         cost : ndarray, shape (..., N)
         objective : callable, (..., N, D) -> (..., N)
             Vectorised objective (minimised); non-finite costs count as +inf.
+        draws : Draws, optional
+            The random numbers to use (default: fresh ones from :meth:`draws`).
 
         Returns
         -------
         pop, cost : the new sorted population and its costs.
         """
-        cand, _ = self.candidates(pop, self.draws(pop.shape))
+        cand, _ = self.candidates(pop, self.draws(pop.shape) if draws is None else draws)
         cand_cost = _finite_cost(objective(cand))
         return self.select(pop, cost, cand, cand_cost)
 

@@ -313,6 +313,95 @@ class HorizonModel:
         return Y
 
 
+class FractionalEstimator:
+    """The identifier of METHOD.md section 4 for C channels (a stepper owning its state).
+
+    ``D^q xi_hat = f[X_f, theta_f] + nu + k_o e_hat`` and ``D^q theta_f = mu e_hat xi_f``
+    (projected onto |theta_f| <= bound), both by :class:`GLOperator` on a short memory;
+    X_f = [xi_hat(t), xi_hat(t - tau), xi_hat(t - 2 tau), xi_hat(t - 3 tau)]. All values in
+    channel units.
+
+    Use: :meth:`correct` with the measurement at t (adapts theta_f, gives f at t), then
+    :meth:`advance` with the control applied over [t, t + h) (gives xi_hat(t + h)).
+
+    Parameters
+    ----------
+    fls : LevelFLS
+    horizon : HorizonModel
+        Supplies the input normalisation of the position inputs (its ``memberships``).
+    order, window, delay, adaptation_rate, observer_gain, theta_bound
+        q, GL window [samples], tau [samples], mu, k_o, projection bound.
+    """
+
+    def __init__(self, fls: LevelFLS, horizon: HorizonModel, order: float, window: int,
+                 delay: int, adaptation_rate: float, observer_gain: float,
+                 theta_bound: float):
+        self.fls = fls
+        self.horizon = horizon
+        self.C = horizon.C
+        self.order = float(order)
+        self.window = int(window)
+        self.delay = int(delay)
+        self.adaptation_rate = float(adaptation_rate)
+        self.observer_gain = float(observer_gain)
+        self.theta_bound = float(theta_bound)
+        self.n_hist = 3 * self.delay + 1
+        self._delays = np.arange(N_INPUTS) * self.delay
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history; theta_f = 0."""
+        C, P = self.C, self.fls.n_params
+        self._theta_op = GLOperator(self.order, self.window, (C, P))
+        self._theta_op.push(np.zeros((C, P)))
+        self._model_op = GLOperator(self.order, self.window, (C,))
+        self.hist = np.zeros((C, self.n_hist))
+        self.hist_memb = np.zeros((C, self.n_hist, 2, 2 * self.fls.n_levels))
+        self.theta = np.zeros((C, P))
+        self.xi_hat = np.full(C, np.nan)
+        self.f0 = np.zeros(C)
+        self.started = False
+
+    def start(self, xi: np.ndarray) -> None:
+        """Start at the measurement xi (C,) with a constant past."""
+        xi = np.asarray(xi, dtype=float)
+        self._model_op.reset()
+        self._model_op.push(xi)
+        self.hist[:] = xi[:, None]
+        self.hist_memb[:] = self.horizon.memberships(xi[:, None])
+        self.xi_hat = xi.copy()
+        self.started = True
+
+    def correct(self, xi: np.ndarray | None, h: float) -> np.ndarray:
+        """Take the measurement xi (C,) at t (None: missing) and adapt; returns e_hat (C,).
+
+        Updates ``theta`` (C, P), ``xi_f`` (C, P) and ``f0`` = f[X_f(t), theta_f(t)] (C,).
+        """
+        e_hat = np.zeros(self.C) if xi is None else xi - self.xi_hat
+        memb = self.hist_memb[:, self._delays]                     # (C, 4, 2, K)
+        self.xi_f = regressor_from_memberships(self.fls, memb)
+        theta = self._theta_op.solve(self.adaptation_rate * e_hat[:, None] * self.xi_f, h)
+        np.clip(theta, -self.theta_bound, self.theta_bound, out=theta)
+        self._theta_op.set_last(theta)
+        self.theta = theta
+        self.f0 = np.einsum('cp,cp->c', theta, self.xi_f)
+        return e_hat
+
+    def advance(self, nu: np.ndarray, e_hat: np.ndarray, h: float) -> np.ndarray:
+        """One model step with the applied control nu = u/U (C,); returns xi_hat(t + h)."""
+        rhs = self.f0 + nu + self.observer_gain * e_hat
+        nxt = self._model_op.solve(rhs, h)
+        if not np.isfinite(nxt).all():
+            nxt = self.xi_hat.copy()
+            self._model_op.set_last(nxt)
+        self.hist[:, 1:] = self.hist[:, :-1]
+        self.hist[:, 0] = nxt
+        self.hist_memb[:, 1:] = self.hist_memb[:, :-1]
+        self.hist_memb[:, 0] = self.horizon.memberships(nxt[:, None])[:, 0]
+        self.xi_hat = nxt
+        return nxt
+
+
 class FuzzyPredictiveController:
     """Type-3 (or type-2) fuzzy fractional predictive controller of the offset point.
 
@@ -333,6 +422,8 @@ class FuzzyPredictiveController:
         offset point [m] (NaN before the first valid pose).
     measured : ndarray, shape (2,)
         The measured offset point used at the last step [m] (NaN when missing).
+    population : ndarray, shape (2, N, n_params)
+        The BBO population of theta_g per channel, best first.
     """
 
     def __init__(self, config: FPCConfig | None = None, limits: Limits | None = None,
@@ -352,41 +443,35 @@ class FuzzyPredictiveController:
         self.length_unit = self.u_bound * 1.0
         ell = self.length_unit
         q = cfg.fractional_order
-        self.n_hist = 3 * cfg.delay_samples + 1
-        # MF distance maps (gain, offset) of the channel inputs, folded normalisation
         centre = np.asarray(cfg.position_center_m) / ell
         pos_scale = cfg.position_halfspan_m / ell
         self._g_center = np.zeros((2, N_INPUTS))
         self._g_center[:, 0] = centre
-        self._g_scale = np.array([pos_scale, cfg.error_scale_m / ell,
-                                  cfg.error_rate_scale / ell, cfg.error_integral_scale / ell])
-        self._f_center = np.repeat(centre[:, None], N_INPUTS, axis=1)
+        self._g_inv_scale = 1.0 / np.array([pos_scale, cfg.error_scale_m / ell,
+                                            cfg.error_rate_scale / ell,
+                                            cfg.error_integral_scale / ell])
         self._eps = cfg.eps_m / ell
         self._comp_gain = cfg.ref_rate_bound + cfg.theta_f_bound + cfg.theta_g_bound
-        self._delays = np.arange(N_INPUTS) * cfg.delay_samples
         self.horizon = HorizonModel(self.fls, q, cfg.horizon_steps, cfg.delay_samples)
         self.horizon.set_inputs(centre, pos_scale)
+        self.estimator = FractionalEstimator(
+            self.fls, self.horizon, q, cfg.memory_window, cfg.delay_samples,
+            cfg.adaptation_rate, cfg.observer_gain, cfg.theta_f_bound)
         self.reset()
 
-    # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Forget all internal state (start of a run); reseeds the optimiser."""
         cfg = self.config
         q = cfg.fractional_order
         P = self.fls.n_params
-        self._rng = np.random.default_rng(cfg.seed)
+        rng = np.random.default_rng(cfg.seed)
         self.bbo = BBO(cfg.population, -cfg.theta_g_bound, cfg.theta_g_bound,
-                       cfg.migration_eta, cfg.mutation_rate, cfg.mutation_scale, self._rng)
+                       cfg.migration_eta, cfg.mutation_rate, cfg.mutation_scale, rng)
         spread = cfg.init_spread * cfg.theta_g_bound
-        self.population = self._rng.uniform(-spread, spread, (2, cfg.population, P))
-        self._theta_op = GLOperator(q, cfg.memory_window, (2, P))
-        self._theta_op.push(np.zeros((2, P)))
-        self._model_op = GLOperator(q, cfg.memory_window, (2,))
+        self.population = rng.uniform(-spread, spread, (2, cfg.population, P))
+        self.estimator.reset()
         self._de_op = GLOperator(q, cfg.memory_window, (2,))
         self._ie_op = GLOperator(-q, cfg.memory_window, (2,))
-        self._hist = np.zeros((2, self.n_hist))
-        self._hist_memb = np.zeros((2, self.n_hist, 2, 2 * self.fls.n_levels))
-        self._started = False
         self._dt = cfg.nominal_period_s
         self.horizon.set_step(self._dt)
         self._prev_cmd = np.zeros(2)
@@ -394,26 +479,14 @@ class FuzzyPredictiveController:
         self._last_ref = None
         self.estimate = np.full(2, np.nan)
         self.measured = np.full(2, np.nan)
-        self.theta_f = np.zeros((2, P))
 
-    def _start(self, xi: np.ndarray) -> None:
-        self._model_op.reset()
-        self._model_op.push(xi)
-        self._hist[:] = xi[:, None]
-        self._hist_memb[:] = self.horizon.memberships(xi[:, None])
-        self._started = True
-
-    def _push_hist(self, xi_hat: np.ndarray) -> None:
-        self._hist[:, 1:] = self._hist[:, :-1]
-        self._hist[:, 0] = xi_hat
-        self._hist_memb[:, 1:] = self._hist_memb[:, :-1]
-        self._hist_memb[:, 0] = self.horizon.memberships(xi_hat[:, None])[:, 0]
-
-    # ------------------------------------------------------------------ inputs
     def _sanitize_ref(self, ref, fallback: np.ndarray) -> np.ndarray:
         """Reference preview (pi + 1, 2) with non-finite rows forward-filled."""
         n = self.config.horizon_steps + 1
         ref = np.asarray(ref, dtype=float)
+        if ref.shape == (n, 2) and np.isfinite(ref).all():
+            self._last_ref = ref[0].copy()
+            return ref
         if ref.ndim == 1:
             ref = ref.reshape(1, -1)
         if ref.ndim != 2 or ref.shape[1] != 2 or ref.shape[0] < 1:
@@ -423,32 +496,32 @@ class FuzzyPredictiveController:
         out[:m] = ref[:m]
         out[m:] = ref[m - 1]
         good = np.isfinite(out).all(axis=1)
-        if not good.all():
-            last = self._last_ref if self._last_ref is not None else fallback
-            for k in range(n):
-                if good[k]:
-                    last = out[k]
-                else:
-                    out[k] = last
+        last = self._last_ref if self._last_ref is not None else fallback
+        for k in range(n):
+            if good[k]:
+                last = out[k]
+            else:
+                out[k] = last
         self._last_ref = out[0].copy()
         return out
 
-    # ------------------------------------------------------------------ step
     def step(self, pose, ref, dt: float) -> np.ndarray:
         """Return the limited command [v, w] for the measured pose and the reference preview.
 
         Parameters
         ----------
         pose : array_like, shape (3,)
-            [x, y, phi] [m, m, rad]; non-finite values mean "no measurement".
+            [x, y, phi] [m, m, rad]; non-finite values mean "no measurement" (the estimator
+            then runs on its model).
         ref : array_like, shape (H+1, 2)
             Reference points of P at t + k dt [m]; non-finite rows are held from the last
             finite one.
         dt : float
-            Time since the previous step [s].
+            Time since the previous step [s]; an invalid dt reuses the previous one.
         """
         cfg = self.config
         ell = self.length_unit
+        est = self.estimator
         if isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0:
             if abs(dt - self._dt) > 1e-9 * self._dt:
                 self._dt = float(dt)
@@ -460,53 +533,45 @@ class FuzzyPredictiveController:
             self._phi = float(pose[2])
             point = pose[:2] + cfg.offset_m * np.array([math.cos(pose[2]), math.sin(pose[2])])
             xi = point / ell
-            if not self._started:
-                self._start(xi)
-        elif not self._started or self._phi is None:
-            self.measured = np.full(2, np.nan)
-            return self._command(np.zeros(2), h)
-        xi_hat = self._model_op.last
-        if pose_ok:
-            e_hat = xi - xi_hat
+            if not est.started:
+                est.start(xi)
             self.measured = point
         else:
-            e_hat = np.zeros(2)
-            xi = xi_hat
             self.measured = np.full(2, np.nan)
+            if not est.started:
+                return self._command(np.zeros(2), h)
+            xi = None
+        xi_hat = est.xi_hat
         self.estimate = xi_hat * ell
-        ref_n = self._sanitize_ref(ref, xi_hat * ell) / ell
+        ref_n = self._sanitize_ref(ref, self.estimate) / ell
 
-        # estimator: regressor of X_f(t) from the cached history memberships
-        fls = self.fls
-        memb_f = self._hist_memb[:, self._delays]                 # (2, 4, 2, K)
-        xi_f = regressor_from_memberships(fls, memb_f)            # (2, P)
-        rhs = cfg.adaptation_rate * e_hat[:, None] * xi_f
-        theta = self._theta_op.solve(rhs, h)
-        np.clip(theta, -cfg.theta_f_bound, cfg.theta_f_bound, out=theta)
-        self._theta_op.set_last(theta)
-        self.theta_f = theta
-        f0 = np.einsum('cp,cp->c', theta, xi_f)
+        e_hat = est.correct(xi, h)
+        f0 = est.f0
 
-        # tracking error, its fractional derivative and integral, the g regressor
+        # tracking error, its fractional derivative and integral, the regressor of g
         e = ref_n[0] - xi_hat
         de = self._de_op.step(e, h)
         ie = self._ie_op.step(e, h)
-        z_g = (np.stack([xi, e, de, ie], axis=1) - self._g_center) / self._g_scale
-        xi_g = fls.regressor(z_g)                                 # (2, P)
+        z_g = np.stack([xi_hat if xi is None else xi, e, de, ie], axis=1)
+        z_g -= self._g_center
+        z_g *= self._g_inv_scale
+        xi_g = self.fls.regressor(z_g)                            # (2, P)
 
-        # compensator
+        # compensator, sign(e) smoothed by e / (|e| + eps)
         ae = np.abs(e) + self._eps
-        gain = self._comp_gain + cfg.approx_error_bound * np.abs(e_hat) / ae
-        nu_c = gain * e / ae
+        nu_c = (self._comp_gain + cfg.approx_error_bound * np.abs(e_hat) / ae) * e / ae
 
         # predictive tuning of g by BBO over the horizon
-        self.horizon.prepare(theta, self._hist_memb)
+        self.horizon.prepare(est.theta, est.hist_memb)
         target = ref_n[1:]                                        # (pi, 2)
+        f_bound = cfg.theta_f_bound
 
         def cost(g_values: np.ndarray) -> np.ndarray:
-            nu = np.clip(g_values + nu_c[:, None], -1.0, 1.0)
-            Y = self.horizon.predict(xi_hat, f0, nu, cfg.theta_f_bound)
-            err = Y[1:] - target[:, :, None]
+            nu = g_values + nu_c[:, None]
+            np.clip(nu, -1.0, 1.0, out=nu)
+            Y = self.horizon.predict(xi_hat, f0, nu, f_bound)
+            err = Y[1:]
+            err -= target[:, :, None]
             err *= err
             return err.sum(axis=0)
 
@@ -516,16 +581,11 @@ class FuzzyPredictiveController:
         nu = np.clip(u_p + nu_c, -1.0, 1.0)
         cmd = self._command(nu * self.u_bound, h)
 
-        # model step with the applied control: xi_hat(t + h)
+        # model step with the control actually applied (after limiting): xi_hat(t + h)
         c, s = math.cos(self._phi), math.sin(self._phi)
         d = cfg.offset_m
         applied = np.array([c * cmd[0] - d * s * cmd[1], s * cmd[0] + d * c * cmd[1]])
-        F = f0 + applied / self.u_bound + cfg.observer_gain * e_hat
-        nxt = self._model_op.solve(F, h)
-        if not np.isfinite(nxt).all():
-            nxt = xi.copy()
-            self._model_op.set_last(nxt)
-        self._push_hist(nxt)
+        est.advance(applied / self.u_bound, e_hat, h)
         return cmd
 
     def _command(self, u: np.ndarray, h: float) -> np.ndarray:
@@ -589,5 +649,6 @@ def _finite(cost: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(cost), cost, np.inf)
 
 
-__all__ = ['FPCConfig', 'FuzzyPredictiveController', 'HorizonModel', 'bbo_step',
+__all__ = ['FPCConfig', 'FractionalEstimator', 'FuzzyPredictiveController', 'HorizonModel',
+           'bbo_step',
            'regressor_from_memberships']
