@@ -1,0 +1,266 @@
+"""Fuzzy fractional predictive controller: config, fast paths vs loop oracle, closed loop."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from chaos_patrol.config import ConfigError, build
+from chaos_patrol.control import reference_impl as ref
+from chaos_patrol.control.base import Limits, limit_command
+from chaos_patrol.control.bbo import BBO, sort_population
+from chaos_patrol.control.fpc import (FPCConfig, FractionalEstimator,
+                                      FuzzyPredictiveController, HorizonModel, bbo_step,
+                                      regressor_from_memberships)
+from chaos_patrol.control.fractional import GLOperator
+from chaos_patrol.control.fuzzy import IntervalType2FLS, IntervalType3FLS
+
+DT = 0.02
+
+
+def circle(t, centre=(5.0, 5.0), radius=1.5, omega=0.06):
+    t = np.asarray(t, dtype=float)
+    return np.stack([centre[0] + radius * np.cos(omega * t),
+                     centre[1] + radius * np.sin(omega * t)], axis=-1)
+
+
+def simulate(controller, path, pose, steps, limits=Limits(), corrupt=None):
+    """Closed loop on the nominal unicycle; returns the offset-point error per step."""
+    H = getattr(controller.config, 'horizon_steps')
+    d = controller.config.offset_m
+    prev = np.zeros(2)
+    errors = []
+    for n in range(steps):
+        t = n * DT
+        preview = path(t + DT * np.arange(H + 1))
+        meas = pose.copy()
+        if corrupt is not None:
+            meas, preview = corrupt(n, meas, preview)
+        cmd = controller.step(meas, preview, DT)
+        assert np.all(np.isfinite(cmd))
+        cmd = limit_command(cmd, prev, limits, DT)
+        prev = cmd
+        pose = pose + DT * np.array([cmd[0] * math.cos(pose[2]), cmd[0] * math.sin(pose[2]),
+                                     cmd[1]])
+        point = pose[:2] + d * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        errors.append(np.hypot(*(point - path(t + DT))))
+    return np.array(errors), pose
+
+
+# --------------------------------------------------------------------------- config
+def test_config_defaults_and_strict_loader():
+    cfg = build(FPCConfig, {'horizon_steps': 12, 'alpha_levels': [0.1, 0.4, 0.6, 0.8]})
+    assert cfg.horizon_steps == 12 and cfg.alpha_slices == ((0.1, 0.4), (0.6, 0.8))
+    with pytest.raises(ConfigError, match='unknown'):
+        build(FPCConfig, {'horizon': 3})
+    with pytest.raises(ConfigError, match='population'):
+        build(FPCConfig, {'population': 1})
+    with pytest.raises(ConfigError, match='alpha_levels'):
+        FPCConfig(alpha_levels=(0.5, 0.4))
+    with pytest.raises(ConfigError, match='alpha_levels'):
+        FPCConfig(alpha_levels=(0.2, 0.5, 0.6))
+    with pytest.raises(ConfigError, match='position_center_m'):
+        FPCConfig(position_center_m=(1.0,))
+    with pytest.raises(ConfigError, match='eps_m'):
+        FPCConfig(eps_m=math.inf)
+    with pytest.raises(ConfigError, match='fuzzy_type'):
+        FuzzyPredictiveController(FPCConfig(), Limits(), 't1')
+
+
+def test_t2_variant_differs_only_in_the_fuzzy_system():
+    t3 = FuzzyPredictiveController(FPCConfig(), Limits(), 't3')
+    t2 = FuzzyPredictiveController(FPCConfig(), Limits(), 't2')
+    assert (t3.name, t2.name) == ('t3fpc', 't2fpc')
+    assert isinstance(t3.fls, IntervalType3FLS) and isinstance(t2.fls, IntervalType2FLS)
+    assert t3.population.shape == (2, 20, 128) and t2.population.shape == (2, 20, 32)
+    assert t3.config == t2.config
+
+
+# --------------------------------------------------------------------------- fast paths
+@pytest.mark.parametrize('kind,delay,near_edge', [('t3', 5, False), ('t3', 3, True),
+                                                  ('t2', 3, False), ('t2', 4, True)])
+def test_horizon_prediction_matches_loop_oracle(kind, delay, near_edge):
+    rng = np.random.default_rng(31)
+    fls = IntervalType3FLS() if kind == 't3' else IntervalType2FLS(0.4)
+    q, h, n = 0.8, 0.05, 10
+    model = HorizonModel(fls, q, n, delay)
+    model.set_step(h)
+    centre, scale = np.array([1.0, -2.0]), 1.5
+    model.set_inputs(centre, scale)
+    start = centre + (1.45 if near_edge else 0.3) * scale
+    hist = start[:, None] + 0.05 * rng.normal(size=(2, 3 * delay + 1))
+    theta = rng.uniform(-1, 1, (2, fls.n_params))
+    nu = rng.uniform(-1, 1, (2, 7))
+    memb = model.memberships(hist)
+    model.prepare(theta, memb)
+    xi_f = regressor_from_memberships(fls, memb[:, np.arange(4) * delay])
+    f0 = np.einsum('cp,cp->c', theta, xi_f)
+    fast = model.predict(hist[:, 0], f0, nu, f_bound=1.0)
+    slow = ref.predict_horizon(fls.levels, fls.weights, fls.mf_half_width, theta, hist,
+                               centre, scale, nu, q, h, n, delay)
+    np.testing.assert_allclose(fast, slow, rtol=1e-11, atol=1e-12)
+
+
+def test_bbo_step_matches_loop_oracle():
+    rng = np.random.default_rng(41)
+    C, N, P = 2, 10, 32
+    pop = rng.uniform(-1, 1, (C, N, P))
+    pop, _ = sort_population(pop, rng.random((C, N)))
+    xi_g = rng.dirichlet(np.ones(P), size=C)
+    target = np.array([0.3, -0.2])
+    nu_c = np.array([0.1, -0.05])
+
+    def cost(g):
+        return (np.clip(g + nu_c[:, None], -1, 1) - target[:, None]) ** 2
+
+    fast_bbo = BBO(N, -1.0, 1.0, 0.5, 0.3, 0.3, seed=7)
+    twin = BBO(N, -1.0, 1.0, 0.5, 0.3, 0.3, seed=7)
+    fast_pop, fast_cost = bbo_step(fast_bbo, pop, xi_g, cost, 3)
+    draws = [twin.draws(pop.shape) for _ in range(3)]
+    slow_pop, slow_cost = ref.bbo_step(
+        pop, xi_g, lambda c, g: (min(max(g + nu_c[c], -1), 1) - target[c]) ** 2, draws,
+        0.5, 0.3, twin.mutation_sigma, -1.0, 1.0)
+    np.testing.assert_allclose(fast_pop, slow_pop, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(fast_cost, slow_cost, rtol=1e-10, atol=1e-15)
+    assert np.all(fast_cost[:, 0] <= cost(np.einsum('cnp,cp->cn', pop, xi_g)).min(axis=1))
+
+
+def test_controller_step_matches_oracle_for_the_predictive_part():
+    """A real controller step: the tuned population equals the loop oracle's."""
+    cfg = FPCConfig(population=4, generations=1, horizon_steps=6, delay_samples=2,
+                    fractional_order=0.9)
+    ctrl = FuzzyPredictiveController(cfg, Limits(), 't2')
+    twin = BBO(cfg.population, -1.0, 1.0, cfg.migration_eta, cfg.mutation_rate,
+               cfg.mutation_scale, seed=cfg.seed)
+    twin.rng.uniform(-0.2, 0.2, ctrl.population.shape)      # the initial population draw
+    ell = ctrl.length_unit
+    est = ctrl.estimator
+    q = cfg.fractional_order
+    d_op, i_op = GLOperator(q, cfg.memory_window, (2,)), GLOperator(-q, cfg.memory_window, (2,))
+    preview = circle(DT * np.arange(cfg.horizon_steps + 1))
+    poses = [np.array([4.0, 5.0, 0.3]), np.array([4.001, 5.002, 0.31])]
+    for k, pose in enumerate(poses):
+        xi = (pose[:2] + cfg.offset_m * np.array([np.cos(pose[2]), np.sin(pose[2])])) / ell
+        if k == 0:
+            xi_hat = xi
+        else:
+            hist = est.hist.copy()
+            xi_hat = hist[:, 0]
+            pop0 = ctrl.population.copy()
+        e = preview[0] / ell - xi_hat
+        de, ie = d_op.step(e, DT), i_op.step(e, DT)
+        if k == 0:
+            twin.draws(ctrl.population.shape)
+        ctrl.step(pose, preview, DT)
+    theta = est.theta
+    ae = np.abs(e) + ctrl._eps
+    e_hat = xi - xi_hat
+    nu_c = (ctrl._comp_gain + cfg.approx_error_bound * np.abs(e_hat) / ae) * e / ae
+    z = (np.stack([xi, e, de, ie], axis=1) - ctrl._g_center) * ctrl._g_inv_scale
+    xi_g = ctrl.fls.regressor(z)
+    centre = np.asarray(cfg.position_center_m) / ell
+    scale = cfg.position_halfspan_m / ell
+    target = preview[1:] / ell
+
+    def cost_of_value(c, g):
+        nu = min(max(g + nu_c[c], -1.0), 1.0)
+        Y = ref.predict_horizon(ctrl.fls.levels, ctrl.fls.weights, ctrl.fls.mf_half_width,
+                                theta[c:c + 1], hist[c:c + 1], centre[c:c + 1], scale,
+                                [[nu]], q, DT, cfg.horizon_steps, cfg.delay_samples)
+        return float(np.sum((Y[1:, 0, 0] - target[:, c]) ** 2))
+
+    draws = [twin.draws(pop0.shape)]
+    slow_pop, _ = ref.bbo_step(pop0, xi_g, cost_of_value, draws, cfg.migration_eta,
+                               cfg.mutation_rate, twin.mutation_sigma, -1.0, 1.0)
+    np.testing.assert_allclose(ctrl.population, slow_pop, rtol=1e-12, atol=1e-14)
+    assert not np.allclose(ctrl.population, pop0)            # the step did tune something
+
+
+# --------------------------------------------------------------------------- estimator
+@pytest.mark.parametrize('q', [0.9, 1.0])
+def test_estimator_converges_on_a_known_plant(q):
+    """Plant D^q xi = b + nu (unknown bias b); xi_hat -> xi and f -> b."""
+    fls = IntervalType3FLS()
+    model = HorizonModel(fls, q, 10, 5)
+    model.set_inputs(np.array([16.0, 16.0]), 20.0)
+    bias = np.array([0.2, -0.15])
+
+    def run(mu):
+        est = FractionalEstimator(fls, model, q, 50, 5, mu, 4.0, 1.0)
+        plant = GLOperator(q, 50, (2,))
+        x = np.array([14.0, 17.0])
+        plant.push(x)
+        est.start(x)
+        errs, f = [], None
+        for n in range(2500):
+            t = n * DT
+            nu = 0.5 * np.array([np.sin(0.5 * t), np.cos(0.3 * t)])
+            e_hat = est.correct(x, DT)
+            errs.append(np.abs(e_hat))
+            est.advance(nu, e_hat, DT)
+            x = plant.solve(bias + nu, DT)
+            f = est.f0
+        return np.array(errs), f
+
+    errs, f = run(20.0)
+    errs0, _ = run(0.0)
+    assert errs[-250:].max() < 0.1 * errs[:100].max()
+    assert errs[-250:].max() < 0.1 * errs0[-250:].max()      # the adaptation does the work
+    np.testing.assert_allclose(f, bias, atol=0.01)
+
+
+# --------------------------------------------------------------------------- robustness
+def test_non_finite_inputs_never_reach_the_command_or_the_state():
+    ctrl = FuzzyPredictiveController(FPCConfig(), Limits(), 't3')
+    assert np.array_equal(ctrl.step([np.nan, 0, 0], circle([0.0] * 11), DT), [0.0, 0.0])
+    pose = np.array([6.4, 5.0, math.pi / 2])
+    rng = np.random.default_rng(51)
+
+    def corrupt(n, meas, preview):
+        if 50 <= n < 150:
+            kind = n % 4
+            if kind == 0:
+                meas = np.array([np.nan, meas[1], meas[2]])
+            elif kind == 1:
+                preview = preview.copy()
+                preview[rng.integers(0, len(preview), 3)] = np.nan
+            elif kind == 2:
+                preview = np.full_like(preview, np.inf)
+            else:
+                meas = np.array([np.inf, -np.inf, np.nan])
+        return meas, preview
+
+    errors, _ = simulate(ctrl, circle, pose, 600, corrupt=corrupt)
+    state = [ctrl.estimate, ctrl.estimator.theta, ctrl.estimator.hist, ctrl.population,
+             ctrl.estimator.xi_hat]
+    assert all(np.all(np.isfinite(s)) for s in state)
+    assert ctrl.step(pose, circle(np.zeros(11)), math.nan).shape == (2,)
+    assert errors[-100:].max() < 0.02                      # and it still tracks afterwards
+
+
+# --------------------------------------------------------------------------- closed loop
+@pytest.mark.parametrize('kind', ['t3', 't2'])
+def test_closed_loop_follows_a_circle(kind):
+    ctrl = FuzzyPredictiveController(FPCConfig(), Limits(), kind)
+    errors, _ = simulate(ctrl, circle, np.array([6.3, 4.8, math.pi / 2]), 1000)
+    assert errors[0] > 0.1
+    assert np.sqrt(np.mean(errors[-300:] ** 2)) < 0.01
+    np.testing.assert_allclose(ctrl.estimate, ctrl.measured, atol=0.01)
+
+
+def test_closed_loop_follows_a_line_from_behind_and_respects_limits():
+    limits = Limits()
+    ctrl = FuzzyPredictiveController(FPCConfig(), limits)
+
+    def line(t):
+        t = np.asarray(t, dtype=float)
+        return np.stack([2.0 + 0.1 * t, 3.0 + 0.05 * t], axis=-1)
+
+    errors, pose = simulate(ctrl, line, np.array([1.5, 3.5, 0.0]), 1000, limits)
+    assert np.sqrt(np.mean(errors[-200:] ** 2)) < 0.01
+    assert ctrl._prev_cmd[0] > 0.0
+    cfg2 = dataclasses.replace(FPCConfig(), offset_m=0.2)
+    ctrl2 = FuzzyPredictiveController(cfg2, limits)
+    errors2, _ = simulate(ctrl2, line, np.array([1.5, 3.5, 0.0]), 1000, limits)
+    assert np.sqrt(np.mean(errors2[-200:] ** 2)) < 0.01
