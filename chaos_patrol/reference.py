@@ -168,19 +168,22 @@ class Calibration(NamedTuple):
     quantiles: np.ndarray  # (n_q, dim) sorted values, for the quantile map
     speed_p95: np.ndarray  # (dim,) 95th percentile of |d state / d chaos time|
     samples: np.ndarray    # (n, dim) the run itself (every 10th step)
+    sample_dt: float = 0.05  # chaos time between two rows of ``samples``
 
 
 @functools.lru_cache(maxsize=None)
-def calibrate(system_name: str, duration: float = 200.0, dt: float = 0.005) -> Calibration:
+def calibrate(system_name: str, duration: float = 100.0, dt: float = 0.01) -> Calibration:
     """Run ``system_name`` from its default initial state and measure its attractor.
 
-    The run starts from the public default initial state, never from key material.
+    The run starts from the public default initial state, never from key material. A
+    100-unit run at step 0.01 (about 70 Lyapunov times of the slowest system here) gives the
+    ranges and quantiles to well under a percent and keeps start-up fast.
     """
     system = get_system(system_name)
     stepper = RK4(system.rhs, system.x0, dt, system.params)
-    for _ in range(int(20.0 / dt)):
+    for _ in range(int(round(10.0 / dt))):
         stepper.step()
-    n = int(duration / dt)
+    n = int(round(duration / dt))
     run = np.empty((n, system.dim))
     for i in range(n):
         run[i] = stepper.step()
@@ -188,7 +191,8 @@ def calibrate(system_name: str, duration: float = 200.0, dt: float = 0.005) -> C
     low, high = run.min(axis=0), run.max(axis=0)
     pad = 0.02 * (high - low)
     q = np.quantile(run, np.linspace(0.0, 1.0, 513), axis=0)
-    return Calibration(low - pad, high + pad, q, np.quantile(deriv, 0.95, axis=0), run[::10])
+    return Calibration(low - pad, high + pad, q, np.quantile(deriv, 0.95, axis=0), run[::10],
+                       10 * dt)
 
 
 class Sample(NamedTuple):
@@ -258,8 +262,12 @@ class SecureReference:
         else:
             self.time_scale = self._auto_time_scale()
         chaos_per_sample = self.time_scale * c.sample_period_s
+        self._chaos_per_sample = chaos_per_sample
         self._substeps = max(1, math.ceil(chaos_per_sample / c.chaos_step - 1e-9))
-        h = chaos_per_sample / self._substeps
+        # Track guidance steps the chaos with the samples; waypoint guidance only reads it at
+        # switching instants and arrivals, so it runs on its own grid of chaos_step.
+        h = chaos_per_sample / self._substeps if c.guidance == 'track' else c.chaos_step
+        self._chaos_steps = 0
 
         self._steppers = []
         for idx, (system, cal) in enumerate(zip(systems, self._cal)):
@@ -357,7 +365,7 @@ class SecureReference:
             n = min(len(cal_x.samples), len(cal_y.samples))
             px = np.array([self._map(sx, jx, v, 0) for v in cal_x.samples[:n, jx]])
             py = np.array([self._map(sy, jy, v, 1) for v in cal_y.samples[:n, jy]])
-            step = np.hypot(np.diff(px), np.diff(py)) / (10 * 0.005)
+            step = np.hypot(np.diff(px), np.diff(py)) / cal_x.sample_dt
             speeds.append(np.quantile(step, 0.95))
         return self.config.max_speed_mps / max(max(speeds), 1e-9)
 
@@ -413,10 +421,17 @@ class SecureReference:
     def _generate(self) -> Sample:
         c = self.config
         t = self._k * c.sample_period_s
-        if self._k > 0:
-            for stepper in self._steppers:
-                for _ in range(self._substeps):
+        if c.guidance == 'track':
+            if self._k > 0:
+                for stepper in self._steppers:
+                    for _ in range(self._substeps):
+                        stepper.step()
+        else:
+            due = math.floor(self._k * self._chaos_per_sample / c.chaos_step + 1e-9)
+            for _ in range(due - self._chaos_steps):
+                for stepper in self._steppers:
                     stepper.step()
+            self._chaos_steps = max(due, self._chaos_steps)
         if self._steps_per_epoch and self._k > 0 and self._k % self._steps_per_epoch == 0:
             self._rekey(self._k // self._steps_per_epoch)
         jumped = False

@@ -1,0 +1,337 @@
+"""Security evaluation: coverage and unpredictability of the secure path against baselines.
+
+For a given area, speed, footprint and duration the evaluation generates, for each of
+``n_keys`` evaluation keys (derived from ``seed``; they are test keys, not secrets), the
+secure chaotic path and each baseline, and reports
+
+* coverage over time, mean and worst idleness, occupancy entropy (:mod:`.coverage`);
+* the skill of the observers of :mod:`.observers` at each horizon;
+* the key sensitivity: one flipped key bit, and how soon the two paths are a quarter of the
+  area apart.
+
+Nothing here reads a key file: the reported numbers are statistics of paths, never keys,
+initial conditions or tables. Pure numpy/scipy; plotting lives in :mod:`.security_cli`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from dataclasses import dataclass, field
+from typing import Any, Callable, TextIO
+
+import numpy as np
+
+from chaos_patrol import keys
+from chaos_patrol.config import ConfigError, build, param, to_dict
+from chaos_patrol.evaluation import baselines as bl
+from chaos_patrol.evaluation import coverage as cov
+from chaos_patrol.evaluation import observers as obs
+from chaos_patrol.reference import ReferenceConfig, SecureReference
+
+CHAOTIC = 'chaotic'
+
+
+#: The generator design tuned for the issue-5 targets: Example 2 of the paper (hyperchaotic
+#: Lorenz and Chen, thresholds -10, 0, 10 on zeta_11) with the quantile map, key-derived table
+#: and thresholds, and waypoint guidance. A ``reference`` section overrides single keys.
+SECURE_PATROL: dict[str, Any] = {
+    'systems': ['hyper_lorenz', 'hyper_chen'], 'switching_signal': '1.1',
+    'mode_thresholds': [-10.0, 0.0, 10.0],
+    'mode_x_signals': ['1.4', '2.3', '2.2', '2.1'],
+    'mode_y_signals': ['2.1', '1.3', '2.3', '2.2'],
+    'mapping': 'quantile', 'guidance': 'waypoint', 'randomize_table': True,
+    'randomize_thresholds': True, 'margin_m': 0.25, 'max_speed_mps': 0.2,
+    'speed_cap_mps': 0.25, 'waypoint_min_distance_m': 2.0, 'waypoint_max_distance_m': 6.0,
+    'waypoint_stale_fraction': 0.2, 'retarget_on_switch': False,
+    'chaos_time_per_switch': 1.0, 'chaos_step': 0.025,
+}
+
+
+def secure_patrol_reference(**changes: Any) -> ReferenceConfig:
+    """The tuned generator configuration (:data:`SECURE_PATROL`) with ``changes``."""
+    return build(ReferenceConfig, {**SECURE_PATROL, **changes}, 'reference')
+
+
+@dataclass(frozen=True)
+class SecurityConfig:
+    """One security evaluation (section ``security`` of an evaluation file)."""
+
+    area_width_m: float = param(10.0, 'patrol area extent along x [m]', low=0.5, high=1000.0)
+    area_height_m: float = param(10.0, 'patrol area extent along y [m]', low=0.5, high=1000.0)
+    speed_mps: float = param(0.2, 'patrol speed of every path [m/s]', low=0.001, high=10.0)
+    footprint_m: float = param(0.5, 'robot footprint = coverage cell size [m]',
+                               low=0.01, high=100.0)
+    duration_s: float = param(1800.0, 'length of every path [s]', low=10.0, high=1.0e6)
+    sample_period_s: float = param(0.02, 'sample spacing of the evaluated tracks [s]',
+                                   low=0.001, high=1.0)
+    n_keys: int = param(20, 'evaluation keys (for baselines: seeds)', low=1, high=10000)
+    n_model_keys: int = param(6, 'keys the model-aware observer simulates for its library',
+                              low=1, high=1000)
+    seed: int = param(1, 'seed of the evaluation keys, noise and baselines', low=0,
+                      high=2 ** 62)
+    flip_window_s: float = param(60.0, 'window in which a flipped key bit must separate the '
+                                 'paths [s]', low=1.0, high=1.0e5)
+    flip_distance_fraction: float = param(0.25, 'separation to reach, as a fraction of the '
+                                          'smaller area side', low=0.01, high=1.0)
+    coverage_target: float = param(0.9, 'coverage a path must reach by the end', low=0.0,
+                                   high=1.0)
+    skill_horizon_s: float = param(20.0, 'horizons from this one up are compared with random '
+                                   'waypoints [s]', low=0.0, high=3600.0)
+    paths: tuple = param([CHAOTIC, *bl.BASELINES], 'paths to evaluate',
+                         choices=(CHAOTIC, *bl.BASELINES))
+    observer: obs.ObserverConfig = field(default_factory=obs.ObserverConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+
+    def __post_init__(self):
+        margin = self.reference.margin_m
+        if 2 * margin >= min(self.area_width_m, self.area_height_m):
+            raise ConfigError(f'reference.margin_m: {margin} leaves no room in a '
+                              f'{self.area_width_m} x {self.area_height_m} m area')
+        if max(self.observer.horizons_s) * 4 > self.duration_s:
+            raise ConfigError(f'duration_s: {self.duration_s} is too short for a horizon of '
+                              f'{max(self.observer.horizons_s)} s (needs 4x)')
+        if len(set(self.paths)) != len(self.paths):
+            raise ConfigError(f'paths: duplicates in {list(self.paths)}')
+
+    def generator_config(self) -> ReferenceConfig:
+        """The reference configuration with this evaluation's area, speed and sampling."""
+        r = self.reference
+        return dataclasses.replace(
+            r, area_width_m=self.area_width_m, area_height_m=self.area_height_m,
+            max_speed_mps=self.speed_mps,
+            speed_cap_mps=max(r.speed_cap_mps, self.speed_mps),
+            sample_period_s=self.sample_period_s)
+
+    def area(self) -> bl.Area:
+        """The shared area/speed of the baselines (same margin as the generator)."""
+        return bl.Area(self.area_width_m, self.area_height_m, self.reference.margin_m,
+                       self.speed_mps, self.sample_period_s)
+
+
+def load_config(mapping: dict[str, Any] | None) -> SecurityConfig:
+    """Build a :class:`SecurityConfig`; its ``reference`` section starts from SECURE_PATROL.
+
+    Raises
+    ------
+    ConfigError
+        Naming the unknown key or the bad value.
+    """
+    mapping = dict(mapping or {})
+    reference = mapping.get('reference', {})
+    if not isinstance(reference, dict):
+        raise ConfigError(f'security.reference: expected a mapping, got {reference!r}')
+    mapping['reference'] = {**SECURE_PATROL, **reference}
+    return build(SecurityConfig, mapping, 'security')
+
+
+def evaluation_key(seed: int, index: int, purpose: str = 'eval') -> bytes:
+    """Public, reproducible test key number ``index`` (never a deployment key)."""
+    return keys.hkdf(int(seed).to_bytes(8, 'big'), f'{purpose} key {index}'.encode(),
+                     keys.KEY_BYTES, salt=b'chaos_patrol evaluation keys')
+
+
+def flip_bit(key: bytes, bit: int) -> bytes:
+    """Return ``key`` with bit ``bit`` (0 = most significant of byte 0) inverted."""
+    out = bytearray(key)
+    out[bit // 8] ^= 0x80 >> (bit % 8)
+    return bytes(out)
+
+
+def make_track(cfg: SecurityConfig, path: str, index: int, purpose: str = 'eval',
+               key: bytes | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Generate path ``path`` number ``index``; return ``(t, xy)`` shapes (n,), (n, 2).
+
+    ``key`` replaces the evaluation key of the chaotic path (a deployment key under test).
+    """
+    if path == CHAOTIC:
+        if key is None:
+            key = evaluation_key(cfg.seed, index, purpose)
+        gen = SecureReference(cfg.generator_config(), key)
+        t, xy, _ = gen.trajectory(cfg.duration_s)
+        return t, xy
+    seed = int.from_bytes(evaluation_key(cfg.seed, index, f'{purpose}/{path}')[:8], 'big')
+    rng = np.random.default_rng(seed)
+    area = cfg.area()
+    if path == 'lawnmower':
+        return bl.lawnmower(area, cfg.duration_s, lane_spacing_m=cfg.footprint_m)
+    if path == 'random_waypoints':
+        return bl.random_waypoints(area, cfg.duration_s, rng)
+    if path == 'correlated_random_walk':
+        return bl.correlated_random_walk(area, cfg.duration_s, rng)
+    if path == 'lorenz':
+        return bl.lorenz_path(area, cfg.duration_s, rng)
+    raise ConfigError(f'paths: unknown path {path!r}')
+
+
+def first_separation(t: np.ndarray, a: np.ndarray, b: np.ndarray, distance: float) -> float:
+    """First time the two tracks are more than ``distance`` apart (inf if never)."""
+    far = np.flatnonzero(np.hypot(*(a - b).T) > distance)
+    return float(t[far[0]]) if len(far) else float('inf')
+
+
+def key_sensitivity(cfg: SecurityConfig, progress: Callable[[str], None] | None = None,
+                    key: bytes | None = None) -> dict[str, Any]:
+    """Flip one bit of each evaluation key and time the separation of the two paths.
+
+    ``key``, if given, replaces evaluation key 0.
+    """
+    gcfg = cfg.generator_config()
+    distance = cfg.flip_distance_fraction * min(cfg.area_width_m, cfg.area_height_m)
+    rng = np.random.default_rng(cfg.seed + 7)
+    times, bits = [], []
+    for i in range(cfg.n_keys):
+        base = key if (key is not None and i == 0) else evaluation_key(cfg.seed, i)
+        bit = int(rng.integers(0, 8 * keys.KEY_BYTES))
+        t, a, _ = SecureReference(gcfg, base).trajectory(cfg.flip_window_s)
+        _, b, _ = SecureReference(gcfg, flip_bit(base, bit)).trajectory(cfg.flip_window_s)
+        times.append(first_separation(t, a, b, distance))
+        bits.append(bit)
+        if progress:
+            progress(f'key sensitivity {i + 1}/{cfg.n_keys}')
+    times_a = np.array(times)
+    return {'distance_m': distance, 'window_s': cfg.flip_window_s, 'bits': bits,
+            'separation_time_s': [None if not np.isfinite(x) else x for x in times],
+            'fraction_separated': float(np.mean(np.isfinite(times_a))),
+            'worst_separation_time_s': (float(times_a.max()) if np.all(np.isfinite(times_a))
+                                        else None)}
+
+
+def evaluate_path(cfg: SecurityConfig, path: str,
+                  progress: Callable[[str], None] | None = None,
+                  key: bytes | None = None) -> dict[str, Any]:
+    """Coverage, idleness, entropy and observer skills of one path over ``n_keys`` runs.
+
+    ``key``, if given, replaces evaluation key 0 of the chaotic path.
+    """
+    grid = cov.Grid(cfg.area_width_m, cfg.area_height_m, cfg.footprint_m)
+    oc = cfg.observer
+    noise = np.random.default_rng([cfg.seed, 11, cfg.paths.index(path)])
+    library = []
+    for j in range(cfg.n_model_keys):
+        t, xy = make_track(cfg, path, j, purpose='observer')
+        library.append(obs.observe(t, xy, oc.observation_period_s, oc.noise_m, noise)[2])
+    observers = obs.default_observers(library)
+    curve_t = np.linspace(0.0, cfg.duration_s, 61)
+    curves, finals, idle_mean, idle_worst, entropy = [], [], [], [], []
+    skills = {o.name: {h: [] for h in oc.horizons_s} for o in observers}
+    for i in range(cfg.n_keys):
+        t, xy = make_track(cfg, path, i, key=key if i == 0 else None)
+        curves.append(cov.coverage_curve(t, xy, grid, curve_t)[1])
+        finals.append(cov.coverage(xy, grid))
+        m, w = cov.idleness(t, xy, grid)
+        idle_mean.append(m)
+        idle_worst.append(w)
+        entropy.append(cov.occupancy_entropy(xy, grid))
+        _, truth, observed = obs.observe(t, xy, oc.observation_period_s, oc.noise_m, noise)
+        for r in obs.skill_table(observers, truth, observed, oc):
+            skills[r.observer][r.horizon_s].append(r.skill)
+        if progress:
+            progress(f'{path} {i + 1}/{cfg.n_keys}')
+    mean_skill = {o: {h: float(np.mean(v)) for h, v in per.items()} for o, per in skills.items()}
+    best = {h: max(mean_skill[o][h] for o in mean_skill) for h in oc.horizons_s}
+    return {
+        'coverage': {'mean': float(np.mean(finals)), 'min': float(np.min(finals)),
+                     'curve_t_s': curve_t.tolist(),
+                     'curve_mean': np.mean(curves, axis=0).tolist()},
+        'idleness_mean_s': float(np.mean(idle_mean)),
+        'idleness_worst_s': float(np.mean(idle_worst)),
+        'entropy': float(np.mean(entropy)),
+        'skill': {o: {str(h): s for h, s in per.items()} for o, per in mean_skill.items()},
+        'skill_std': {o: {str(h): float(np.std(v)) for h, v in per.items()}
+                      for o, per in skills.items()},
+        'best_skill': {str(h): s for h, s in best.items()},
+    }
+
+
+def run(cfg: SecurityConfig, progress: Callable[[str], None] | None = None,
+        key: bytes | None = None) -> dict[str, Any]:
+    """Run the whole evaluation and return a JSON-ready result with the target checks.
+
+    ``key``, if given, replaces evaluation key 0 of the chaotic path; the result holds only
+    path statistics, never the key or anything derived from it.
+    """
+    results = {p: evaluate_path(cfg, p, progress, key) for p in cfg.paths}
+    out: dict[str, Any] = {'config': to_dict(cfg), 'paths': results}
+    if CHAOTIC in cfg.paths:
+        out['key_sensitivity'] = key_sensitivity(cfg, progress, key)
+        out['targets'] = check_targets(cfg, out)
+    return out
+
+
+def check_targets(cfg: SecurityConfig, result: dict[str, Any]) -> dict[str, Any]:
+    """The issue-5 targets: coverage, skill versus random waypoints, key sensitivity."""
+    chaotic = result['paths'][CHAOTIC]
+    targets: dict[str, Any] = {
+        'coverage': {'value': chaotic['coverage']['mean'], 'min': chaotic['coverage']['min'],
+                     'target': cfg.coverage_target,
+                     'met': chaotic['coverage']['mean'] >= cfg.coverage_target}}
+    rwp = result['paths'].get('random_waypoints')
+    if rwp is not None:
+        rows = []
+        for h in cfg.observer.horizons_s:
+            if h < cfg.skill_horizon_s:
+                continue
+            ours, theirs = chaotic['best_skill'][str(h)], rwp['best_skill'][str(h)]
+            rows.append({'horizon_s': h, 'chaotic': ours, 'random_waypoints': theirs,
+                         'met': ours <= theirs})
+        targets['skill_vs_random_waypoints'] = {'rows': rows,
+                                                'met': all(r['met'] for r in rows)}
+    ks = result['key_sensitivity']
+    targets['key_sensitivity'] = {'fraction_separated': ks['fraction_separated'],
+                                  'worst_separation_time_s': ks['worst_separation_time_s'],
+                                  'met': ks['fraction_separated'] == 1.0}
+    targets['all_met'] = all(v['met'] for v in targets.values() if isinstance(v, dict))
+    return targets
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """Render the result as markdown tables (one row per path)."""
+    paths = result['paths']
+    horizons = list(next(iter(paths.values()))['best_skill'])
+    lines = ['| path | coverage mean (min) | idleness mean / worst [s] | entropy | '
+             + ' | '.join(f'best skill h={float(h):g} s' for h in horizons) + ' |',
+             '|---|---|---|---|' + '---|' * len(horizons)]
+    for name, r in paths.items():
+        c = r['coverage']
+        lines.append(f'| {name} | {100 * c["mean"]:.1f} % ({100 * c["min"]:.1f} %) | '
+                     f'{r["idleness_mean_s"]:.0f} / {r["idleness_worst_s"]:.0f} | '
+                     f'{r["entropy"]:.3f} | '
+                     + ' | '.join(f'{r["best_skill"][h]:.3f}' for h in horizons) + ' |')
+    lines += ['', 'Skill per observer (mean over keys/seeds):', '',
+              '| path | observer | ' + ' | '.join(f'h={float(h):g} s' for h in horizons)
+              + ' |', '|---|---|' + '---|' * len(horizons)]
+    for name, r in paths.items():
+        for o, per in r['skill'].items():
+            lines.append(f'| {name} | {o} | ' + ' | '.join(f'{per[h]:.3f}' for h in horizons)
+                         + ' |')
+    if 'targets' in result:
+        t = result['targets']
+        lines += ['', '| target | measured | met |', '|---|---|---|',
+                  f'| coverage >= {100 * t["coverage"]["target"]:.0f} % | '
+                  f'{100 * t["coverage"]["value"]:.1f} % (min {100 * t["coverage"]["min"]:.1f}'
+                  f' %) | {_yes(t["coverage"]["met"])} |']
+        for row in t.get('skill_vs_random_waypoints', {}).get('rows', []):
+            lines.append(f'| best skill at h={row["horizon_s"]:g} s <= random waypoints | '
+                         f'{row["chaotic"]:.3f} vs {row["random_waypoints"]:.3f} | '
+                         f'{_yes(row["met"])} |')
+        ks = t['key_sensitivity']
+        worst = ks['worst_separation_time_s']
+        lines.append(f'| one flipped key bit: > {result["key_sensitivity"]["distance_m"]:g} m '
+                     f'apart within {result["key_sensitivity"]["window_s"]:g} s | '
+                     f'{100 * ks["fraction_separated"]:.0f} % of keys'
+                     + (f', worst {worst:.1f} s' if worst is not None else '')
+                     + f' | {_yes(ks["met"])} |')
+    return '\n'.join(lines) + '\n'
+
+
+def _yes(flag: bool) -> str:
+    return 'yes' if flag else 'no'
+
+
+def stderr_progress(stream: TextIO = sys.stderr) -> Callable[[str], None]:
+    """A progress callback that rewrites one status line on ``stream``."""
+    def report(message: str) -> None:
+        stream.write(f'\r[security] {message:<60}')
+        stream.flush()
+    return report
