@@ -9,8 +9,9 @@ from chaos_patrol.control.base import Limits, TrackingController
 from chaos_patrol.control.fpc import FPCConfig, FuzzyPredictiveController
 from chaos_patrol.control.kinematic import (KanayamaConfig, KanayamaController,
                                             PurePursuitConfig, PurePursuitController)
+from chaos_patrol.control.npc import NonlinearMPC, NPCConfig
 
-CONTROLLER_NAMES = ('t3fpc', 't2fpc', 'kanayama', 'pure_pursuit')
+CONTROLLER_NAMES = ('t3fpc', 't2fpc', 'npc', 'kanayama', 'pure_pursuit')
 
 
 @dataclass(frozen=True)
@@ -18,10 +19,12 @@ class ControllerSuiteConfig:
     """Which controller runs, the limits every controller meets, and each one's tunables."""
 
     controller: str = param('t3fpc', 'tracking controller: t3fpc (type-3 fuzzy fractional '
-                            'predictive), t2fpc (its type-2 peer), kanayama, pure_pursuit',
+                            'predictive), t2fpc (its type-2 peer), npc (nonlinear MPC), '
+                            'kanayama, pure_pursuit',
                             choices=CONTROLLER_NAMES)
     limits: Limits = field(default_factory=Limits)
     fpc: FPCConfig = field(default_factory=FPCConfig)
+    npc: NPCConfig = field(default_factory=NPCConfig)
     kanayama: KanayamaConfig = field(default_factory=KanayamaConfig)
     pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
 
@@ -32,6 +35,8 @@ def make_controller(config: ControllerSuiteConfig, name: str | None = None
     name = name or config.controller
     if name in ('t3fpc', 't2fpc'):
         return FuzzyPredictiveController(config.fpc, config.limits, fuzzy_type=name[:2])
+    if name == 'npc':
+        return NonlinearMPC(config.npc, config.limits)
     if name == 'kanayama':
         return KanayamaController(config.kanayama, config.limits)
     if name == 'pure_pursuit':
