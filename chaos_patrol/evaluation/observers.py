@@ -100,6 +100,9 @@ class Observer:
         """Return the hyper-parameter grid, in order of preference for ties."""
         return [{}]
 
+    def prepare(self, z: np.ndarray) -> None:
+        """Start work on the observed track ``z``: reset caches of per-track features."""
+
     def fit(self, segments: Sequence[np.ndarray], h: int, params: dict[str, Any]) -> Any:
         """Fit on ``segments`` (each (n_i, 2)) for horizon ``h`` samples; return a model."""
         return None
@@ -138,13 +141,25 @@ class ConstantVelocity(Observer):
                                  (1.0, 0.75, 0.5), (False, True))
         return [{'window': w, 'gain': g, 'shrink': s, 'clip': c} for w, g, s, c in grid]
 
+    def __init__(self):
+        self._fits: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._track: np.ndarray | None = None
+
+    def prepare(self, z):
+        self._fits, self._track = {}, z
+
     def fit(self, segments, h, params):
         data = np.concatenate(segments)
         return data.mean(axis=0), data.min(axis=0), data.max(axis=0)
 
     def predict(self, model, z, idx, h, params):
         mean, low, high = model
-        pos, vel = _line_fit(z, idx, params['window'])
+        w = params['window']
+        if z is not self._track:
+            self.prepare(z)
+        if w not in self._fits:
+            self._fits[w] = _line_fit(z, np.arange(len(z)), w)
+        pos, vel = self._fits[w][0][idx], self._fits[w][1][idx]
         pred = mean + params['shrink'] * (pos - mean) + params['gain'] * vel * h
         if params['clip']:
             pred = np.clip(pred, low, high)
@@ -164,6 +179,14 @@ class AnalogForecaster(Observer):
     def __init__(self, dims: Sequence[int] = (1, 2, 4), lags: Sequence[int] = (2, 8),
                  neighbours: Sequence[int] = (5, 20, 60)):
         self.dims, self.lags, self.neighbours = tuple(dims), tuple(lags), tuple(neighbours)
+        self.prepare(None)
+
+    def prepare(self, z):
+        # The grid varies k and 'relative' over one tree and one query per (dim, lag, h,
+        # training segments): build and query once, with the largest k.
+        self._trees: dict[tuple, Any] = {}
+        self._queries: dict[tuple, np.ndarray] = {}
+        self._track = z
 
     def candidates(self) -> list[dict[str, Any]]:
         grid = itertools.product(self.dims, self.lags, self.neighbours, (False, True))
@@ -179,6 +202,13 @@ class AnalogForecaster(Observer):
         return list(segments)
 
     def fit(self, segments, h, params):
+        ident = (params['dim'], params['lag'], h,
+                 tuple((s.__array_interface__['data'][0], len(s)) for s in segments))
+        if ident not in self._trees:
+            self._trees[ident] = self._build(segments, h, params)
+        return self._trees[ident]
+
+    def _build(self, segments, h, params):
         feats, futures, nows = [], [], []
         for seg in self.library(segments):
             j = np.arange((params['dim'] - 1) * params['lag'], len(seg) - h)
@@ -195,11 +225,16 @@ class AnalogForecaster(Observer):
         if model is None:
             return _window_mean(z, idx, 1)
         tree, futures, nows = model
-        k = min(params['k'], len(futures))
-        first = (params['dim'] - 1) * params['lag']
-        q = _delay(z, np.maximum(idx, first), params['dim'], params['lag'])
-        _, nn = tree.query(q, k=k)
-        nn = nn.reshape(len(idx), k)
+        if z is not self._track:
+            self.prepare(z)
+        k_max = min(max(self.neighbours), len(futures))
+        ident = (id(tree), int(idx[0]), int(idx[-1]), len(idx))
+        if ident not in self._queries:
+            first = (params['dim'] - 1) * params['lag']
+            q = _delay(z, np.maximum(idx, first), params['dim'], params['lag'])
+            self._queries[ident] = tree.query(q, k=k_max)[1].reshape(len(idx), k_max)
+        k = min(params['k'], k_max)
+        nn = self._queries[ident][:, :k]
         if params['relative']:
             return z[idx] + (futures[nn] - nows[nn]).mean(axis=1)
         return futures[nn].mean(axis=1)
@@ -272,6 +307,7 @@ def evaluate_observer(observer: Observer, truth: np.ndarray, observed: np.ndarra
         Test skill against the truth, MSE [m^2] and the MSE of the training mean.
     """
     h = max(1, int(round(horizon_s / period_s)))
+    observer.prepare(observed)
     n = len(observed)
     half = n // 2
     train = observed[:half]
