@@ -1,7 +1,7 @@
 """Integration: the real node processes on their own ROS domain, under a namespace.
 
-Bound chosen for "follows the reference": steady-state RMSE below 0.15 m and no error above
-0.5 m after the first 5 s. The robot's footprint is about 0.2 m across and the reference moves
+Bound chosen for "follows the reference": over 22 s, once the controller tracks and has had
+8 s to catch up, RMSE below 0.15 m and no error above 0.5 m. The robot's footprint is about 0.2 m across and the reference moves
 at up to 0.25 m/s, so 0.15 m RMS means the robot stays on the path within its own width, while
 a robot that stands still or drives off loses the reference by metres within seconds (the
 patrol covers a 10 m square). The Kanayama baseline runs here; the predictive controllers are
@@ -16,6 +16,7 @@ from chaos_patrol.patrol_sim import Recorder
 from chaos_patrol.report import resample, rmse
 
 FOLLOW_S = 22.0
+CATCH_UP_S = 8.0
 
 
 @pytest.fixture(scope='module')
@@ -30,6 +31,12 @@ def graph(tmp_path_factory, config_dir):
         up = rec.spin_until(lambda: rec.data['truth'] and rec.data['reference'] and
                             rec.data['cmd'], 60.0)
         assert up, f'graph did not come up; exited: {procs.exited()}; logs in {logs}'
+        tracking = rec.spin_until(
+            lambda: rec.diagnostics.get('robot1/controller_node', (1, ''))[0] == 0, 30.0)
+        assert tracking, f'controller never started tracking; logs in {logs}'
+        # the reference leaves the dock when reference_node starts; on a loaded machine the
+        # controller may start seconds later and first has to catch up
+        rec.spin_for(CATCH_UP_S)
         yield procs, rec, logs
     finally:
         procs.stop()
@@ -42,7 +49,7 @@ def test_robot_follows_the_reference_for_20_s(graph):
     rec.spin_for(FOLLOW_S)
     data = resample(rec.series(), t0, rec.now(), 0.02)
     assert not procs.exited(), procs.exited()
-    err = data['error'][data['t'] >= 5.0]
+    err = data['error']
     assert np.isfinite(err).mean() > 0.95
     assert rmse(err) < 0.15, f'steady RMSE {rmse(err):.3f} m'
     assert np.nanmax(err) < 0.5
