@@ -466,6 +466,8 @@ class PtyEmulator:
             self._rx_split.clear()
             self._rx_line.clear()
             self._tx_line.clear()
+            self._tx_queue.clear()
+            self._tx_queued = 0
             self._tx_current = b''
             self.stats.port_opens += 1
             return self.device
@@ -626,10 +628,23 @@ class PtyEmulator:
 
     # uplink: MCU -> host
     def _queue_to_host(self, frame: bytes, faults: LinkFaults) -> None:
+        if self.master is None:
+            return                   # the UART still sends, but into a pulled cable
         if faults.frame_loss and self.rng.random() < faults.frame_loss:
             self.stats.frames_lost_to_host += 1
             return
-        if self._tx_queued + len(frame) > self.core.config.tx_buffer_bytes:
+        limit = self.core.config.tx_buffer_bytes
+        if self._tx_queued + len(frame) > limit and not _is_telemetry(frame):
+            # replies and fault reports go first: make room by dropping queued telemetry
+            kept = deque()
+            for queued in self._tx_queue:
+                if self._tx_queued + len(frame) > limit and _is_telemetry(queued):
+                    self._tx_queued -= len(queued)
+                    self.stats.tx_overflow_frames += 1
+                else:
+                    kept.append(queued)
+            self._tx_queue = kept
+        if self._tx_queued + len(frame) > limit:
             self.stats.tx_overflow_frames += 1
             return
         self._tx_queue.append(frame)
@@ -670,6 +685,14 @@ class PtyEmulator:
             except OSError as exc:
                 if exc.errno not in (errno.EIO, errno.EBADF):
                     raise
+
+
+def _is_telemetry(frame: bytes) -> bool:
+    """True for a telemetry frame (decoded cheaply from its COBS header)."""
+    try:
+        return p.decode_block(frame.rstrip(b'\x00')).msg.TYPE == p.MsgType.TELEMETRY
+    except p.ProtocolError:
+        return False
 
 
 def _speed_constant(baud: int) -> int | None:

@@ -498,6 +498,7 @@ class BridgeCore:
         self.mcu_rx = (0, 0)
         self.rtt_s = math.nan
         self.rtt_max_s = 0.0
+        self.rtt_history: deque[float] = deque(maxlen=20)
         self.ranges = np.full(p.N_IR, np.nan)
         self.link_up = False
         self.last_rx: float = -math.inf
@@ -645,6 +646,7 @@ class BridgeCore:
             if rtt < 60.0:
                 self.rtt_s = rtt
                 self.rtt_max_s = max(self.rtt_max_s, rtt)
+                self.rtt_history.append(rtt)
             self.mcu_rx = (msg.rx_ok, msg.rx_bad)
             return None
         if isinstance(msg, p.FaultReport):
@@ -678,6 +680,10 @@ class BridgeCore:
                                msg.mcu_time_ms)
 
     # ------------------------------------------------------------------ health
+    def rtt_median_s(self) -> float:
+        """Median of the last 20 heartbeat round trips [s] (NaN before the first)."""
+        return float(np.median(self.rtt_history)) if self.rtt_history else math.nan
+
     def constants_mismatch(self) -> list[str]:
         """Names of robot constants that differ between the MCU's ROBOT_INFO and the config."""
         info = self.robot_info
@@ -704,7 +710,8 @@ class BridgeCore:
             'frames_ok': st.frames_ok, 'crc_errors': st.crc_errors,
             'malformed': st.malformed + st.overlong, 'version_errors': st.version_errors,
             'resyncs': st.resyncs, 'drops': self.counters.frames_lost,
-            'rtt_ms': self.rtt_s * 1000.0, 'rtt_max_ms': self.rtt_max_s * 1000.0,
+            'rtt_ms': self.rtt_s * 1000.0, 'rtt_median_ms': self.rtt_median_s() * 1000.0,
+            'rtt_max_ms': self.rtt_max_s * 1000.0,
             'mcu_rx_ok': self.mcu_rx[0], 'mcu_rx_bad': self.mcu_rx[1],
             'commands_sent': self.counters.commands_sent,
             'rejected_cmds': self.counters.rejected_cmds,
