@@ -218,3 +218,78 @@ def test_concatenated_streams_decode_to_the_concatenation(groups):
     wire = b''.join(stream(g, 10 * i) for i, g in enumerate(groups))
     out = p.StreamDecoder().feed(wire)
     assert [f.msg for f in out] == [m for g in groups for m in g]
+
+
+# --------------------------------------------------------------------------- the MCU side
+def make_core(**kwargs):
+    import numpy as np
+
+    from chaos_patrol.link.emulator import EmulatorConfig, McuCore
+    from chaos_patrol.robot import DiffDriveSim, RobotParams
+    return McuCore(EmulatorConfig(**kwargs), DiffDriveSim(RobotParams(),
+                                                          np.random.default_rng(0)))
+
+
+def test_mcu_watchdog_stops_the_motors_in_time():
+    core = make_core(watchdog_s=0.25, sim_dt_s=0.002)
+    core.advance(0.0)
+    core.receive(p.encode(p.Command(1, 300_000, 300_000), 1), 0.0)
+    core.advance(0.24)
+    assert core.enabled and not core.watchdog_trips
+    frames = core.advance(0.30)
+    last, trip = core.watchdog_trips[0]
+    assert 0.25 < trip - last <= 0.252 and not core.enabled and core.rate_msps == (0, 0)
+    fault = [f for f in p.StreamDecoder().feed(b''.join(frames))
+             if isinstance(f.msg, p.FaultReport)]
+    assert fault and fault[0].msg.code == p.FaultCode.WATCHDOG
+    core.receive(p.encode(p.Command(1, 1000, 1000), 2), 0.31)   # a fresh command revives it
+    assert core.enabled and not core.status() & p.Status.WATCHDOG
+
+
+def test_mcu_rejects_stale_sequence_numbers_and_clips_rates():
+    core = make_core()
+    core.advance(0.0)
+    core.receive(p.encode(p.Command(1, 1000, 1000), 10), 0.0)
+    core.receive(p.encode(p.Command(1, 9000, 9000), 10), 0.01)     # duplicate
+    core.receive(p.encode(p.Command(1, 9000, 9000), 5), 0.02)      # older
+    assert core.rate_msps == (1000, 1000) and core.stale_commands == 2
+    core.receive(p.encode(p.Command(1, 10 ** 9, -10 ** 9), 11), 0.03)
+    lim = core.max_step_rate * 1000
+    assert core.rate_msps == (lim, -lim) and core.status() & p.Status.RATE_LIMITED
+    # HELLO: new session, motors off, any sequence number accepted next
+    replies = core.receive(p.encode(p.Hello(77, 200, 50), 0), 0.04)
+    info = p.StreamDecoder().feed(b''.join(replies))[0].msg
+    assert isinstance(info, p.RobotInfo) and info.nonce == 77 and info.watchdog_ms == 200
+    assert not core.enabled and core.watchdog_s == 0.2
+    core.receive(p.encode(p.Command(1, 500, 500), 3), 0.05)
+    assert core.rate_msps == (500, 500)
+
+
+@SETTINGS
+@given(st.lists(st.tuples(st.integers(0, 1), st.integers(-10 ** 6, 10 ** 6),
+                          st.integers(-10 ** 6, 10 ** 6)), min_size=1, max_size=6),
+       st.binary(max_size=60), st.data())
+def test_mcu_only_executes_commands_that_were_sent(cmds, garbage, data):
+    sent = {}
+    wire = bytearray(garbage)
+    for i, (flags, r, l) in enumerate(cmds):
+        wire += p.encode(p.Command(flags, r, l), i + 1)
+        sent[i + 1] = (flags, r, l)
+    for _ in range(data.draw(st.integers(0, 3))):
+        bit = data.draw(st.integers(0, len(wire) * 8 - 1))
+        wire[bit // 8] ^= 1 << (bit % 8)
+    core = make_core()
+    core.advance(0.0)
+    core.receive(bytes(wire), 0.0)
+    for ex in core.executed:
+        assert sent.get(ex.seq) == (ex.flags, ex.rate_r_msps, ex.rate_l_msps)
+
+
+def test_uart_resampling_models_baud_mismatch():
+    from chaos_patrol.link.emulator import uart_resample
+    data = p.encode(EXAMPLES[1], 3) * 3
+    assert uart_resample(data, 9600, 9600) == data
+    assert uart_resample(data, 9600, 9600 * 1.015) == data    # within UART tolerance
+    wrong = uart_resample(data, 9600, 19200)
+    assert wrong != data and p.StreamDecoder().feed(wrong) == []
+    assert p.StreamDecoder().feed(uart_resample(data, 19200, 9600)) == []
