@@ -69,7 +69,8 @@ class BridgeConfig:
     heartbeat_rate_hz: float = param(2.0, 'heartbeat rate (round-trip time) [Hz]',
                                      low=0.1, high=10.0, read_only=True)
     watchdog_s: float = param(0.25, 'MCU stops the motors when no valid command arrived for '
-                              'this long [s]', low=0.05, high=0.3)
+                              'this long (sent in HELLO) [s]', low=0.05, high=0.3,
+                              read_only=True)
     link_timeout_s: float = param(0.4, 'link is down when no valid frame arrived for this '
                                   'long [s]', low=0.05, high=5.0)
     reconnect_period_s: float = param(0.5, 'retry period for opening the port [s]',
