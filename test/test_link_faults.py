@@ -283,3 +283,13 @@ def test_node_process_survives_the_port_coming_and_going(rclpy_context, tmp_path
         emu.stop()
         executor.shutdown(timeout_sec=1.0)
         probe.destroy_node()
+
+
+def test_emulator_cli_checks_arguments_and_cleans_up(tmp_path, capsys):
+    from chaos_patrol.link.emulator_cli import main
+    assert main(['--frame-loss', '2']) == 2
+    assert 'frame_loss' in capsys.readouterr().err
+    link = tmp_path / 'robot_tty'
+    assert main(['--link', str(link), '--duration', '0.3', '--status-period', '0']) == 0
+    assert 'listening on /dev/' in capsys.readouterr().out
+    assert not link.exists() and not link.is_symlink()

@@ -15,7 +15,7 @@ import argparse
 import sys
 import time
 
-from chaos_patrol.config import ConfigError
+from chaos_patrol.config import ConfigError, build
 from chaos_patrol.link.emulator import EmulatorConfig, LinkFaults, make_emulator
 from chaos_patrol.ranging import RangingConfig
 
@@ -49,12 +49,15 @@ def main(argv=None) -> int:
     """Run the emulator until Ctrl-C; return the exit code."""
     args = build_parser().parse_args(argv)
     try:
-        config = EmulatorConfig(baud=args.baud, watchdog_s=args.watchdog)
-        faults = LinkFaults(bit_error_rate=args.bit_error_rate, frame_loss=args.frame_loss,
-                            delay_s=args.delay, garbage_bytes_per_s=args.garbage,
-                            host_baud=args.host_baud)
-        ranging = RangingConfig(area_width_m=args.area[0], area_height_m=args.area[1])
-    except (ConfigError, ValueError) as exc:
+        config = build(EmulatorConfig, {'baud': args.baud, 'watchdog_s': args.watchdog},
+                       'emulator')
+        faults = build(LinkFaults, {'bit_error_rate': args.bit_error_rate,
+                                    'frame_loss': args.frame_loss, 'delay_s': args.delay,
+                                    'garbage_bytes_per_s': args.garbage,
+                                    'host_baud': args.host_baud}, 'faults')
+        ranging = build(RangingConfig, {'area_width_m': args.area[0],
+                                        'area_height_m': args.area[1]}, 'ranging')
+    except ConfigError as exc:
         print(f'robot_emulator: {exc}', file=sys.stderr)
         return 2
     emu = make_emulator(ranging_config=ranging, config=config, faults=faults,
