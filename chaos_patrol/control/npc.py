@@ -4,17 +4,25 @@ The peer of METHOD.md section 7: same horizon, same input bounds, same measureme
 odometry pose), solved by a gradient-based optimiser rather than a grid of guesses.
 
 Model (Euler, step dt = the control period): x_{k+1} = x_k + dt v_k cos phi_k,
-y_{k+1} = y_k + dt v_k sin phi_k, phi_{k+1} = phi_k + dt w_k; decision variables
-v_0..v_{H-1}, w_0..w_{H-1}. Cost::
+y_{k+1} = y_k + dt v_k sin phi_k, phi_{k+1} = phi_k + dt w_k. The decision variables are the
+input increments dv_k = v_k - v_{k-1}, dw_k = w_k - w_{k-1} (k = 0..H-1, with (v_{-1},
+w_{-1}) the previous command), boxed by the acceleration limits |dv_k| <= a_max dt,
+|dw_k| <= alpha_max dt, so every plan is feasible for the rate limits the command goes
+through. Cost::
 
-    J = W_p sum_k c_k |P_k - r_k|^2 + W_dv sum_k (v_k - v_{k-1})^2 + W_dw sum_k (w_k - w_{k-1})^2
-        + W_v sum_k v_k^2 + W_w sum_k w_k^2
+    J = W_p sum_k c_k |P_k - r_k|^2 + W_dv sum_k dv_k^2 + W_dw sum_k dw_k^2
+        + W_v sum_k v_k^2 + W_w sum_k w_k^2 + W_b sum_k (relu(|v_k| - v_b)^2 + relu(|w_k| - w_b)^2)
 
-with P_k the point a distance d_p ahead of the axle, r_k = ref[k], c_H the terminal factor
-and (v_{-1}, w_{-1}) the previous command. The exact gradient comes from a vectorised
-adjoint (reverse cumulative sums), and L-BFGS-B handles the bounds |v| <= v_max,
-|w| <= w_max (tightened by the wheel-speed limit), plus the acceleration limits on the
-first move. Each step is warm-started with the previous solution shifted by one.
+with P_k the point a distance d_p ahead of the axle, r_k = ref[k] and c_H the terminal factor.
+The velocity bounds v_b = v_max, w_b = w_max (tightened by the wheel-speed limit) enter as a
+stiff exterior penalty W_b (the box belongs to the increments) and the applied command is
+clipped to them by :func:`limit_command`. The exact gradient comes from a vectorised adjoint
+(reverse cumulative sums) and L-BFGS-B (or TNC) solves the box-constrained problem,
+warm-started with the previous plan shifted by one step.
+
+Speed note: scipy's L-BFGS-B calls OpenBLAS; with OpenBLAS threads on a loaded 2-core
+machine each solver iteration can cost milliseconds. Run the process with
+``OPENBLAS_NUM_THREADS=1`` (a 50 Hz controller should not use BLAS threads anyway).
 
 Why the offset point and not the axle point: over the horizon of the evaluation (10 steps
 of 20 ms) the axle point of a unicycle cannot move sideways at all, so an axle-point cost
@@ -56,16 +64,20 @@ class NPCConfig:
     effort_weight_v: float = param(0.0, 'W_v, weight of v_k^2 [s^2/m^2]', low=0.0, high=1e9)
     effort_weight_w: float = param(0.01, 'W_w, weight of w_k^2 [s^2/rad^2]', low=0.0,
                                    high=1e9)
-    max_iterations: int = param(20, 'largest number of L-BFGS-B iterations per step',
+    bound_weight: float = param(1e6, 'W_b, exterior penalty on exceeding the velocity '
+                                'bounds', low=0.0, high=1e12)
+    solver: str = param('L-BFGS-B', 'bounded optimiser of scipy.optimize.minimize',
+                        choices=('L-BFGS-B', 'TNC'))
+    max_iterations: int = param(20, 'largest number of solver iterations per step',
                                 low=1, high=10000)
-    gradient_tolerance: float = param(1e-6, 'projected-gradient tolerance of L-BFGS-B',
+    gradient_tolerance: float = param(1e-3, 'projected-gradient tolerance of the solver',
                                       low=1e-15, high=1.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
                                     'dt [s]', low=1e-4, high=1.0)
 
     def __post_init__(self):
         for name in ('position_weight', 'terminal_factor', 'rate_weight_v', 'rate_weight_w',
-                     'effort_weight_v', 'effort_weight_w', 'gradient_tolerance',
+                     'effort_weight_v', 'effort_weight_w', 'bound_weight', 'gradient_tolerance',
                      'nominal_period_s', 'offset_m'):
             value = getattr(self, name)
             if not math.isfinite(value):
@@ -100,8 +112,8 @@ class NonlinearMPC:
         self.v_bound = min(lim.v_max_mps, lim.wheel_speed_max_mps)
         self.w_bound = min(lim.w_max_rps, lim.wheel_speed_max_mps / lim.half_track_m)
         H = self.config.horizon_steps
-        self._weights = np.ones(H)
-        self._weights[-1] = self.config.terminal_factor
+        self._pos_weights = np.full(H, self.config.position_weight)
+        self._pos_weights[-1] *= self.config.terminal_factor
         self.reset()
 
     def reset(self) -> None:
@@ -115,43 +127,46 @@ class NonlinearMPC:
         self.last_cost = math.nan
         self.last_iterations = 0
 
-    def _cost(self, u: np.ndarray, state0: np.ndarray, ref: np.ndarray, dt: float
+    def _cost(self, z: np.ndarray, state0: np.ndarray, ref: np.ndarray, dt: float
               ) -> tuple[float, np.ndarray]:
-        """Cost J and its exact gradient (adjoint) for inputs u = [v_0..v_{H-1}, w_0..]."""
+        """Cost J and its exact gradient (adjoint) for increments z = [dv_0.., dw_0..]."""
         cfg = self.config
         H = cfg.horizon_steps
-        v, w = u[:H], u[H:]
+        prev = self._prev_cmd
+        v = prev[0] + np.cumsum(z[:H])
+        w = prev[1] + np.cumsum(z[H:])
         x, y, phi = rollout(state0, v, w, dt)
         d = cfg.offset_m
-        c, s = np.cos(phi[1:]), np.sin(phi[1:])
-        ex = x[1:] + d * c - ref[:, 0]
-        ey = y[1:] + d * s - ref[:, 1]
-        wp = cfg.position_weight * self._weights
+        c, s = np.cos(phi), np.sin(phi)
+        ex = x[1:] + d * c[1:] - ref[:, 0]
+        ey = y[1:] + d * s[1:] - ref[:, 1]
+        wp = self._pos_weights
         J = float(np.sum(wp * (ex * ex + ey * ey)))
         gx = 2.0 * wp * ex                       # dJ/dx_k, k = 1..H
         gy = 2.0 * wp * ey
-        gphi = d * (-s * gx + c * gy)
         lam_x = np.cumsum(gx[::-1])[::-1]        # lambda_x[k], k = 1..H
         lam_y = np.cumsum(gy[::-1])[::-1]
-        c0, s0 = np.cos(phi[:-1]), np.sin(phi[:-1])
+        c0, s0 = c[:-1], s[:-1]
         grad_v = dt * (c0 * lam_x + s0 * lam_y)
-        # lambda_phi[k] = gphi[k] + lambda_phi[k+1] + dt v_k (-sin phi_k lx[k+1] + cos lx..)
-        coupling = dt * v[1:] * (-s0[1:] * lam_x[1:] + c0[1:] * lam_y[1:])  # m = 1..H-1
-        terms = gphi.copy()
-        terms[:-1] += coupling
-        lam_phi = np.cumsum(terms[::-1])[::-1]   # k = 1..H
-        grad_w = dt * lam_phi
-        # input rate and magnitude terms
-        prev = self._prev_cmd
-        dv = np.diff(np.concatenate(([prev[0]], v)))
-        dw = np.diff(np.concatenate(([prev[1]], w)))
+        # lambda_phi[k] = gphi[k] + lambda_phi[k+1] + dt v_k (-sin phi_k lx[k+1] + cos.. ly)
+        terms = d * (-s[1:] * gx + c[1:] * gy)
+        terms[:-1] += dt * v[1:] * (-s0[1:] * lam_x[1:] + c0[1:] * lam_y[1:])
+        grad_w = dt * np.cumsum(terms[::-1])[::-1]
+        dv, dw = z[:H], z[H:]
         J += cfg.rate_weight_v * float(dv @ dv) + cfg.rate_weight_w * float(dw @ dw)
         J += cfg.effort_weight_v * float(v @ v) + cfg.effort_weight_w * float(w @ w)
-        gdv = 2.0 * cfg.rate_weight_v * dv
-        gdw = 2.0 * cfg.rate_weight_w * dw
-        grad_v = grad_v + gdv - np.concatenate((gdv[1:], [0.0])) + 2 * cfg.effort_weight_v * v
-        grad_w = grad_w + gdw - np.concatenate((gdw[1:], [0.0])) + 2 * cfg.effort_weight_w * w
-        return J, np.concatenate((grad_v, grad_w))
+        grad_v += 2.0 * cfg.effort_weight_v * v
+        grad_w += 2.0 * cfg.effort_weight_w * w
+        if cfg.bound_weight > 0.0:
+            over_v = np.maximum(np.abs(v) - self.v_bound, 0.0)
+            over_w = np.maximum(np.abs(w) - self.w_bound, 0.0)
+            J += cfg.bound_weight * float(over_v @ over_v + over_w @ over_w)
+            grad_v += 2.0 * cfg.bound_weight * over_v * np.sign(v)
+            grad_w += 2.0 * cfg.bound_weight * over_w * np.sign(w)
+        grad = np.empty(2 * H)
+        grad[:H] = np.cumsum(grad_v[::-1])[::-1] + 2.0 * cfg.rate_weight_v * dv
+        grad[H:] = np.cumsum(grad_w[::-1])[::-1] + 2.0 * cfg.rate_weight_w * dw
+        return J, grad
 
     def _sanitize_ref(self, ref, fallback: np.ndarray) -> np.ndarray:
         H = self.config.horizon_steps
@@ -198,21 +213,25 @@ class NonlinearMPC:
         d = cfg.offset_m
         point = state[:2] + d * np.array([math.cos(state[2]), math.sin(state[2])])
         ref = self._sanitize_ref(ref, point)[1:]
-        u0 = np.concatenate((self._u[1:H], self._u[H - 1:H], self._u[H + 1:], self._u[-1:]))
-        lim = self.limits
-        dv, dw = lim.a_max_mps2 * dt, lim.alpha_max_rps2 * dt
+        # warm start: the previous plan shifted by one, as increments from the last command
+        plan = np.concatenate((self._u[1:H], self._u[H - 1:H], self._u[H + 1:],
+                               self._u[-1:]))
         prev = self._prev_cmd
-        bounds = [(-self.v_bound, self.v_bound)] * H + [(-self.w_bound, self.w_bound)] * H
-        bounds[0] = (max(-self.v_bound, prev[0] - dv), min(self.v_bound, prev[0] + dv))
-        bounds[H] = (max(-self.w_bound, prev[1] - dw), min(self.w_bound, prev[1] + dw))
-        lo = np.array([b[0] for b in bounds])
-        hi = np.array([b[1] for b in bounds])
-        u0 = np.clip(u0, lo, hi)
-        res = minimize(self._cost, u0, args=(state, ref, dt), jac=True, method='L-BFGS-B',
-                       bounds=bounds, options={'maxiter': cfg.max_iterations,
-                                               'gtol': cfg.gradient_tolerance,
-                                               'ftol': 1e-15})
-        u = res.x if np.isfinite(res.x).all() else u0
+        lim = self.limits
+        step_v, step_w = lim.a_max_mps2 * dt, lim.alpha_max_rps2 * dt
+        z0 = np.concatenate((np.diff(plan[:H], prepend=prev[0]),
+                             np.diff(plan[H:], prepend=prev[1])))
+        hi = np.concatenate((np.full(H, step_v), np.full(H, step_w)))
+        z0 = np.clip(z0, -hi, hi)
+        if cfg.solver == 'TNC':
+            options = {'maxfun': 2 * cfg.max_iterations, 'gtol': cfg.gradient_tolerance}
+        else:
+            options = {'maxiter': cfg.max_iterations, 'gtol': cfg.gradient_tolerance,
+                       'ftol': 1e-15}
+        res = minimize(self._cost, z0, args=(state, ref, dt), jac=True, method=cfg.solver,
+                       bounds=list(zip(-hi, hi)), options=options)
+        z = res.x if np.isfinite(res.x).all() else z0
+        u = np.concatenate((prev[0] + np.cumsum(z[:H]), prev[1] + np.cumsum(z[H:])))
         self._u = u
         self.last_cost = float(res.fun)
         self.last_iterations = int(res.nit)

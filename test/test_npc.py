@@ -1,0 +1,123 @@
+"""Nonlinear MPC peer: exact gradient, model, bounds, closed loop, non-finite inputs."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import approx_fprime
+
+from chaos_patrol.config import ConfigError, build
+from chaos_patrol.control.base import Limits, limit_command
+from chaos_patrol.control.npc import NonlinearMPC, NPCConfig, rollout
+
+DT = 0.02
+
+
+def circle(t):
+    t = np.asarray(t, dtype=float)
+    return np.stack([5.0 + 1.5 * np.cos(0.06 * t), 5.0 + 1.5 * np.sin(0.06 * t)], axis=-1)
+
+
+def simulate(ctrl, path, pose, steps, limits=Limits(), corrupt=None):
+    H = ctrl.config.horizon_steps
+    d = ctrl.config.offset_m
+    prev = np.zeros(2)
+    errors, cmds = [], []
+    for n in range(steps):
+        preview = path(n * DT + DT * np.arange(H + 1))
+        meas = pose.copy()
+        if corrupt is not None:
+            meas, preview = corrupt(n, meas, preview)
+        cmd = ctrl.step(meas, preview, DT)
+        assert np.all(np.isfinite(cmd))
+        cmd = limit_command(cmd, prev, limits, DT)
+        prev = cmd
+        cmds.append(cmd)
+        pose = pose + DT * np.array([cmd[0] * math.cos(pose[2]), cmd[0] * math.sin(pose[2]),
+                                     cmd[1]])
+        point = pose[:2] + d * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        errors.append(np.hypot(*(point - path((n + 1) * DT))))
+    return np.array(errors), np.array(cmds)
+
+
+def test_rollout_is_the_euler_unicycle():
+    rng = np.random.default_rng(1)
+    v, w = rng.uniform(-0.3, 0.3, 8), rng.uniform(-2, 2, 8)
+    x, y, phi = rollout(np.array([1.0, 2.0, 0.5]), v, w, 0.1)
+    s = np.array([1.0, 2.0, 0.5])
+    for k in range(8):
+        s = s + 0.1 * np.array([v[k] * math.cos(s[2]), v[k] * math.sin(s[2]), w[k]])
+        np.testing.assert_allclose([x[k + 1], y[k + 1], phi[k + 1]], s, rtol=1e-13)
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_adjoint_gradient_matches_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    ctrl = NonlinearMPC(NPCConfig(effort_weight_v=0.3, bound_weight=50.0))
+    ctrl._prev_cmd = np.array([0.28, rng.uniform(-1.9, 1.9)])
+    u = np.concatenate([rng.uniform(-0.012, 0.012, 10), rng.uniform(-0.08, 0.08, 10)])
+    state = np.array([1.0, 2.0, rng.uniform(-3, 3)])
+    ref = state[:2] + rng.normal(scale=0.05, size=(10, 2))
+    J, grad = ctrl._cost(u, state, ref, DT)
+    numeric = approx_fprime(u, lambda z: ctrl._cost(z, state, ref, DT)[0], 1e-7)
+    np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-4 * np.abs(grad).max())
+
+
+def test_config_is_validated_by_name():
+    with pytest.raises(ConfigError, match='unknown'):
+        build(NPCConfig, {'horizon': 5})
+    with pytest.raises(ConfigError, match='solver'):
+        build(NPCConfig, {'solver': 'nelder-mead'})
+    with pytest.raises(ConfigError, match='position_weight'):
+        NPCConfig(position_weight=0.0)
+    assert build(NPCConfig, {'horizon_steps': 15}).horizon_steps == 15
+
+
+def test_closed_loop_follows_a_circle_within_the_bounds():
+    limits = Limits()
+    ctrl = NonlinearMPC(NPCConfig(), limits)
+    assert ctrl.name == 'npc'
+    errors, cmds = simulate(ctrl, circle, np.array([6.3, 4.8, math.pi / 2]), 400, limits)
+    assert errors[0] > 0.1
+    assert np.sqrt(np.mean(errors[-150:] ** 2)) < 0.002
+    assert np.all(np.abs(cmds[:, 0]) <= limits.v_max_mps + 1e-12)
+    assert np.all(np.abs(cmds[:, 1]) <= limits.w_max_rps + 1e-12)
+
+
+def test_plans_respect_the_acceleration_limits():
+    limits = Limits()
+    ctrl = NonlinearMPC(NPCConfig(), limits)
+    preview = np.tile([3.0, 0.5], (11, 1))          # far ahead: wants full speed
+    cmd = ctrl.step(np.zeros(3), preview, DT)
+    assert cmd[0] == pytest.approx(limits.a_max_mps2 * DT)
+    plan_v, plan_w = ctrl._u[:10], ctrl._u[10:]
+    assert np.all(np.abs(np.diff(plan_v, prepend=0.0)) <= limits.a_max_mps2 * DT + 1e-12)
+    assert np.all(np.abs(np.diff(plan_w, prepend=0.0)) <= limits.alpha_max_rps2 * DT + 1e-12)
+    assert plan_v[-1] == pytest.approx(10 * limits.a_max_mps2 * DT, rel=1e-6)
+
+
+def test_non_finite_inputs_never_reach_the_command_or_the_state():
+    ctrl = NonlinearMPC()
+    assert np.array_equal(ctrl.step([np.nan] * 3, circle(np.zeros(11)), DT), [0.0, 0.0])
+
+    def corrupt(n, meas, preview):
+        if 50 <= n < 120:
+            if n % 3 == 0:
+                meas = np.full(3, np.nan)
+            elif n % 3 == 1:
+                preview = preview.copy()
+                preview[::2] = np.inf
+            else:
+                preview = np.full_like(preview, np.nan)
+        return meas, preview
+
+    errors, _ = simulate(ctrl, circle, np.array([6.3, 4.8, math.pi / 2]), 300,
+                         corrupt=corrupt)
+    assert np.all(np.isfinite(ctrl._u)) and np.all(np.isfinite(ctrl._pose))
+    assert errors[-100:].max() < 0.01
+
+
+def test_tnc_solver_tracks_as_well():
+    ctrl = NonlinearMPC(NPCConfig(solver='TNC'))
+    errors, _ = simulate(ctrl, circle, np.array([6.3, 4.8, math.pi / 2]), 250)
+    assert np.sqrt(np.mean(errors[-80:] ** 2)) < 0.002
