@@ -112,6 +112,16 @@ class ReferenceConfig:
     waypoint_max_distance_m: float = param(6.0, 'waypoint guidance: farthest waypoint '
                                            'distance preferred [m]', low=0.0, high=1000.0,
                                            read_only=True)
+    waypoint_long_fraction: float = param(0.2, 'waypoint guidance: share of waypoints, chosen '
+                                          'by the switching signal, drawn at the long-leg '
+                                          'distances instead', low=0.0, high=1.0,
+                                          read_only=True)
+    waypoint_long_min_distance_m: float = param(6.0, 'waypoint guidance: nearest distance of '
+                                                'a long leg [m]', low=0.0, high=1000.0,
+                                                read_only=True)
+    waypoint_long_max_distance_m: float = param(14.0, 'waypoint guidance: farthest distance '
+                                                'of a long leg [m]', low=0.0, high=1000.0,
+                                                read_only=True)
     retarget_on_switch: bool = param(False, 'waypoint guidance: a mode change draws a new '
                                      'waypoint from the new mode, redirecting the path',
                                      read_only=True)
@@ -150,6 +160,11 @@ class ReferenceConfig:
         if self.waypoint_max_distance_m < self.waypoint_min_distance_m:
             raise ConfigError(f'waypoint_max_distance_m: {self.waypoint_max_distance_m} must '
                               f'be >= waypoint_min_distance_m ({self.waypoint_min_distance_m})')
+        if self.waypoint_long_max_distance_m < self.waypoint_long_min_distance_m:
+            raise ConfigError(f'waypoint_long_max_distance_m: '
+                              f'{self.waypoint_long_max_distance_m} must be >= '
+                              f'waypoint_long_min_distance_m '
+                              f'({self.waypoint_long_min_distance_m})')
         if 0.0 < self.rekey_period_s < self.switching_period_s:
             raise ConfigError(f'rekey_period_s: {self.rekey_period_s} must be 0 or >= '
                               f'switching_period_s ({self.switching_period_s})')
@@ -399,14 +414,24 @@ class SecureReference:
                 self._last_visit[slot] = t
 
     def _pick_waypoint(self) -> np.ndarray:
-        """Map the active mode's signal pair to a waypoint in a stale cell."""
+        """Map the active mode's signal pair to a waypoint in a stale cell.
+
+        The switching signal's quantile picks the distance band (a long leg with probability
+        ``waypoint_long_fraction``); among the cells in that band, the stalest
+        ``waypoint_stale_fraction`` are candidates, ordered by index; the x signal's quantile
+        picks the cell and, with the y signal's, the point inside it.
+        """
         c = self.config
         (sx, jx), (sy, jy) = self._x_sig[self._mode], self._y_sig[self._mode]
         ux = min(self._frac(sx, jx, self._steppers[sx].x[jx]), 1.0 - 1e-12)
         uy = min(self._frac(sy, jy, self._steppers[sy].x[jy]), 1.0 - 1e-12)
+        si, sj = self._switch
+        if self._frac(si, sj, self._steppers[si].x[sj]) < c.waypoint_long_fraction:
+            near, far = c.waypoint_long_min_distance_m, c.waypoint_long_max_distance_m
+        else:
+            near, far = c.waypoint_min_distance_m, c.waypoint_max_distance_m
         d = np.hypot(*(self._cell_centre - self._out).T)
-        ring = np.flatnonzero((d >= c.waypoint_min_distance_m)
-                              & (d <= c.waypoint_max_distance_m))
+        ring = np.flatnonzero((d >= near) & (d <= far))
         if len(ring) == 0:
             ring = np.arange(len(d))
         age = self._last_visit[ring]

@@ -44,7 +44,7 @@ SECURE_PATROL: dict[str, Any] = {
     'randomize_thresholds': True, 'margin_m': 0.25, 'max_speed_mps': 0.2,
     'speed_cap_mps': 0.25, 'waypoint_min_distance_m': 2.0, 'waypoint_max_distance_m': 6.0,
     'waypoint_stale_fraction': 0.2, 'retarget_on_switch': False,
-    'chaos_time_per_switch': 1.0, 'chaos_step': 0.025,
+    'chaos_time_per_switch': 1.0, 'chaos_step': 0.025, 'waypoint_long_fraction': 0.2,
 }
 
 
