@@ -143,8 +143,9 @@ def test_guard_stops_in_front_of_a_wall(harness_factory):
     h = harness_factory(pose=(2.3, 1.5, 0.0), ranging=ranging)
     assert h.wait_link(True, 5.0)
     h.cmd = (0.15, 0.0)
-    assert wait_for(lambda: h.node.core.guard.state == 'stopped', 8.0)
-    assert wait_for(lambda: not h.moving(), 1.0)
+    assert wait_for(h.moving, 2.0)
+    # (before the first IR reading the guard holds the robot too: no data, no motion)
+    assert wait_for(lambda: h.node.core.guard.state == 'stopped' and not h.moving(), 8.0)
     wait_for(lambda: False, 0.5)
     x = h.emu.core.sim.pose[0]
     front_gap = 3.0 - (x + 0.08)                 # front sensors sit 0.08 m ahead
