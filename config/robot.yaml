@@ -57,6 +57,7 @@ serial_bridge_node:               # docs/serial.md (port, udev, emulator), docs/
     reject_linear_mps: 5.0
     reject_angular_rps: 20.0
     use_stamped_cmd_vel: true
+    publish_tf: true
     initial_x_m: 0.5              # = reference start_x_m / start_y_m above
     initial_y_m: 0.5
     initial_yaw_rad: 0.0

@@ -91,6 +91,8 @@ class BridgeConfig:
                                read_only=True)
     initial_yaw_rad: float = param(0.0, 'odometry heading at start-up [rad]', low=-math.pi,
                                    high=math.pi, read_only=True)
+    publish_tf: bool = param(True, 'broadcast odom -> base_link on /tf (when tf2_ros is '
+                             'installed)', read_only=True)
     odom_frame_id: str = param('odom', 'frame of the odometry', read_only=True)
     base_frame_id: str = param('base_link', 'frame of the robot body', read_only=True)
     gyro_weight: float = param(0.8, 'weight of the gyro in the fused yaw rate (0 = wheels '

@@ -3,8 +3,9 @@
 Same topics and types as :mod:`chaos_patrol.nodes.sim_base_node`: subscribes ``cmd_vel``
 (TwistStamped, or Twist if ``use_stamped_cmd_vel`` is false); publishes ``odom``
 (nav_msgs/Odometry, odom -> base_link), ``imu`` (sensor_msgs/Imu, yaw rate only),
-``ir/<sensor>`` (sensor_msgs/Range, INFRARED) and ``/diagnostics`` with the link health.
-(``ground_truth`` exists only in simulation.)
+``ir/<sensor>`` (sensor_msgs/Range, INFRARED), ``/diagnostics`` with the link health, and
+odom -> base_link on ``/tf`` when tf2_ros is installed. (``ground_truth`` exists only in
+simulation.)
 
 The node is a thin adapter: the serial port lives in the I/O thread of
 :class:`chaos_patrol.link.host.SerialLink` and the session logic in
@@ -25,7 +26,7 @@ from sensor_msgs.msg import Imu, Range
 
 from chaos_patrol.link import protocol as p
 from chaos_patrol.link.host import BridgeConfig, BridgeCore, SerialLink, TelemetrySample
-from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, cmd_vel_type,
+from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, cmd_vel_type,
                                        odometry_msg, run_node, twist_from_msg)
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS
 
@@ -64,6 +65,7 @@ class SerialBridgeNode(Node):
         self.pub_imu = self.create_publisher(Imu, 'imu', 10)
         self.pub_ir = [self.create_publisher(Range, f'ir/{name}', 10) for name in SENSOR_NAMES]
         self.diag = Diagnostics(self, hardware_id=f'chaos_patrol serial {c.port}')
+        self.tf = OdomTf(self, c.publish_tf)
         self._link_state = None
         self.internal_errors = 0
         self.link.start()
@@ -123,6 +125,7 @@ class SerialBridgeNode(Node):
                                            c.base_frame_id, c.odom_position_var_m2,
                                            c.odom_heading_var_rad2, c.odom_speed_var,
                                            c.gyro_var_rps2))
+        self.tf.send(stamp, s.pose, c.odom_frame_id, c.base_frame_id)
         imu = Imu()
         imu.header.stamp = stamp
         imu.header.frame_id = c.base_frame_id
