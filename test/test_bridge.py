@@ -180,3 +180,15 @@ def test_runtime_parameter_changes_are_checked(harness_factory):
     bad = h.node.set_parameters([Parameter('watchdog_s', value=0.31)])[0]
     assert not bad.successful and 'watchdog_s' in bad.reason
     assert h.node.core.config.watchdog_s == 0.25
+
+
+def test_robot_yaml_bridge_block_is_valid_and_matches_the_controller(config_dir):
+    from chaos_patrol.config import load_yaml, ros_section
+    data = load_yaml(config_dir / 'robot.yaml')
+    c = build(BridgeConfig, ros_section(data, 'serial_bridge_node'), 'serial_bridge_node')
+    ctrl = ros_section(data, 'controller_node')
+    assert c.command_rate_hz == ctrl['rate_hz']          # one command per control step
+    rim = c.drive.wheel_rate_max_rps * c.drive.wheel_radius_m
+    assert rim == pytest.approx(ctrl['control']['limits']['wheel_speed_max_mps'], rel=0.02)
+    ref = ros_section(data, 'reference_node')['reference']
+    assert (c.initial_x_m, c.initial_y_m) == (ref['start_x_m'], ref['start_y_m'])
