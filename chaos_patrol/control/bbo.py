@@ -93,13 +93,11 @@ class BBO:
     def draws(self, shape: tuple) -> Draws:
         """Draw the random numbers of one generation for a population of ``shape`` (..., N, D).
 
-        Order: migration, partner and mutation uniforms (shape (..., N) each), then one
-        standard-normal row of length D per mutated row, in C order of the rows.
+        Order: one uniform array of shape (3, ..., N) (migration, partner, mutation), then
+        one standard-normal row of length D per mutated row, in C order of the rows.
         """
         lead = shape[:-1]
-        migrate = self.rng.random(lead)
-        partner = self.rng.random(lead)
-        mutate = self.rng.random(lead)
+        migrate, partner, mutate = self.rng.random((3,) + tuple(lead))
         n_mut = int(np.count_nonzero(mutate < self.mutation_rate))
         return Draws(migrate, partner, mutate, self.rng.standard_normal((n_mut, shape[-1])))
 
@@ -117,13 +115,17 @@ class BBO:
         changed : ndarray of bool, shape (..., N)
         """
         migrate = draws.migrate < self.immigration
-        partner = np.minimum((self.cdf < draws.partner[..., None]).sum(axis=-1), self.n - 1)
+        partner = (self.cdf < draws.partner[..., None]).sum(axis=-1)
+        np.minimum(partner, self.n - 1, out=partner)
         source = _gather_rows(pop, partner)
-        cand = pop + (self.eta * migrate)[..., None] * (source - pop)
+        source -= pop
+        source *= (self.eta * migrate)[..., None]
+        cand = source
+        cand += pop
         mutate = draws.mutate < self.mutation_rate
         if draws.noise.shape[0]:
-            cand[mutate] = np.clip(cand[mutate] + self.mutation_sigma * draws.noise,
-                                   self.low, self.high)
+            moved = cand[mutate] + self.mutation_sigma * draws.noise
+            cand[mutate] = np.minimum(np.maximum(moved, self.low), self.high)
         return cand, migrate | mutate
 
     def select(self, pop, cost, cand, cand_cost) -> tuple[np.ndarray, np.ndarray]:

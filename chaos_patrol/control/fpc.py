@@ -142,12 +142,13 @@ class HorizonModel:
     Predicts ``D^q xi_hat = f[X_f(t+i), theta_f(t)] + nu`` (nu held) by the ABM method
     restarted at t. For horizon step i the inputs k of X_f(t+i) with i - k tau <= 0 are
     history values common to all rows: :meth:`prepare` contracts theta_f with their
-    memberships once per step into one matrix per step, G_i (C, 2^v K, 2 n_levels), v the
-    number of varying inputs. Then the level outputs of f for all rows are ``x @ G_i`` (x the
-    product of the varying inputs' memberships) followed by one division; the level outputs
-    are kept unsummed because the ABM sums are linear in F (the level weights are folded
-    into G_i and the sum over levels into the ABM tables), and the held nu enters the ABM sums
-    through the row sums of the tables.
+    memberships once per step into one matrix per step, G_i (C, 2 n_levels, 2^v K), v the
+    number of varying inputs. Then the level outputs of f for all rows are ``G_i @ x`` (x the
+    product of the varying inputs' memberships) followed by one division. The level outputs
+    are kept unsummed because the ABM sums are linear in F: the level weights are folded into
+    G_i, the sum over levels into the ABM tables, and the held nu enters the ABM sums through
+    the row sums of the tables. Rows (population members) are the last axis everywhere, so
+    every operation runs over contiguous rows.
 
     Parameters
     ----------
@@ -173,21 +174,22 @@ class HorizonModel:
         K = 2 * L
         self.L, self.K = L, K
         self._E = fls.exponents.ravel()
+        self._E_t = self._E[:, None]
         # number of varying inputs at step i (input 0 always varies for i >= 1)
         i = np.arange(1, self.n_steps + 1)
         self.n_vary = 1 + np.minimum(N_INPUTS - 1, (i - 1) // self.delay)
-        sel = np.zeros((K, L))
-        sel[np.arange(K), np.arange(K) // 2] = 1.0
-        self._sel = sel
-        self._sel_w = sel * fls.weights
-        # per group of steps with v varying inputs: buffer (G, C, 2^v, K, 2L); G_i are views
+        sel = np.zeros((L, 1, K))
+        sel[np.arange(K) // 2, 0, np.arange(K)] = 1.0
+        self._sel_t = sel                                  # [level, 1, (level, bound)]
+        self._sel_w_t = sel * fls.weights[:, None, None]
+        # per group of steps with v varying inputs: buffer (G, C, 2L, 2^v, K); G_i are views
         self._groups = []
         self._G = [None] * (self.n_steps + 1)
         for v in np.unique(self.n_vary):
             steps = np.nonzero(self.n_vary == v)[0] + 1
-            buf = np.zeros((len(steps), self.C, 2 ** v, K, 2 * L))
+            buf = np.zeros((len(steps), self.C, 2 * L, 2 ** v, K))
             self._groups.append((int(v), steps, buf))
-            flat = buf.reshape(len(steps), self.C, 2 ** v * K, 2 * L)
+            flat = buf.reshape(len(steps), self.C, 2 * L, 2 ** v * K)
             for g, step in enumerate(steps):
                 self._G[step] = flat[g]
         self.set_step(1.0)
@@ -201,11 +203,22 @@ class HorizonModel:
         self.h = float(h)
         corr = corr.copy()
         corr[np.arange(1, n + 1), np.arange(1, n + 1)] = new   # slot x holds F^p_x
+        # weights of the level outputs fh[c, i, level, m]: rows (n+1, 1, (n+1) L)
         self._pred_rep = np.repeat(pred * s, self.L, axis=1)
         self._corr_rep = np.repeat(corr * s, self.L, axis=1)
         self._pred_sum = pred.sum(axis=1) * s
         self._corr_sum = corr.sum(axis=1) * s
         self._reach = max(np.abs(pred).sum(axis=1).max(), np.abs(corr).sum(axis=1).max()) * s
+        self._build_rows()
+
+    def _build_rows(self) -> None:
+        """Rows giving the MF distances d = gain y + offset (and y) straight from the sums."""
+        g = self.fls._d_gain / self._scale if hasattr(self, '_scale') else self.fls._d_gain
+        # predictor: d (2 rows); corrector: y and d (3 rows)
+        self._pred_rows = self._pred_rep[:, None, :] * g[None, :, None]
+        self._corr_rows = np.concatenate(
+            [self._corr_rep[:, None, :], self._corr_rep[:, None, :] * g[None, :, None]], axis=1)
+        self._row_gain = g
 
     def set_inputs(self, centre: np.ndarray, scale: float) -> None:
         """Normalisation z = (y - centre[c]) / scale of the position inputs of each channel."""
@@ -213,21 +226,20 @@ class HorizonModel:
         centre = np.asarray(centre, dtype=float).reshape(self.C)
         self._centre = centre
         self._scale = float(scale)
-        self.gain = np.broadcast_to(fls._d_gain / scale, (self.C, 1, 2)).copy()
-        self.offset = (fls._d_offset - fls._d_gain * centre[:, None] / scale)[:, None, :]
-        self._ylo = (centre - scale)[:, None]
-        self._yhi = (centre + scale)[:, None]
+        self.gain = np.broadcast_to(fls._d_gain / scale, (self.C, 2)).copy()
+        self.offset = fls._d_offset - fls._d_gain * centre[:, None] / scale
+        self._gain_t = self.gain[:, :, None]
+        self._offset_t = self.offset[:, :, None]
+        self._ylo = centre - scale
+        self._yhi = centre + scale
+        if hasattr(self, '_pred_rep'):
+            self._build_rows()
 
-    def memberships(self, y: np.ndarray, clip: bool = True) -> np.ndarray:
-        """Memberships of channel values y (C, M) -> (C, M, 2, K); see LevelFLS.
-
-        ``clip=False`` skips the input clipping; only valid when every y lies strictly
-        inside the input range and the MF half-width is >= 2.
-        """
-        d = y[..., None] * self.gain
-        d += self.offset
-        if clip:   # clipping d to [0, min(1, 2/w)] is clipping z to [-1, 1] (and the support)
-            np.clip(d, _TINY, self.fls._d_max, out=d)
+    def memberships(self, y: np.ndarray) -> np.ndarray:
+        """Memberships of channel values y (C, M) -> (C, M, 2, K) (layout of LevelFLS)."""
+        d = y[..., None] * self.gain[:, None, :]
+        d += self.offset[:, None, :]
+        np.clip(d, _TINY, self.fls._d_max, out=d)   # = clipping z to [-1, 1] and the support
         np.log(d, out=d)
         out = d[..., None] * self._E
         np.exp(out, out=out)
@@ -258,18 +270,10 @@ class HorizonModel:
             else:
                 tv = (th * w[:, :, None]).sum(axis=3)                # (C, G, 2^v, K)
                 rest = w.sum(axis=2)                                 # (C, G, K)
-            np.multiply(tv.transpose(1, 0, 2, 3)[..., None], self._sel_w, out=buf[..., :L])
-            np.multiply(rest.transpose(1, 0, 2)[:, :, None, :, None], self._sel,
-                        out=buf[..., L:])
-
-    def _level_outputs(self, i: int, memb: np.ndarray, cache: list, out: np.ndarray) -> None:
-        C, M = memb.shape[:2]
-        x = memb
-        for k in range(1, self.n_vary[i - 1]):
-            x = (x[:, :, :, None, :] * cache[i - k * self.delay][:, :, None, :, :])
-            x = x.reshape(C, M, -1, self.K)
-        r = x.reshape(C, M, -1) @ self._G[i]
-        np.divide(r[..., :self.L], r[..., self.L:], out=out)
+            np.multiply(tv.transpose(1, 0, 2, 3)[:, :, None], self._sel_w_t,
+                        out=buf[:, :, :L])
+            np.multiply(rest.transpose(1, 0, 2)[:, :, None, None, :], self._sel_t,
+                        out=buf[:, :, L:])
 
     def predict(self, y0: np.ndarray, f0: np.ndarray, nu: np.ndarray,
                 f_bound: float = math.inf) -> np.ndarray:
@@ -291,29 +295,57 @@ class HorizonModel:
         """
         C, M = nu.shape
         n, L = self.n_steps, self.L
-        fh = np.zeros((C, M, n + 1, L))
-        fh[:, :, 0, 0] = f0[:, None]
-        flat = fh.reshape(C, M, (n + 1) * L)
+        fh = np.zeros((C, n + 1, L, M))
+        fh[:, 0, 0, :] = f0[:, None]
+        flat = fh.reshape(C, (n + 1) * L, M)
+        # constant parts of the sums (y0 and the held nu), as distances (and y)
+        g = self._row_gain[None, None, :, None]
         basep = nu[None] * self._pred_sum[:, None, None]
         basep += y0[None, :, None]
-        basec = nu[None] * self._corr_sum[:, None, None]
-        basec += y0[None, :, None]
+        basep = basep[:, :, None, :] * g
+        basep += self._offset_t[None]
+        basec = np.empty((n + 1, C, 3, M))
+        np.multiply(nu[None], self._corr_sum[:, None, None], out=basec[:, :, 0])
+        basec[:, :, 0] += y0[None, :, None]
+        np.multiply(basec[:, :, :1], g, out=basec[:, :, 1:])
+        basec[:, :, 1:] += self._offset_t[None]
         Y = np.empty((n + 1, C, M))
         Y[0] = y0[:, None]
         reach = (f_bound + float(np.max(np.abs(nu)))) * self._reach
-        clip = not (self.fls.mf_half_width >= 2.0 and np.all(y0 - reach > self._ylo[:, 0])
-                    and np.all(y0 + reach < self._yhi[:, 0]))
+        clip = not (self.fls.mf_half_width >= 2.0 and np.all(y0 - reach > self._ylo)
+                    and np.all(y0 + reach < self._yhi))
+        # Hot loop. Memberships are kept negated, expm1(e log d) = -(1 - d^e): a product of
+        # v of them carries (-1)^v, which cancels in each level's num / den.
         cache = [None] * (n + 1)
+        pred_rows, corr_rows, G, E_t = self._pred_rows, self._corr_rows, self._G, self._E_t
+        n_vary, delay, K = self.n_vary, self.delay, self.K
+        d_max = self.fls._d_max
         for x in range(1, n + 1):
-            yp = flat @ self._pred_rep[x]
-            yp += basep[x]
-            slot = fh[:, :, x, :]
-            self._level_outputs(x, self.memberships(yp, clip), cache, slot)
-            y = Y[x]
-            np.add(flat @ self._corr_rep[x], basec[x], out=y)
-            m = self.memberships(y, clip)
-            cache[x] = m
-            self._level_outputs(x, m, cache, slot)
+            v = n_vary[x - 1]
+            slot = fh[:, x]
+            for corrected in (False, True):
+                if corrected:
+                    r = corr_rows[x] @ flat           # (C, 3, M): corrected y and distances
+                    r += basec[x]
+                    Y[x] = r[:, 0]
+                    if x == n:                        # F at the last corrected value is unused
+                        break
+                    d = r[:, 1:]
+                else:
+                    d = pred_rows[x] @ flat           # (C, 2, M): distances of the predictor
+                    d += basep[x]
+                if clip:
+                    np.clip(d, _TINY, d_max, out=d)
+                np.log(d, out=d)
+                m = d[:, :, None, :] * E_t            # (C, 2, K, M)
+                np.expm1(m, out=m)
+                xv = m
+                for k in range(1, v):
+                    xv = (xv[:, :, None] * cache[x - k * delay][:, None]).reshape(C, -1, K, M)
+                lv = G[x] @ xv.reshape(C, -1, M)      # (C, 2L, M): level num and den
+                np.divide(lv[:, :L], lv[:, L:], out=slot)
+                if corrected:
+                    cache[x] = m
         return Y
 
 
@@ -635,24 +667,26 @@ def bbo_step(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost, generatio
     -------
     population (sorted best first) and its costs (C, N).
     """
-    n = population.shape[1]
+    xi = xi_g[:, :, None]
     if generations == 0:
-        return sort_population(population, cost(np.einsum('cnp,cp->cn', population, xi_g)))
+        return sort_population(population, _finite(cost((population @ xi)[..., 0])))
     cand, _ = bbo.candidates(population, bbo.draws(population.shape))
-    both = np.concatenate([population, cand], axis=1)
-    c = _finite(cost(np.einsum('cnp,cp->cn', both, xi_g)))
+    n = population.shape[1]
+    values = np.concatenate([(population @ xi)[..., 0], (cand @ xi)[..., 0]], axis=1)
+    c = _finite(cost(values))
     pop, pcost = bbo.select(population, c[:, :n], cand, c[:, n:])
     for _ in range(generations - 1):
         cand, _ = bbo.candidates(pop, bbo.draws(pop.shape))
-        ccost = _finite(cost(np.einsum('cnp,cp->cn', cand, xi_g)))
-        pop, pcost = bbo.select(pop, pcost, cand, ccost)
+        pop, pcost = bbo.select(pop, pcost, cand, _finite(cost((cand @ xi)[..., 0])))
     return pop, pcost
 
 
 def _finite(cost: np.ndarray) -> np.ndarray:
+    """Non-finite costs count as +inf."""
+    if np.isfinite(cost).all():
+        return cost
     return np.where(np.isfinite(cost), cost, np.inf)
 
 
 __all__ = ['FPCConfig', 'FractionalEstimator', 'FuzzyPredictiveController', 'HorizonModel',
-           'bbo_step',
-           'regressor_from_memberships']
+           'bbo_step', 'regressor_from_memberships']
