@@ -73,15 +73,21 @@ class Loop:
         self.rng = np.random.default_rng(seed)
         self.horizon = controller.config.horizon_steps
         self._offsets = DT * np.arange(self.horizon + 1)
+        self.cpu = []
 
     def step(self) -> float:
-        """Advance one period; returns the controller step time [s]."""
+        """Advance one period; returns the controller step time [s] (wall clock).
+
+        The thread CPU time of the step is appended to ``self.cpu``.
+        """
         t = self.n * DT
         preview = lissajous(t + self._offsets)
         meas = self.pose + self.rng.normal(0.0, [0.005, 0.005, 0.002])
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         cmd = self.ctrl.step(meas, preview, DT)
         elapsed = time.perf_counter() - t0
+        self.cpu.append(time.thread_time() - c0)
         cmd = limit_command(cmd, self.prev, self.limits, DT)
         self.prev = cmd
         p = self.pose
@@ -117,10 +123,15 @@ def bench_steps(fuzzy_type: str, steps: int) -> None:
     loop = Loop(ctrl, ctrl.limits)
     for _ in range(200):                                   # warm-up, transient
         loop.step()
+    loop.cpu.clear()
     times = np.array([loop.step() for _ in range(steps)])
+    cpu = np.array(loop.cpu)
     med, p99 = np.median(times) * 1e3, np.percentile(times, 99) * 1e3
-    print(f'[step] {ctrl.name}: {steps} steps, median {med:.3f} ms, p99 {p99:.3f} ms, '
-          f'max {times.max() * 1e3:.2f} ms (targets: median <= 1 ms, p99 <= 3 ms)')
+    print(f'[step] {ctrl.name}: {steps} steps, wall clock: median {med:.3f} ms, p99 '
+          f'{p99:.3f} ms, max {times.max() * 1e3:.2f} ms (targets: median <= 1 ms, '
+          f'p99 <= 3 ms)')
+    print(f'[step] thread CPU time (less sensitive to other load): median '
+          f'{np.median(cpu) * 1e3:.3f} ms, p99 {np.percentile(cpu, 99) * 1e3:.3f} ms')
     print(f'[step] tracking error at the end: {loop.error() * 1e3:.2f} mm')
 
 

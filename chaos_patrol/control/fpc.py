@@ -170,18 +170,25 @@ class HorizonModel:
         self.n_steps = int(n_steps)
         self.delay = int(delay)
         self.C = int(n_channels)
-        L = fls.n_levels
+        # levels with equal alpha have equal memberships and denominators: the hot path
+        # works on the distinct levels (L of them) and merges the numerators of equal ones
+        levels, inverse = np.unique(fls.levels, return_inverse=True)
+        L = levels.size
         K = 2 * L
         self.L, self.K = L, K
-        self._E = fls.exponents.ravel()
-        self._E_t = self._E[:, None]
+        K_full = 2 * fls.n_levels
+        to_unique = (2 * inverse[:, None] + np.arange(2)).ravel()        # (K_full,)
+        self._merge = np.zeros((K_full, K))
+        self._merge[np.arange(K_full), to_unique] = np.repeat(fls.weights, 2)
+        first = np.array([np.nonzero(inverse == u)[0][0] for u in range(L)])
+        self._representative = (2 * first[:, None] + np.arange(2)).ravel()  # (K,)
+        self._E_t = np.stack([1.0 / levels, levels], axis=1).ravel()[:, None]
         # number of varying inputs at step i (input 0 always varies for i >= 1)
         i = np.arange(1, self.n_steps + 1)
         self.n_vary = 1 + np.minimum(N_INPUTS - 1, (i - 1) // self.delay)
         sel = np.zeros((L, 1, K))
         sel[np.arange(K) // 2, 0, np.arange(K)] = 1.0
         self._sel_t = sel                                  # [level, 1, (level, bound)]
-        self._sel_w_t = sel * fls.weights[:, None, None]
         # per group of steps with v varying inputs: buffer (G, C, 2L, 2^v, K); G_i are views
         self._groups = []
         self._G = [None] * (self.n_steps + 1)
@@ -212,12 +219,22 @@ class HorizonModel:
         self._build_rows()
 
     def _build_rows(self) -> None:
-        """Rows giving the MF distances d = gain y + offset (and y) straight from the sums."""
-        g = self.fls._d_gain / self._scale if hasattr(self, '_scale') else self.fls._d_gain
-        # predictor: d (2 rows); corrector: y and d (3 rows)
-        self._pred_rows = self._pred_rep[:, None, :] * g[None, :, None]
-        self._corr_rows = np.concatenate(
-            [self._corr_rep[:, None, :], self._corr_rep[:, None, :] * g[None, :, None]], axis=1)
+        """Per-channel rows giving the MF distances d = gain y + offset (and y) of the ABM
+        predictor and corrector in one product with [level outputs; nu; 1]."""
+        if not hasattr(self, '_scale'):
+            return
+        g = self.fls._d_gain / self._scale                            # (2,)
+        n, C = self.n_steps, self.C
+        S = (n + 1) * self.L
+        pred = np.concatenate([self._pred_rep, self._pred_sum[:, None], np.zeros((n + 1, 1))],
+                              axis=1)                                # (n+1, S+2)
+        corr = np.concatenate([self._corr_rep, self._corr_sum[:, None], np.zeros((n + 1, 1))],
+                              axis=1)
+        self._Wp = np.empty((C, n + 1, 2, S + 2))
+        self._Wp[:] = pred[None, :, None, :] * g[None, None, :, None]
+        self._Wc = np.empty((C, n + 1, 3, S + 2))
+        self._Wc[:, :, 0] = corr[None]
+        self._Wc[:, :, 1:] = corr[None, :, None, :] * g[None, None, :, None]
         self._row_gain = g
 
     def set_inputs(self, centre: np.ndarray, scale: float) -> None:
@@ -241,7 +258,7 @@ class HorizonModel:
         d += self.offset[:, None, :]
         np.clip(d, _TINY, self.fls._d_max, out=d)   # = clipping z to [-1, 1] and the support
         np.log(d, out=d)
-        out = d[..., None] * self._E
+        out = d[..., None] * self.fls.exponents.ravel()
         np.exp(out, out=out)
         np.subtract(1.0, out, out=out)
         return out
@@ -255,22 +272,24 @@ class HorizonModel:
         hist_memb : ndarray, shape (C, 3 tau + 1, 2, K)
             Memberships of xi_hat(t - j), j = 0..3 tau.
         """
-        C, K, L = self.C, self.K, self.L
+        C, L = self.C, self.L
+        K_full = hist_memb.shape[-1]
         for v, steps, buf in self._groups:
             G = len(steps)
             w = None
             for k in range(v, N_INPUTS):
-                m = hist_memb[:, k * self.delay - steps]            # (C, G, 2, K)
+                m = hist_memb[:, k * self.delay - steps]            # (C, G, 2, K_full)
                 w = m if w is None else (w[:, :, :, None, :] * m[:, :, None, :, :]
-                                         ).reshape(C, G, -1, K)
-            th = theta.reshape(C, 1, 2 ** v, 2 ** (N_INPUTS - v), K)
+                                         ).reshape(C, G, -1, K_full)
+            th = theta.reshape(C, 1, 2 ** v, 2 ** (N_INPUTS - v), K_full)
             if w is None:
-                tv = np.broadcast_to(th[:, :, :, 0], (C, G, 2 ** v, K))
-                rest = np.ones((C, G, K))
+                tv = np.broadcast_to(th[:, :, :, 0], (C, G, 2 ** v, K_full))
+                rest = np.ones((C, G, self.K))
             else:
-                tv = (th * w[:, :, None]).sum(axis=3)                # (C, G, 2^v, K)
-                rest = w.sum(axis=2)                                 # (C, G, K)
-            np.multiply(tv.transpose(1, 0, 2, 3)[:, :, None], self._sel_w_t,
+                tv = (th * w[:, :, None]).sum(axis=3)                # (C, G, 2^v, K_full)
+                rest = w.sum(axis=2)[..., self._representative]      # (C, G, K)
+            tv = tv @ self._merge                                    # weighted, merged
+            np.multiply(tv.transpose(1, 0, 2, 3)[:, :, None], self._sel_t,
                         out=buf[:, :, :L])
             np.multiply(rest.transpose(1, 0, 2)[:, :, None, None, :], self._sel_t,
                         out=buf[:, :, L:])
@@ -295,29 +314,29 @@ class HorizonModel:
         """
         C, M = nu.shape
         n, L = self.n_steps, self.L
-        fh = np.zeros((C, n + 1, L, M))
+        S = (n + 1) * L
+        # ext = [level outputs fh (C, n+1, L, M) flattened; nu; 1]: the ABM sums, the held
+        # nu and the start value y0 all enter through one product per step
+        ext = np.zeros((C, S + 2, M))
+        fh = ext[:, :S].reshape(C, n + 1, L, M)
         fh[:, 0, 0, :] = f0[:, None]
-        flat = fh.reshape(C, (n + 1) * L, M)
-        # constant parts of the sums (y0 and the held nu), as distances (and y)
-        g = self._row_gain[None, None, :, None]
-        basep = nu[None] * self._pred_sum[:, None, None]
-        basep += y0[None, :, None]
-        basep = basep[:, :, None, :] * g
-        basep += self._offset_t[None]
-        basec = np.empty((n + 1, C, 3, M))
-        np.multiply(nu[None], self._corr_sum[:, None, None], out=basec[:, :, 0])
-        basec[:, :, 0] += y0[None, :, None]
-        np.multiply(basec[:, :, :1], g, out=basec[:, :, 1:])
-        basec[:, :, 1:] += self._offset_t[None]
-        Y = np.empty((n + 1, C, M))
-        Y[0] = y0[:, None]
+        ext[:, S] = nu
+        ext[:, S + 1] = 1.0
+        Wp, Wc = self._Wp, self._Wc
+        const = self.offset + self._row_gain * y0[:, None]                 # (C, 2)
+        Wp[:, :, :, S + 1] = const[:, None, :]
+        Wc[:, :, 0, S + 1] = y0[:, None]
+        Wc[:, :, 1:, S + 1] = const[:, None, :]
+        R = np.empty((n + 1, C, 3, M))
+        R[0, :, 0] = y0[:, None]
+        Dp = np.empty((C, 2, M))
         reach = (f_bound + float(np.max(np.abs(nu)))) * self._reach
         clip = not (self.fls.mf_half_width >= 2.0 and np.all(y0 - reach > self._ylo)
                     and np.all(y0 + reach < self._yhi))
         # Hot loop. Memberships are kept negated, expm1(e log d) = -(1 - d^e): a product of
         # v of them carries (-1)^v, which cancels in each level's num / den.
         cache = [None] * (n + 1)
-        pred_rows, corr_rows, G, E_t = self._pred_rows, self._corr_rows, self._G, self._E_t
+        G, E_t = self._G, self._E_t
         n_vary, delay, K = self.n_vary, self.delay, self.K
         d_max = self.fls._d_max
         for x in range(1, n + 1):
@@ -325,15 +344,12 @@ class HorizonModel:
             slot = fh[:, x]
             for corrected in (False, True):
                 if corrected:
-                    r = corr_rows[x] @ flat           # (C, 3, M): corrected y and distances
-                    r += basec[x]
-                    Y[x] = r[:, 0]
+                    r = np.matmul(Wc[:, x], ext, out=R[x])    # corrected y and distances
                     if x == n:                        # F at the last corrected value is unused
                         break
                     d = r[:, 1:]
                 else:
-                    d = pred_rows[x] @ flat           # (C, 2, M): distances of the predictor
-                    d += basep[x]
+                    d = np.matmul(Wp[:, x], ext, out=Dp)     # distances of the predictor
                 if clip:
                     np.clip(d, _TINY, d_max, out=d)
                 np.log(d, out=d)
@@ -346,6 +362,7 @@ class HorizonModel:
                 np.divide(lv[:, :L], lv[:, L:], out=slot)
                 if corrected:
                     cache[x] = m
+        Y = R[:, :, 0]
         return Y
 
 
