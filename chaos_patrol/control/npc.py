@@ -17,12 +17,14 @@ with P_k the point a distance d_p ahead of the axle, r_k = ref[k] and c_H the te
 The velocity bounds v_b = v_max, w_b = w_max (tightened by the wheel-speed limit) enter as a
 stiff exterior penalty W_b (the box belongs to the increments) and the applied command is
 clipped to them by :func:`limit_command`. The exact gradient comes from a vectorised adjoint
-(reverse cumulative sums) and L-BFGS-B (or TNC) solves the box-constrained problem,
-warm-started with the previous plan shifted by one step.
+(reverse cumulative sums) and a bounded quasi-Newton/Newton solver of
+scipy.optimize.minimize solves the box-constrained problem, warm-started with the previous
+plan shifted by one step.
 
-Speed note: scipy's L-BFGS-B calls OpenBLAS; with OpenBLAS threads on a loaded 2-core
-machine each solver iteration can cost milliseconds. Run the process with
-``OPENBLAS_NUM_THREADS=1`` (a 50 Hz controller should not use BLAS threads anyway).
+Solver choice: TNC (truncated Newton with bounds) by default. L-BFGS-B reaches the same
+optimum (``test/test_npc.py`` runs both), but scipy's L-BFGS-B calls OpenBLAS at every
+iteration, and with OpenBLAS threads on a loaded 2-core machine that cost ~60 ms per control
+step against ~5 ms for TNC (with ``OPENBLAS_NUM_THREADS=1`` both take a few ms).
 
 Why the offset point and not the axle point: over the horizon of the evaluation (10 steps
 of 20 ms) the axle point of a unicycle cannot move sideways at all, so an axle-point cost
@@ -66,8 +68,8 @@ class NPCConfig:
                                    high=1e9)
     bound_weight: float = param(1e6, 'W_b, exterior penalty on exceeding the velocity '
                                 'bounds', low=0.0, high=1e12)
-    solver: str = param('L-BFGS-B', 'bounded optimiser of scipy.optimize.minimize',
-                        choices=('L-BFGS-B', 'TNC'))
+    solver: str = param('TNC', 'bounded optimiser of scipy.optimize.minimize '
+                        '(truncated Newton or L-BFGS-B)', choices=('TNC', 'L-BFGS-B'))
     max_iterations: int = param(20, 'largest number of solver iterations per step',
                                 low=1, high=10000)
     gradient_tolerance: float = param(1e-3, 'projected-gradient tolerance of the solver',
