@@ -215,6 +215,8 @@ def evaluate_path(cfg: SecurityConfig, path: str,
     curve_t = np.linspace(0.0, cfg.duration_s, 61)
     curves, finals, idle_mean, idle_worst, entropy = [], [], [], [], []
     skills = {o.name: {h: [] for h in oc.horizons_s} for o in observers}
+    errors = {o.name: {h: [] for h in oc.horizons_s} for o in observers}
+    mean_guess = {h: [] for h in oc.horizons_s}
     for i in range(cfg.n_keys):
         t, xy = make_track(cfg, path, i, key=key if i == 0 else None)
         curves.append(cov.coverage_curve(t, xy, grid, curve_t)[1])
@@ -226,6 +228,9 @@ def evaluate_path(cfg: SecurityConfig, path: str,
         _, truth, observed = obs.observe(t, xy, oc.observation_period_s, oc.noise_m, noise)
         for r in obs.skill_table(observers, truth, observed, oc):
             skills[r.observer][r.horizon_s].append(r.skill)
+            errors[r.observer][r.horizon_s].append(r.mse)
+            if r.observer == observers[0].name:
+                mean_guess[r.horizon_s].append(r.mse_mean)
         if progress:
             progress(f'{path} {i + 1}/{cfg.n_keys}')
     mean_skill = {o: {h: float(np.mean(v)) for h, v in per.items()} for o, per in skills.items()}
@@ -241,6 +246,9 @@ def evaluate_path(cfg: SecurityConfig, path: str,
         'skill_std': {o: {str(h): float(np.std(v)) for h, v in per.items()}
                       for o, per in skills.items()},
         'best_skill': {str(h): s for h, s in best.items()},
+        'mse_m2': {o: {str(h): float(np.mean(v)) for h, v in per.items()}
+                   for o, per in errors.items()},
+        'mse_mean_guess_m2': {str(h): float(np.mean(v)) for h, v in mean_guess.items()},
     }
 
 
@@ -305,6 +313,15 @@ def markdown(result: dict[str, Any]) -> str:
         for o, per in r['skill'].items():
             lines.append(f'| {name} | {o} | ' + ' | '.join(f'{per[h]:.3f}' for h in horizons)
                          + ' |')
+    if all('mse_m2' in r for r in paths.values()):
+        lines += ['', 'Smallest observer error and the error of guessing the mean position '
+                  '[m^2] (the skill is one minus their ratio):', '',
+                  '| path | ' + ' | '.join(f'h={float(h):g} s' for h in horizons) + ' |',
+                  '|---|' + '---|' * len(horizons)]
+        for name, r in paths.items():
+            cells = [f'{min(per[h] for per in r["mse_m2"].values()):.2f} / '
+                     f'{r["mse_mean_guess_m2"][h]:.2f}' for h in horizons]
+            lines.append(f'| {name} | ' + ' | '.join(cells) + ' |')
     if 'targets' in result:
         t = result['targets']
         lines += ['', '| target | measured | met |', '|---|---|---|',
