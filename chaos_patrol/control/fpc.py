@@ -434,7 +434,8 @@ class FractionalEstimator:
         memb = self.hist_memb[:, self._delays]                     # (C, 4, 2, K)
         self.xi_f = regressor_from_memberships(self.fls, memb)
         theta = self._theta_op.solve(self.adaptation_rate * e_hat[:, None] * self.xi_f, h)
-        np.clip(theta, -self.theta_bound, self.theta_bound, out=theta)
+        np.minimum(theta, self.theta_bound, out=theta)
+        np.maximum(theta, -self.theta_bound, out=theta)
         self._theta_op.set_last(theta)
         self.theta = theta
         self.f0 = np.einsum('cp,cp->c', theta, self.xi_f)
@@ -477,6 +478,8 @@ class FuzzyPredictiveController:
         The measured offset point used at the last step [m] (NaN when missing).
     population : ndarray, shape (2, N, n_params)
         The BBO population of theta_g per channel, best first.
+    u_predictive, u_compensator : ndarray, shape (2,)
+        u_p and u_c of the last step per channel [m/s] (before the saturation at U).
     """
 
     def __init__(self, config: FPCConfig | None = None, limits: Limits | None = None,
@@ -532,6 +535,8 @@ class FuzzyPredictiveController:
         self._last_ref = None
         self.estimate = np.full(2, np.nan)
         self.measured = np.full(2, np.nan)
+        self.u_predictive = np.zeros(2)
+        self.u_compensator = np.zeros(2)
 
     def _sanitize_ref(self, ref, fallback: np.ndarray) -> np.ndarray:
         """Reference preview (pi + 1, 2) with non-finite rows forward-filled."""
@@ -621,7 +626,8 @@ class FuzzyPredictiveController:
 
         def cost(g_values: np.ndarray) -> np.ndarray:
             nu = g_values + nu_c[:, None]
-            np.clip(nu, -1.0, 1.0, out=nu)
+            np.minimum(nu, 1.0, out=nu)
+            np.maximum(nu, -1.0, out=nu)
             Y = self.horizon.predict(xi_hat, f0, nu, f_bound)
             err = Y[1:]
             err -= target[:, :, None]
@@ -632,6 +638,8 @@ class FuzzyPredictiveController:
                                       cfg.generations)
         u_p = np.einsum('cp,cp->c', self.population[:, 0], xi_g)
         nu = np.clip(u_p + nu_c, -1.0, 1.0)
+        self.u_predictive = u_p * self.u_bound
+        self.u_compensator = nu_c * self.u_bound
         cmd = self._command(nu * self.u_bound, h)
 
         # model step with the control actually applied (after limiting): xi_hat(t + h)
