@@ -78,6 +78,12 @@ def test_loader_builds_nested_sections_and_reference_overrides():
     assert sc.seed_list == [7, 8, 9] and sc.plot_sigma == 0.0
     with pytest.raises(dataclasses.FrozenInstanceError):
         sc.seeds = 4
+    short = sc.replace(duration_s=4.0, settle_s=1.0)     # applied together
+    assert (short.duration_s, short.settle_s, short.n_steps) == (4.0, 1.0, 200)
+    with pytest.raises(ConfigError, match='settle_s'):
+        sc.replace(duration_s=4.0)
+    with pytest.raises(ConfigError, match='seeds'):
+        sc.replace(seeds=0)
 
 
 def test_shipped_scenarios_load(tmp_path):
@@ -146,6 +152,12 @@ def test_run_metrics_constant_offset_and_divergence():
     assert m['step_ms_median'] == pytest.approx(1.0) and not m['diverged']
     assert m['realtime_factor'] == pytest.approx(20.0)
     assert math.isnan(metrics.run_metrics(_record(0.05), 5.0, 1.0)['estimator_rmse_m'])
+    assert m['rmse_tracked_point_m'] == pytest.approx(0.05)
+    trailing = _record(0.0)              # heading +x, axle 0.1 m behind the reference point
+    trailing.pose[:, 0] -= 0.1
+    trailing.point_offset_m = 0.1
+    m = metrics.run_metrics(trailing, 5.0, 1.0)
+    assert m['rmse_m'] == pytest.approx(0.1) and m['rmse_tracked_point_m'] == pytest.approx(0.0)
     assert metrics.run_metrics(_record(1.5), 5.0, 1.0)['diverged']
     broken = _record(0.05)
     broken.pose[150:] = np.nan
@@ -171,9 +183,12 @@ def test_recorded_reference_replays_the_generator_exactly():
     rec = record_reference(sc, ref, 3)
     live = ReferenceBuffer(SecureReference(ref.config, reference_key(3)))
     replay = ReferenceBuffer(rec.fresh())
-    for t in np.arange(0.0, sc.duration_s, 0.02 * 7):
+    times = np.arange(0.0, sc.duration_s, 0.02 * 7)
+    modes = closed_loop.modes_at(rec, times)
+    for t, mode in zip(times, modes):
         assert np.array_equal(live.window(t, 0.6, 0.02)[1], replay.window(t, 0.6, 0.02)[1])
         assert live.mode_at(t) == replay.mode_at(t)
+        assert live.mode_at(t)[0] == mode
     with pytest.raises(RuntimeError, match='recorded reference ends'):
         RecordedReference(ref.config, rec._samples[:3]).advance(10.0)
 
@@ -200,13 +215,19 @@ def test_paired_runs_share_the_noise_draws_the_robot_and_the_path():
     assert not np.allclose(other[0].measured - other[0].pose, noise[0], rtol=0, atol=1e-3)
 
 
-#: "Follows the path": after a 2 s settle, RMSE <= 0.12 m and max error <= 0.35 m while the
-#: reference travels well over a metre. 0.12 m is two-thirds of the robot's wheel separation
-#: (0.18 m); the lag alone of a 0.25 m/s path through 0.05 s of transport delay and motor lag
-#: is 0.0125 m, the 0.02 m noise passed through a tracking bandwidth of about 2 rad/s adds a
-#: few millimetres, so a working controller has a wide margin while a robot that does not
-#: follow (checked below) is far outside.
-FOLLOW_RMSE_M = 0.12
+#: "Follows the path", on the nominal robot under sigma = 20 mm position noise, after a 2 s
+#: settle, while the reference travels well over a metre:
+#: * the point each controller steers (the axle for kanayama and pure pursuit, the point
+#:   d_p = 0.1 m ahead of it for t3fpc, t2fpc and npc) has RMSE <= 0.10 m: the lag of a
+#:   0.25 m/s path behind 0.05 s of transport delay and motor lag is 0.0125 m, the noise passed
+#:   through a tracking bandwidth of a few rad/s adds millimetres; 0.10 m leaves room for the
+#:   start and the mode switches; a robot that stays put is more than ten times beyond it;
+#: * the robot itself (its axle, what every metric of the evaluation scores) has RMSE
+#:   <= 0.15 m and max error <= 0.35 m: it stays within its own footprint (wheel separation
+#:   0.18 m). An offset-point controller trails by about d_p by construction, so 0.15 m is
+#:   d_p plus 0.05 m.
+FOLLOW_POINT_RMSE_M = 0.10
+FOLLOW_RMSE_M = 0.15
 FOLLOW_MAX_M = 0.35
 FOLLOW_CONTROLLERS = [c for c in ('kanayama', 'pure_pursuit', 't3fpc', 't2fpc', 'npc')
                       if c in CONTROLLER_NAMES]
@@ -214,7 +235,7 @@ FOLLOW_CONTROLLERS = [c for c in ('kanayama', 'pure_pursuit', 't3fpc', 't2fpc', 
 
 @pytest.fixture(scope='module')
 def follow_scenario():
-    return scenario(duration_s=30.0, settle_s=2.0, noise={'position_sigmas_m': [0.02]},
+    return scenario(duration_s=20.0, settle_s=2.0, noise={'position_sigmas_m': [0.02]},
                     controllers=FOLLOW_CONTROLLERS)
 
 
@@ -226,6 +247,7 @@ def test_closed_loop_follows_the_examples_under_noise(follow_scenario, example, 
     m = metrics.run_metrics(run, follow_scenario.settle_s, follow_scenario.divergence_error_m)
     travelled = np.sum(np.hypot(*np.diff(run.ref, axis=0).T))
     assert travelled > 1.5
+    assert m['rmse_tracked_point_m'] <= FOLLOW_POINT_RMSE_M, m
     assert m['rmse_m'] <= FOLLOW_RMSE_M, m
     assert m['max_error_m'] <= FOLLOW_MAX_M, m
     assert not m['diverged'] and m['stopped_steps'] == 0
@@ -247,7 +269,7 @@ def test_follow_bound_rejects_a_robot_that_does_not_follow(follow_scenario):
     for ref in follow_scenario.references:
         run = run_closed_loop(follow_scenario, ref, 1, 0.02, Idle())
         m = metrics.run_metrics(run, follow_scenario.settle_s, 1.0)
-        assert m['rmse_m'] > 3 * FOLLOW_RMSE_M
+        assert m['rmse_m'] > 3 * FOLLOW_RMSE_M and m['rmse_m'] > 10 * FOLLOW_POINT_RMSE_M
 
 
 class Faulty:

@@ -13,22 +13,32 @@ and the PNGs ``noise_table``, ``trajectories_<ref>``, ``controls_<ref>``,
 
 from __future__ import annotations
 
-import argparse
-import json
-import math
-import multiprocessing
-import sys
-import time
-from pathlib import Path
-from typing import Any, Iterator, Sequence, TextIO
+import os
 
-import numpy as np
+# One BLAS thread per process, set before numpy loads BLAS. The per-step problems (a
+# 20-variable L-BFGS-B in the NPC, 2 x 20 fuzzy rows) are far too small for threads: on this
+# 2-core machine threaded OpenBLAS made an NPC step 4-8x slower, and with --jobs the
+# threads of the workers would oversubscribe the cores. An explicit setting wins.
+for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+    os.environ.setdefault(_var, '1')
 
-from chaos_patrol.config import ConfigError
-from chaos_patrol.evaluation.closed_loop import RunRecord, record_reference, run_closed_loop
-from chaos_patrol.evaluation.metrics import aggregate, noise_table, run_metrics
-from chaos_patrol.evaluation.scenario import (Scenario, load_scenario, noise_draws,
-                                              scenario_to_dict)
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import multiprocessing  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any, Iterator, Sequence, TextIO  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from chaos_patrol.config import ConfigError  # noqa: E402
+from chaos_patrol.evaluation.closed_loop import (RunRecord, record_reference,  # noqa: E402
+                                                 run_closed_loop)
+from chaos_patrol.evaluation.metrics import aggregate, noise_table, run_metrics  # noqa: E402
+from chaos_patrol.evaluation.scenario import (Scenario, load_scenario,  # noqa: E402
+                                              noise_draws, scenario_to_dict)
 
 Task = tuple[int, int, str]
 
@@ -89,7 +99,7 @@ def trace_of(record: RunRecord) -> dict[str, Any]:
             'seed': record.seed, 'sigma_m': record.sigma_m, 't': record.t, 'ref': record.ref,
             'mode': record.mode, 'pose': record.pose, 'measured': record.measured,
             'command': record.command, 'estimate': record.estimate,
-            'estimate_offset_m': record.estimate_offset_m}
+            'point_offset_m': record.point_offset_m}
 
 
 _SCENARIO: Scenario | None = None
@@ -233,7 +243,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog='chaos_patrol_eval', description=__doc__.split('\n')[0])
     p.add_argument('scenario', help='scenario YAML file (see docs/evaluation.md)')
     p.add_argument('--out', '-o', default=None,
-                   help='output folder (default: eval/<scenario name>)')
+                   help='output folder (default: report/eval/<scenario name>)')
     p.add_argument('--jobs', '-j', type=int, default=1, help='worker processes (default 1)')
     p.add_argument('--seeds', type=int, default=None, help='override the number of seeds')
     p.add_argument('--duration', type=float, default=None, help='override duration_s [s]')
@@ -267,7 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f'chaos_patrol_eval: {exc}', file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else Path('eval') / scenario.name
+    out = Path(args.out) if args.out else Path('report') / 'eval' / scenario.name
     n_runs = (len(scenario.references) * scenario.seeds * len(scenario.controllers)
               * len(scenario.noise.position_sigmas_m))
     if not args.quiet:

@@ -65,6 +65,11 @@ class RecordedReference:
         """A replay from the start (the recorded samples are shared, not copied)."""
         return RecordedReference(self.config, self._samples)
 
+    @property
+    def samples(self) -> list[Sample]:
+        """All recorded samples (do not modify)."""
+        return self._samples
+
     def advance(self, t: float) -> list[Sample]:
         """Return the samples up to the first one at or after ``t`` not returned before."""
         start = self._k
@@ -75,6 +80,18 @@ class RecordedReference:
                                    f'asked for {t:.3f} s')
             self._k += 1
         return self._samples[start:self._k]
+
+
+def modes_at(recorded: RecordedReference, times: np.ndarray) -> np.ndarray:
+    """The active mode at each of ``times``, as :meth:`ReferenceBuffer.mode_at` gives it.
+
+    The mode of the last sample at or before t (the first sample before the path starts),
+    vectorised over the whole run instead of one look-up per step.
+    """
+    st = np.array([s.t for s in recorded.samples])
+    sm = np.array([s.mode for s in recorded.samples], dtype=int)
+    i = np.clip(np.searchsorted(st, times, side='right') - 1, 0, len(st) - 1)
+    return sm[i]
 
 
 @dataclass
@@ -93,8 +110,9 @@ class RunRecord:
     step_time_s : (n,) wall time of ``controller.step`` (NaN where not called) [s]
     estimate : (n, 2) the controller's estimator output (NaN if it has none) [m]
     stopped : (n,) a zero command was sent because of a problem
-    estimate_offset_m : distance ahead of the axle of the point the estimator tracks (the
-        offset point P of METHOD.md section 6 for the fuzzy controllers) [m]
+    point_offset_m : distance ahead of the axle of the point the controller tracks and
+        estimates (the offset point P of METHOD.md section 6 for the fuzzy and predictive
+        controllers, 0 for the axle trackers) [m]
     """
 
     controller: str
@@ -114,7 +132,7 @@ class RunRecord:
     stopped: np.ndarray
     wall_time_s: float = 0.0
     state_finite: bool = True
-    estimate_offset_m: float = 0.0
+    point_offset_m: float = 0.0
 
     @property
     def has_estimate(self) -> bool:
@@ -149,11 +167,11 @@ def record_reference(scenario: Scenario, reference: NamedReference, seed: int
     return RecordedReference.record(generator, horizon)
 
 
-def estimate_offset(controller: TrackingController) -> float:
-    """Distance ahead of the axle of the point a controller's ``estimate`` refers to [m].
+def point_offset(controller: TrackingController) -> float:
+    """Distance ahead of the axle of the point a controller tracks and estimates [m].
 
-    The fuzzy predictive controllers estimate the offset point P (``config.offset_m``);
-    a controller without an ``offset_m`` setting estimates the axle centre.
+    The fuzzy predictive controllers and the NPC steer (and estimate) the offset point P
+    (``config.offset_m``); a controller without an ``offset_m`` setting tracks the axle.
     """
     value = getattr(getattr(controller, 'config', None), 'offset_m', 0.0)
     return float(value) if isinstance(value, (int, float)) else 0.0
@@ -243,11 +261,10 @@ def run_closed_loop(scenario: Scenario, reference: NamedReference, seed: int, si
         rec_meas[k] = meas
         _, ref = buffer.window(t, scenario.preview_s, dt)
         rec_ref[k] = ref[0]
-        rec_mode[k] = buffer.mode_at(t)[0]
 
         problem = None
         cmd = np.zeros(2)
-        if not np.all(np.isfinite(meas)):
+        if not (math.isfinite(meas[0]) and math.isfinite(meas[1]) and math.isfinite(meas[2])):
             problem = 'measurement not finite'
         else:
             t0 = time.perf_counter()
@@ -275,9 +292,10 @@ def run_closed_loop(scenario: Scenario, reference: NamedReference, seed: int, si
         sim.set_wheel_rates(*wheel_rates_from_twist(cmd[0], cmd[1], r_nom, l_nom))
         sim.step(dt)
     wall = time.perf_counter() - wall0
+    rec_mode[:] = modes_at(recorded, rec_t)
     return RunRecord(name, reference.name, seed, float(sigma_m), dt, rec_t, rec_ref, rec_mode,
                      rec_pose, rec_meas, rec_raw, rec_cmd, rec_step, rec_est, rec_stop,
-                     wall, state_finite, estimate_offset(controller))
+                     wall, state_finite, point_offset(controller))
 
 
 def run_paired(scenario: Scenario, reference: NamedReference, seed: int,

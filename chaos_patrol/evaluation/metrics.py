@@ -30,7 +30,7 @@ def tracking_error(pose: np.ndarray, ref: np.ndarray) -> np.ndarray:
 
 
 def estimated_point(pose: np.ndarray, offset_m: float) -> np.ndarray:
-    """True position of the point ``offset_m`` ahead of the axle, shape (n, 3) (phi kept)."""
+    """Pose of the point ``offset_m`` ahead of the axle, shape (n, 3) (phi kept)."""
     pose = np.array(pose, dtype=float)
     pose[:, 0] += offset_m * np.cos(pose[:, 2])
     pose[:, 1] += offset_m * np.sin(pose[:, 2])
@@ -71,6 +71,8 @@ def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
     """Scalar metrics of one run (JSON-ready; NaN stands for "not applicable").
 
     Keys: ``rmse_m`` and ``max_error_m`` (steady state), ``rmse_all_m`` (whole run),
+    ``rmse_tracked_point_m`` (steady state, of the point ``point_offset_m`` ahead of the axle
+    that the controller steers; for information, the ranking uses ``rmse_m``),
     ``rmse_per_mode_m`` (steady state, per mode), ``effort_v_mps`` / ``effort_w_rps`` (RMS
     command), ``chatter_v_mps`` / ``chatter_w_rps`` (mean |delta u| per step),
     ``estimator_rmse_m`` (estimate vs the true position of the estimated point, steady
@@ -82,12 +84,12 @@ def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
     steady = (record.t >= settle_s) & finite
     e_ss = error[steady]
     cmd_ss = record.command[steady]
+    point = estimated_point(record.pose, record.point_offset_m)
+    e_point = tracking_error(point[steady], record.ref[steady])
     est_err = math.nan
     if record.has_estimate:
         ok = steady & np.all(np.isfinite(record.estimate), axis=1)
-        est_err = rmse(tracking_error(estimated_point(record.pose[ok],
-                                                      record.estimate_offset_m),
-                                      record.estimate[ok]))
+        est_err = rmse(tracking_error(point[ok], record.estimate[ok]))
     med, p99 = quantiles_ms(record.step_time_s)
     max_err = float(e_ss.max()) if e_ss.size else math.nan
     diverged = (not record.state_finite or not bool(finite.all())
@@ -102,6 +104,7 @@ def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
         'rmse_m': rmse(e_ss),
         'max_error_m': max_err,
         'rmse_all_m': rmse(error[finite]),
+        'rmse_tracked_point_m': rmse(e_point),
         'rmse_per_mode_m': per_mode_rmse(e_ss, record.mode[steady]),
         'effort_v_mps': float(eff[0]),
         'effort_w_rps': float(eff[1]),
@@ -150,6 +153,8 @@ def aggregate(runs: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
         rows.append({
             'reference': ref, 'sigma_m': sigma, 'controller': ctl, 'n': len(members),
             'rmse_mean_m': mean, 'rmse_sd_m': sd, 'rmse_ci95_m': ci,
+            'rmse_tracked_point_mean_m': _nanmean([m['rmse_tracked_point_m']
+                                                   for m in members]),
             'max_error_m': float(np.nanmax([m['max_error_m'] for m in members])),
             'chatter_w_rps': float(np.nanmean([m['chatter_w_rps'] for m in members])),
             'effort_v_mps': float(np.nanmean([m['effort_v_mps'] for m in members])),

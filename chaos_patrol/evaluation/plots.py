@@ -91,7 +91,7 @@ def plot_controls(traces: Sequence[Trace], path: str | Path, title: str = '') ->
 def plot_estimation(traces: Sequence[Trace], path: str | Path, title: str = '') -> Path:
     """Estimator output against the true and measured position, x and y channels."""
     with_est = [tr for tr in traces if np.isfinite(np.asarray(tr['estimate'])).any()]
-    # the estimators track the point estimate_offset_m ahead of the axle
+    # the estimators track the point point_offset_m ahead of the axle
     truth = {id(tr): _point(tr) for tr in with_est}
     fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
     if not with_est:
@@ -122,9 +122,9 @@ def plot_estimation(traces: Sequence[Trace], path: str | Path, title: str = '') 
 
 
 def _point(trace: Trace, key: str = 'pose') -> np.ndarray:
-    """Position of the estimated point (``estimate_offset_m`` ahead of the axle), (n, 2)."""
+    """Position of the estimated point (``point_offset_m`` ahead of the axle), (n, 2)."""
     pose = np.asarray(trace[key], dtype=float)
-    d = float(trace.get('estimate_offset_m', 0.0))
+    d = float(trace.get('point_offset_m', 0.0))
     return pose[:, :2] + d * np.column_stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
 
 

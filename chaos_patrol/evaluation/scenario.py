@@ -30,7 +30,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from chaos_patrol import keys
-from chaos_patrol.config import ConfigError, build, check, load_yaml, param, to_dict
+from chaos_patrol.config import ConfigError, build, check, coerce, load_yaml, param, to_dict
 from chaos_patrol.control.registry import CONTROLLER_NAMES, ControllerSuiteConfig
 from chaos_patrol.reference import ReferenceConfig
 from chaos_patrol.robot import RobotParams
@@ -204,7 +204,7 @@ class Scenario:
         return sigmas[(len(sigmas) - 1) // 2]
 
     def replace(self, **changes) -> Scenario:
-        """Return a copy with ``changes`` applied and every field checked again."""
+        """Return a copy with ``changes`` applied together, each value checked by name."""
         fields = {f.name: f for f in dataclasses.fields(self)}
         checked = {}
         for name, value in changes.items():
@@ -213,7 +213,7 @@ class Scenario:
             if name == 'references' or dataclasses.is_dataclass(value):
                 checked[name] = value
             else:
-                checked[name] = getattr(check(self, name, value), name)
+                checked[name] = coerce('', fields[name], value)
         return dataclasses.replace(self, **checked)
 
 
