@@ -215,34 +215,55 @@ def bench_ratio(fuzzy_type: str, ref_steps: int, fast_steps: int) -> None:
 
 
 def bench_hour(fuzzy_type: str, minutes: int) -> None:
+    """Step cost and memory over a long run; the shared machine's load varies, so the cost
+    of the long-running controller is also compared, interleaved step by step, with a fresh
+    one at the end (same load for both)."""
     ctrl = make_controller(fuzzy_type)
     loop = Loop(ctrl, ctrl.limits)
     per_min = int(60 * RATE_HZ)
-    medians, rss = [], []
+    medians, p10s, rss = [], [], []
     gc.collect()
+    traced0 = 0
     for m in range(minutes):
         if m == 1:
             tracemalloc.start()
-            traced0 = None
         times = np.array([loop.step() for _ in range(per_min)])
+        loop.cpu.clear()
         medians.append(np.median(times) * 1e3)
+        p10s.append(np.percentile(times, 10) * 1e3)
         rss.append(rss_mib())
         if m == 1:
             traced0 = tracemalloc.get_traced_memory()[0]
             tracemalloc.stop()
     tracemalloc.start()
-    times = np.array([loop.step() for _ in range(per_min // 4)])
+    for _ in range(per_min):
+        loop.step()
+    loop.cpu.clear()
     traced1 = tracemalloc.get_traced_memory()[0]
     tracemalloc.stop()
-    first, last = medians[0], medians[-1]
+    fresh = Loop(make_controller(fuzzy_type), ctrl.limits)
+    for _ in range(300):
+        fresh.step()
+    old_t, new_t = [], []
+    for _ in range(per_min):
+        old_t.append(loop.step())
+        new_t.append(fresh.step())
+    loop.cpu.clear()
+    fresh.cpu.clear()
+    old_med, new_med = np.median(old_t) * 1e3, np.median(new_t) * 1e3
     print(f'[hour] {ctrl.name}: {minutes} simulated minutes at {RATE_HZ:.0f} Hz '
-          f'({loop.n} steps): median step first minute {first:.3f} ms, last minute '
-          f'{last:.3f} ms ({100 * (last / first - 1):+.1f} %; target within 10 %)')
-    print(f'[hour] slowest / fastest minute median: {max(medians):.3f} / '
-          f'{min(medians):.3f} ms')
-    print(f'[hour] RSS after minute 1: {rss[0]:.1f} MiB, at the end: {rss[-1]:.1f} MiB '
-          f'({rss[-1] - rss[0]:+.2f} MiB); traced Python heap during minute 2: '
-          f'{traced0 / 1024:.1f} KiB, at the end: {traced1 / 1024:.1f} KiB')
+          f'({loop.n} steps): median step first minute {medians[0]:.3f} ms, last minute '
+          f'{medians[-1]:.3f} ms ({100 * (medians[-1] / medians[0] - 1):+.1f} %); 10th '
+          f'percentile {p10s[0]:.3f} -> {p10s[-1]:.3f} ms '
+          f'({100 * (p10s[-1] / p10s[0] - 1):+.1f} %); target within 10 %')
+    print(f'[hour] per-minute medians (machine load varies): min {min(medians):.3f}, '
+          f'max {max(medians):.3f} ms')
+    print(f'[hour] interleaved at the end, same load: long-running controller median '
+          f'{old_med:.3f} ms vs fresh controller {new_med:.3f} ms '
+          f'({100 * (old_med / new_med - 1):+.1f} %)')
+    print(f'[hour] RSS after minute 1: {rss[0]:.2f} MiB, at the end: {rss[-1]:.2f} MiB '
+          f'({rss[-1] - rss[0]:+.2f} MiB); Python heap still held from one minute of '
+          f'steps: minute 2 {traced0 / 1024:.1f} KiB, last minute {traced1 / 1024:.1f} KiB')
     print(f'[hour] tracking error at the end: {loop.error() * 1e3:.2f} mm')
 
 

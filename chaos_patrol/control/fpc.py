@@ -281,12 +281,12 @@ class HorizonModel:
                 m = hist_memb[:, k * self.delay - steps]            # (C, G, 2, K_full)
                 w = m if w is None else (w[:, :, :, None, :] * m[:, :, None, :, :]
                                          ).reshape(C, G, -1, K_full)
-            th = theta.reshape(C, 1, 2 ** v, 2 ** (N_INPUTS - v), K_full)
+            th = theta.reshape(C, 2 ** v, 2 ** (N_INPUTS - v), K_full)
             if w is None:
-                tv = np.broadcast_to(th[:, :, :, 0], (C, G, 2 ** v, K_full))
+                tv = np.broadcast_to(th[:, None, :, 0], (C, G, 2 ** v, K_full))
                 rest = np.ones((C, G, self.K))
             else:
-                tv = (th * w[:, :, None]).sum(axis=3)                # (C, G, 2^v, K_full)
+                tv = np.einsum('cabl,cgbl->cgal', th, w)             # (C, G, 2^v, K_full)
                 rest = w.sum(axis=2)[..., self._representative]      # (C, G, K)
             tv = tv @ self._merge                                    # weighted, merged
             np.multiply(tv.transpose(1, 0, 2, 3)[:, :, None], self._sel_t,
@@ -507,6 +507,7 @@ class FuzzyPredictiveController:
                                             cfg.error_rate_scale / ell,
                                             cfg.error_integral_scale / ell])
         self._eps = cfg.eps_m / ell
+        self._z_g = np.zeros((2, N_INPUTS))
         self._comp_gain = cfg.ref_rate_bound + cfg.theta_f_bound + cfg.theta_g_bound
         self.horizon = HorizonModel(self.fls, q, cfg.horizon_steps, cfg.delay_samples)
         self.horizon.set_inputs(centre, pos_scale)
@@ -585,11 +586,13 @@ class FuzzyPredictiveController:
                 self._dt = float(dt)
                 self.horizon.set_step(self._dt)
         h = self._dt
-        pose = np.asarray(pose, dtype=float).reshape(-1)
-        pose_ok = pose.shape == (3,) and bool(np.isfinite(pose).all())
+        values = np.asarray(pose, dtype=float).reshape(-1).tolist()
+        pose_ok = len(values) == 3 and all(map(math.isfinite, values))
         if pose_ok:
-            self._phi = float(pose[2])
-            point = pose[:2] + cfg.offset_m * np.array([math.cos(pose[2]), math.sin(pose[2])])
+            px, py, phi = values
+            self._phi = phi
+            point = np.array([px + cfg.offset_m * math.cos(phi),
+                              py + cfg.offset_m * math.sin(phi)])
             xi = point / ell
             if not est.started:
                 est.start(xi)
@@ -610,7 +613,11 @@ class FuzzyPredictiveController:
         e = ref_n[0] - xi_hat
         de = self._de_op.step(e, h)
         ie = self._ie_op.step(e, h)
-        z_g = np.stack([xi_hat if xi is None else xi, e, de, ie], axis=1)
+        z_g = self._z_g
+        z_g[:, 0] = xi_hat if xi is None else xi
+        z_g[:, 1] = e
+        z_g[:, 2] = de
+        z_g[:, 3] = ie
         z_g -= self._g_center
         z_g *= self._g_inv_scale
         xi_g = self.fls.regressor(z_g)                            # (2, P)

@@ -84,9 +84,11 @@ class LevelFLS:
 
     def distances(self, x) -> np.ndarray:
         """Normalised distances to the two MF centres, shape (..., 4, 2), in [0, 1]."""
-        z = np.clip(np.asarray(x, dtype=float), -1.0, 1.0)
-        d = z[..., None] * self._d_gain + self._d_offset
-        return np.minimum(d, self._d_max)
+        d = np.asarray(x, dtype=float)[..., None] * self._d_gain
+        d += self._d_offset
+        # clipping d_N = (z+1)/w and d_P = (1-z)/w to [0, min(1, 2/w)] is clipping z to
+        # [-1, 1] (and, for w < 2, ending the far MF's support at d = 1)
+        return np.clip(d, 0.0, self._d_max, out=d)
 
     def memberships(self, x) -> np.ndarray:
         """Upper and lower memberships of every input in every MF at every level.
@@ -102,7 +104,9 @@ class LevelFLS:
             Axis -3 the MF (N, P), -2 the level, -1 the bound (0 upper, 1 lower).
         """
         d = np.maximum(self.distances(x), _TINY)
-        return 1.0 - np.exp(np.log(d)[..., None, None] * self.exponents)
+        out = np.log(d)[..., None, None] * self.exponents
+        np.exp(out, out=out)
+        return np.subtract(1.0, out, out=out)
 
     def regressor(self, x) -> np.ndarray:
         """Regressor xi(x) with f = theta @ xi; non-negative, sums to 1.
