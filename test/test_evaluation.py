@@ -340,12 +340,16 @@ def test_cli_runs_the_smoke_scenario_end_to_end(tmp_path, capsys):
     sc = load_scenario(SCENARIOS / 'smoke.yaml')
     n = len(sc.references) * sc.seeds * len(sc.controllers) * len(sc.noise.position_sigmas_m)
     assert len(doc['runs']) == n
+    lines = (out / 'runs.jsonl').read_text().splitlines()
+    assert sorted(json.dumps(_strict_json(x), sort_keys=True) for x in lines) == sorted(
+        json.dumps(r, sort_keys=True) for r in doc['runs'])
     assert {r['controller'] for r in doc['runs']} == set(sc.controllers)
     for r in doc['runs']:
         assert 0.0 < r['rmse_m'] < 1.0 and not r['diverged']
     assert set(doc['speed']) == set(sc.controllers)
     assert doc['scenario']['references'][0]['name'] == 'example1'
     pngs = sorted(p.name for p in out.glob('*.png'))
+    assert (out / 'metrics.json').exists() and (out / 'noise_table.md').exists()
     assert pngs == sorted(['noise_table.png'] + [f'{kind}_{r.name}.png' for r in sc.references
                                                  for kind in ('trajectories', 'controls',
                                                               'estimation')])

@@ -5,8 +5,9 @@ Usage::
     chaos_patrol_eval config/scenarios/example3.yaml --out eval/example3 --jobs 2
     python -m chaos_patrol.evaluation.cli config/scenarios/smoke.yaml --out /tmp/smoke
 
-Writes into the output folder ``metrics.json`` (the scenario, every run's metrics, the
-aggregate per reference, sigma and controller, the speed of the loop), ``noise_table.md``,
+Writes into the output folder ``runs.jsonl`` (one line per run as it finishes),
+``metrics.json`` (the scenario, every run's metrics, the aggregate per reference, sigma and
+controller, the speed of the loop), ``noise_table.md``,
 and the PNGs ``noise_table``, ``trajectories_<ref>``, ``controls_<ref>``,
 ``estimation_<ref>``. A progress bar goes to stderr.
 """
@@ -145,9 +146,13 @@ def tasks_of(scenario: Scenario) -> list[Task]:
             for i in range(len(scenario.references)) for name in scenario.controllers]
 
 
-def run_scenario(scenario: Scenario, jobs: int = 1, progress: ProgressBar | None = None
-                 ) -> tuple[list[dict], list[dict]]:
-    """Run every task of the scenario; return all run metrics and the traces to plot."""
+def run_scenario(scenario: Scenario, jobs: int = 1, progress: ProgressBar | None = None,
+                 sink: TextIO | None = None) -> tuple[list[dict], list[dict]]:
+    """Run every task of the scenario; return all run metrics and the traces to plot.
+
+    With ``sink``, every run's metrics are also written to it as one JSON line as soon as
+    its task finishes, so an interrupted evaluation keeps what it has done.
+    """
     tasks = tasks_of(scenario)
     n_sigma = len(scenario.noise.position_sigmas_m)
     metrics: list[dict] = []
@@ -157,6 +162,9 @@ def run_scenario(scenario: Scenario, jobs: int = 1, progress: ProgressBar | None
         for m, tr in results:
             metrics.extend(m)
             traces.extend(tr)
+            if sink is not None:
+                sink.writelines(json.dumps(json_ready(r), allow_nan=False) + '\n' for r in m)
+                sink.flush()
             if progress is not None:
                 progress.update(n_sigma)
 
@@ -286,8 +294,10 @@ def main(argv: Sequence[str] | None = None) -> int:
               f'{len(scenario.noise.position_sigmas_m)} noise levels x '
               f'{len(scenario.controllers)} controllers), {args.jobs} job(s)', file=sys.stderr)
     progress = None if args.quiet else ProgressBar(n_runs)
+    out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    metrics, traces = run_scenario(scenario, args.jobs, progress)
+    with open(out / 'runs.jsonl', 'w') as sink:
+        metrics, traces = run_scenario(scenario, args.jobs, progress, sink)
     wall = time.monotonic() - t0
     write_outputs(out, scenario, metrics, traces, argv, wall, plots=not args.no_plots)
     if not args.quiet:

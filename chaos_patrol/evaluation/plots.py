@@ -103,7 +103,9 @@ def plot_estimation(traces: Sequence[Trace], path: str | Path, title: str = '') 
         pose, meas = truth[id(first)], _point(first, 'measured')
         for i, (ax, axis) in enumerate(zip(axes[:2], 'xy')):
             ax.plot(first['t'], meas[:, i], '.', ms=1.0, color='0.6', label='measured')
-            ax.plot(first['t'], pose[:, i], 'k-', lw=1.2, label='true')
+            d = float(first.get('point_offset_m', 0.0))
+            ax.plot(first['t'], pose[:, i], 'k-', lw=1.2,
+                    label=f'true (point {d:g} m ahead of the axle)' if d else 'true')
             for tr in with_est:
                 ax.plot(tr['t'], np.asarray(tr['estimate'])[:, i], lw=0.9,
                         label=f'{tr["controller"]} estimate')
