@@ -15,6 +15,7 @@ Pure numpy.
 
 from __future__ import annotations
 
+import functools
 from typing import Callable, NamedTuple
 
 import numpy as np
@@ -178,8 +179,16 @@ def _gather_rows(pop: np.ndarray, index: np.ndarray) -> np.ndarray:
     if pop.ndim == 2:
         return pop[index]
     if pop.ndim == 3:
-        return pop[np.arange(pop.shape[0])[:, None], index]
+        return pop[_row_index(pop.shape[0]), index]
     return np.take_along_axis(pop, index[..., None], axis=-2)
+
+
+@functools.lru_cache(maxsize=16)
+def _row_index(n: int) -> np.ndarray:
+    """Column vector 0..n-1 for fancy indexing along the leading axis (cached, read-only)."""
+    index = np.arange(n)[:, None]
+    index.setflags(write=False)
+    return index
 
 
 def _finite_cost(cost) -> np.ndarray:

@@ -334,34 +334,42 @@ class HorizonModel:
         clip = not (self.fls.mf_half_width >= 2.0 and np.all(y0 - reach > self._ylo)
                     and np.all(y0 + reach < self._yhi))
         # Hot loop. Memberships are kept negated, expm1(e log d) = -(1 - d^e): a product of
-        # v of them carries (-1)^v, which cancels in each level's num / den.
-        cache = [None] * (n + 1)
+        # v of them carries (-1)^v, which cancels in each level's num / den. All scratch
+        # arrays are allocated once per call.
         G, E_t = self._G, self._E_t
         n_vary, delay, K = self.n_vary, self.delay, self.K
         d_max = self.fls._d_max
+        cache = np.empty((n + 1, C, 2, K, M))                 # memberships of corrected y
+        mp = np.empty((C, 2, K, M))                           # ... of the predictor
+        lv = np.empty((C, 2 * L, M))                          # level num and den
+        outer = [None] + [np.empty((C, 2 ** v, K, M)) for v in range(2, N_INPUTS + 1)]
         for x in range(1, n + 1):
             v = n_vary[x - 1]
             slot = fh[:, x]
+            Gx = G[x]
             for corrected in (False, True):
                 if corrected:
                     r = np.matmul(Wc[:, x], ext, out=R[x])    # corrected y and distances
                     if x == n:                        # F at the last corrected value is unused
                         break
                     d = r[:, 1:]
+                    m = cache[x]
                 else:
                     d = np.matmul(Wp[:, x], ext, out=Dp)     # distances of the predictor
+                    m = mp
                 if clip:
                     np.clip(d, _TINY, d_max, out=d)
                 np.log(d, out=d)
-                m = d[:, :, None, :] * E_t            # (C, 2, K, M)
+                np.multiply(d[:, :, None, :], E_t, out=m)      # (C, 2, K, M)
                 np.expm1(m, out=m)
                 xv = m
                 for k in range(1, v):
-                    xv = (xv[:, :, None] * cache[x - k * delay][:, None]).reshape(C, -1, K, M)
-                lv = G[x] @ xv.reshape(C, -1, M)      # (C, 2L, M): level num and den
+                    buf = outer[k]
+                    np.multiply(xv[:, :, None], cache[x - k * delay][:, None],
+                                out=buf.reshape(C, 2 ** k, 2, K, M))
+                    xv = buf
+                np.matmul(Gx, xv.reshape(C, -1, M), out=lv)
                 np.divide(lv[:, :L], lv[:, L:], out=slot)
-                if corrected:
-                    cache[x] = m
         Y = R[:, :, 0]
         return Y
 

@@ -113,7 +113,8 @@ class GLOperator:
         flat = np.asarray(x, dtype=float).reshape(self._size)
         p = self._push_slot(flat)
         self._buf[p] = flat
-        out = (self._rows[p] @ self._buf) * h ** (-self.order)
+        out = self._rows[p] @ self._buf
+        out *= h ** (-self.order)
         return out.reshape(self.shape)
 
     def solve(self, rhs, h: float, y0=None) -> np.ndarray:
