@@ -119,9 +119,11 @@ class StayPut(Observer):
     name = 'stay_put'
 
     def candidates(self) -> list[dict[str, Any]]:
+        """Return the hyper-parameter grid (see the class docstring)."""
         return [{'window': w} for w in (1, 2, 4, 8)]
 
     def predict(self, model, z, idx, h, params):
+        """Predict ``z[idx + h]`` from the track up to each ``idx``; shape (len(idx), 2)."""
         return _window_mean(z, idx, params['window'])
 
 
@@ -137,6 +139,7 @@ class ConstantVelocity(Observer):
     name = 'constant_velocity'
 
     def candidates(self) -> list[dict[str, Any]]:
+        """Return the hyper-parameter grid (see the class docstring)."""
         grid = itertools.product((2, 4, 8, 16), (1.0, 0.75, 0.5, 0.25, 0.0),
                                  (1.0, 0.75, 0.5), (False, True))
         return [{'window': w, 'gain': g, 'shrink': s, 'clip': c} for w, g, s, c in grid]
@@ -146,13 +149,16 @@ class ConstantVelocity(Observer):
         self._track: np.ndarray | None = None
 
     def prepare(self, z):
+        """Reset the per-track caches for the observed track ``z``."""
         self._fits, self._track = {}, z
 
     def fit(self, segments, h, params):
+        """Return the model fitted on ``segments`` for horizon ``h`` samples."""
         data = np.concatenate(segments)
         return data.mean(axis=0), data.min(axis=0), data.max(axis=0)
 
     def predict(self, model, z, idx, h, params):
+        """Predict ``z[idx + h]`` from the track up to each ``idx``; shape (len(idx), 2)."""
         mean, low, high = model
         w = params['window']
         if z is not self._track:
@@ -182,6 +188,7 @@ class AnalogForecaster(Observer):
         self.prepare(None)
 
     def prepare(self, z):
+        """Reset the per-track caches for the observed track ``z``."""
         # The grid varies k and 'relative' over one tree and one query per (dim, lag, h,
         # training segments): build and query once, with the largest k.
         self._trees: dict[tuple, Any] = {}
@@ -189,6 +196,7 @@ class AnalogForecaster(Observer):
         self._track = z
 
     def candidates(self) -> list[dict[str, Any]]:
+        """Return the hyper-parameter grid (see the class docstring)."""
         grid = itertools.product(self.dims, self.lags, self.neighbours, (False, True))
         out = []
         for d, lag, k, rel in grid:
@@ -202,6 +210,7 @@ class AnalogForecaster(Observer):
         return list(segments)
 
     def fit(self, segments, h, params):
+        """Return the model fitted on ``segments`` for horizon ``h`` samples."""
         ident = (params['dim'], params['lag'], h,
                  tuple((s.__array_interface__['data'][0], len(s)) for s in segments))
         if ident not in self._trees:
@@ -222,6 +231,7 @@ class AnalogForecaster(Observer):
         return cKDTree(np.concatenate(feats)), np.concatenate(futures), np.concatenate(nows)
 
     def predict(self, model, z, idx, h, params):
+        """Predict ``z[idx + h]`` from the track up to each ``idx``; shape (len(idx), 2)."""
         if model is None:
             return _window_mean(z, idx, 1)
         tree, futures, nows = model
@@ -258,6 +268,7 @@ class ModelAware(AnalogForecaster):
         self.simulated = [np.asarray(s, dtype=float) for s in simulated]
 
     def library(self, segments):
+        """Return the training segments plus the simulated tracks."""
         return list(segments) + self.simulated
 
 

@@ -349,6 +349,7 @@ def _yes(flag: bool) -> str:
 def stderr_progress(stream: TextIO = sys.stderr) -> Callable[[str], None]:
     """A progress callback that rewrites one status line on ``stream``."""
     def report(message: str) -> None:
+        """Show ``message`` as the current status."""
         stream.write(f'\r[security] {message:<60}')
         stream.flush()
     return report
