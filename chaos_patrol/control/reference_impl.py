@@ -8,8 +8,9 @@ the parameters it is given:
 * :func:`population_outputs` -- one row at a time;
 * :func:`predict_horizon` -- the ABM predictor-corrector over the horizon, one channel and
   one held control at a time, with X_f rebuilt from the history and the predicted values;
-* :func:`bbo_generation` -- one BBO generation (same random draws as :class:`~chaos_patrol.
-  control.bbo.BBO`), and :func:`bbo_step` -- the warm-started tuning of one control step.
+* :func:`bbo_generation` -- one BBO generation (same random draws as
+  :class:`chaos_patrol.control.bbo.BBO`), and :func:`bbo_step` -- the warm-started tuning
+  of one control step.
 
 Slow on purpose; used by the tests and by ``benchmarks/bench_controller.py`` for the speed
 ratio. Pure Python + numpy arrays as containers.
@@ -206,10 +207,11 @@ def bbo_generation(pop, cost, objective: Callable[[int, np.ndarray], float], dra
 
 def bbo_step(pop, xi_g, cost_of_value: Callable[[int, float], float], draw_list, eta,
              mutation_rate, mutation_sigma, low, high) -> tuple[np.ndarray, np.ndarray]:
-    """The warm-started BBO of one control step (mirrors :func:`chaos_patrol.control.fpc.
-    bbo_step`) with precomputed draws, one per generation.
+    """The warm-started BBO of one control step, with precomputed draws per generation.
 
-    ``cost_of_value(c, g)`` scores the g value of a row of channel c.
+    Mirrors :func:`chaos_patrol.control.fpc.bbo_step` (whose first generation scores the rows
+    and their migrants together; here the rows are scored first, which gives the same
+    result). ``cost_of_value(c, g)`` scores the g value of a row of channel c.
     """
     pop = np.array(pop, dtype=float)
     C, N, _ = pop.shape
