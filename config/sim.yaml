@@ -11,6 +11,10 @@ reference_node:
     preview_step_s: 0.02
     frame_id: odom
     reference:
+      # The secure patrol design of docs/security.md: two hyperchaotic systems, chaotically
+      # switched every 5 s; the active mode's signals pick the next waypoint among the least
+      # recently visited cells (waypoint guidance). config/example1.yaml and example2.yaml
+      # give the paper's signal-tracking examples instead.
       systems: [hyper_lorenz, hyper_chen]
       switching_signal: '1.1'
       mode_thresholds: [-10.0, 0.0, 10.0]
@@ -18,10 +22,16 @@ reference_node:
       mode_y_signals: ['2.1', '1.3', '2.3', '2.2']
       switching_period_s: 5.0
       switching: bumpless
+      guidance: waypoint
+      mapping: quantile
+      randomize_table: true
+      randomize_thresholds: true
+      chaos_time_per_switch: 1.0
+      chaos_step: 0.025
       area_width_m: 10.0
       area_height_m: 10.0
-      margin_m: 1.0
-      max_speed_mps: 0.12
+      margin_m: 0.6              # keeps the path outside the IR guard's slow-down distance
+      max_speed_mps: 0.2
       speed_cap_mps: 0.25
       start_x_m: 1.0
       start_y_m: 1.0
