@@ -195,7 +195,9 @@ class HorizonModel:
         for v in np.unique(self.n_vary):
             steps = np.nonzero(self.n_vary == v)[0] + 1
             buf = np.zeros((len(steps), self.C, 2 * L, 2 ** v, K))
-            self._groups.append((int(v), steps, buf))
+            # history index of each fixed input k >= v at these steps: j = k tau - i
+            hist_index = [k * self.delay - steps for k in range(int(v), N_INPUTS)]
+            self._groups.append((int(v), hist_index, buf))
             flat = buf.reshape(len(steps), self.C, 2 * L, 2 ** v * K)
             for g, step in enumerate(steps):
                 self._G[step] = flat[g]
@@ -274,11 +276,11 @@ class HorizonModel:
         """
         C, L = self.C, self.L
         K_full = hist_memb.shape[-1]
-        for v, steps, buf in self._groups:
-            G = len(steps)
+        for v, hist_index, buf in self._groups:
+            G = buf.shape[0]
             w = None
-            for k in range(v, N_INPUTS):
-                m = hist_memb[:, k * self.delay - steps]            # (C, G, 2, K_full)
+            for index in hist_index:
+                m = hist_memb[:, index]                              # (C, G, 2, K_full)
                 w = m if w is None else (w[:, :, :, None, :] * m[:, :, None, :, :]
                                          ).reshape(C, G, -1, K_full)
             th = theta.reshape(C, 2 ** v, 2 ** (N_INPUTS - v), K_full)
