@@ -8,7 +8,7 @@ import pytest
 
 from chaos_patrol.config import ConfigError, build
 from chaos_patrol.control import reference_impl as ref
-from chaos_patrol.control.base import Limits, limit_command
+from chaos_patrol.control.base import Limits, lead_reference, limit_command
 from chaos_patrol.control.bbo import BBO, sort_population
 from chaos_patrol.control.fpc import (FPCConfig, FractionalEstimator,
                                       FuzzyPredictiveController, HorizonModel, bbo_step,
@@ -26,9 +26,8 @@ def circle(t, centre=(5.0, 5.0), radius=1.5, omega=0.06):
 
 
 def simulate(controller, path, pose, steps, limits=Limits(), corrupt=None):
-    """Closed loop on the nominal unicycle; returns the offset-point error per step."""
+    """Closed loop on the nominal unicycle; returns the axle's error per step."""
     H = getattr(controller.config, 'horizon_steps')
-    d = controller.config.offset_m
     prev = np.zeros(2)
     errors = []
     for n in range(steps):
@@ -43,7 +42,7 @@ def simulate(controller, path, pose, steps, limits=Limits(), corrupt=None):
         prev = cmd
         pose = pose + DT * np.array([cmd[0] * math.cos(pose[2]), cmd[0] * math.sin(pose[2]),
                                      cmd[1]])
-        point = pose[:2] + d * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        point = pose[:2]  # the axle: P steers, the reference is the robot's path
         errors.append(np.hypot(*(point - path(t + DT))))
     return np.array(errors), pose
 
@@ -139,7 +138,8 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
     q = cfg.fractional_order
     d_op, i_op = GLOperator(q, cfg.memory_window, (2,)), GLOperator(-q, cfg.memory_window, (2,))
     preview = circle(DT * np.arange(cfg.horizon_steps + 1))
-    poses = [np.array([4.0, 5.0, 0.3]), np.array([4.001, 5.002, 0.31])]
+    lead = lead_reference(preview, cfg.offset_m, 0.0)        # what P tracks (path moves)
+    poses = [np.array([6.5, 4.95, 1.6]), np.array([6.501, 4.952, 1.61])]  # near the path
     for k, pose in enumerate(poses):
         xi = (pose[:2] + cfg.offset_m * np.array([np.cos(pose[2]), np.sin(pose[2])])) / ell
         if k == 0:
@@ -148,7 +148,7 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
             hist = est.hist.copy()
             xi_hat = hist[:, 0]
             pop0 = ctrl.population.copy()
-        e = preview[0] / ell - xi_hat
+        e = lead[0] / ell - xi_hat
         de, ie = d_op.step(e, DT), i_op.step(e, DT)
         if k == 0:
             twin.draws(ctrl.population.shape)
@@ -161,7 +161,7 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
     xi_g = ctrl.fls.regressor(z)
     centre = np.asarray(cfg.position_center_m) / ell
     scale = cfg.position_halfspan_m / ell
-    target = preview[1:] / ell
+    target = lead[1:] / ell
 
     def cost_of_value(c, g):
         nu = min(max(g + nu_c[c], -1.0), 1.0)

@@ -20,7 +20,6 @@ def circle(t):
 
 def simulate(ctrl, path, pose, steps, limits=Limits(), corrupt=None):
     H = ctrl.config.horizon_steps
-    d = ctrl.config.offset_m
     prev = np.zeros(2)
     errors, cmds = [], []
     for n in range(steps):
@@ -35,7 +34,7 @@ def simulate(ctrl, path, pose, steps, limits=Limits(), corrupt=None):
         cmds.append(cmd)
         pose = pose + DT * np.array([cmd[0] * math.cos(pose[2]), cmd[0] * math.sin(pose[2]),
                                      cmd[1]])
-        point = pose[:2] + d * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        point = pose[:2]  # the axle: P steers, the reference is the robot's path
         errors.append(np.hypot(*(point - path((n + 1) * DT))))
     return np.array(errors), np.array(cmds)
 

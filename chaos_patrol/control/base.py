@@ -107,3 +107,70 @@ def reference_motion(ref: np.ndarray, dt: float, heading_hint: float = 0.0,
         return h0, s0, 0.0
     h1 = math.atan2(v1[1], v1[0])
     return h0, s0, float(wrap_angle(h1 - h0)) / dt
+
+
+class PreviewSanitizer:
+    """Fit a reference preview to ``n`` rows and hold non-finite rows from the last finite one.
+
+    Controllers keep one of these so a NaN in the reference never reaches their state: a
+    missing row repeats the last finite row seen (or ``fallback`` before any).
+    """
+
+    def __init__(self, n: int):
+        self.n = n
+        self.last: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the last finite row."""
+        self.last = None
+
+    def __call__(self, ref, fallback: np.ndarray) -> np.ndarray:
+        """Return the sanitised preview, shape (n, 2)."""
+        ref = np.asarray(ref, dtype=float)
+        if ref.shape == (self.n, 2) and np.isfinite(ref).all():
+            self.last = ref[0].copy()
+            return ref
+        if ref.ndim == 1:
+            ref = ref.reshape(1, -1)
+        if ref.ndim != 2 or ref.shape[1] != 2 or ref.shape[0] < 1:
+            raise ValueError(f'ref must have shape (H+1, 2), got {ref.shape}')
+        out = np.empty((self.n, 2))
+        m = min(self.n, ref.shape[0])
+        out[:m] = ref[:m]
+        out[m:] = ref[m - 1]
+        good = np.isfinite(out).all(axis=1)
+        if not good.all():
+            last = self.last if self.last is not None else fallback
+            for k in range(self.n):
+                if good[k]:
+                    last = out[k]
+                else:
+                    out[k] = last
+        self.last = out[0].copy()
+        return out
+
+
+def lead_reference(ref: np.ndarray, offset_m: float, heading: float,
+                   min_step_m: float = 1e-4) -> np.ndarray:
+    """Reference for a point ``offset_m`` ahead of the axle, so that the axle tracks ``ref``.
+
+    Each preview point is moved ``offset_m`` along the path's direction of travel there (the
+    offset-point controllers of METHOD.md section 6 steer P; without this shift the axle would
+    trail the path by ``offset_m``). Where the path stands still the last direction is kept,
+    and before any motion the robot's ``heading``.
+
+    Parameters
+    ----------
+    ref : ndarray, shape (n, 2)
+        Finite reference points [m].
+    """
+    steps = np.diff(ref, axis=0)
+    length = np.hypot(steps[:, 0], steps[:, 1])
+    direction = np.empty_like(ref)
+    last = np.array([math.cos(heading), math.sin(heading)])
+    moving = length > min_step_m
+    for k in range(len(ref)):
+        if k < len(steps) and moving[k]:
+            last = steps[k] / length[k]
+        direction[k] = last
+    return ref + offset_m * direction

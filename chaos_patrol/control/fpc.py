@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from chaos_patrol.config import ConfigError, param
-from chaos_patrol.control.base import Limits, limit_command
+from chaos_patrol.control.base import Limits, PreviewSanitizer, lead_reference, limit_command
 from chaos_patrol.control.bbo import BBO, sort_population
 from chaos_patrol.control.fractional import GLOperator, abm_tables
 from chaos_patrol.control.fuzzy import _TINY, N_INPUTS, LevelFLS, make_fls
@@ -543,36 +543,11 @@ class FuzzyPredictiveController:
         self.horizon.set_step(self._dt)
         self._prev_cmd = np.zeros(2)
         self._phi = None
-        self._last_ref = None
+        self._preview = PreviewSanitizer(cfg.horizon_steps + 1)
         self.estimate = np.full(2, np.nan)
         self.measured = np.full(2, np.nan)
         self.u_predictive = np.zeros(2)
         self.u_compensator = np.zeros(2)
-
-    def _sanitize_ref(self, ref, fallback: np.ndarray) -> np.ndarray:
-        """Reference preview (pi + 1, 2) with non-finite rows forward-filled."""
-        n = self.config.horizon_steps + 1
-        ref = np.asarray(ref, dtype=float)
-        if ref.shape == (n, 2) and np.isfinite(ref).all():
-            self._last_ref = ref[0].copy()
-            return ref
-        if ref.ndim == 1:
-            ref = ref.reshape(1, -1)
-        if ref.ndim != 2 or ref.shape[1] != 2 or ref.shape[0] < 1:
-            raise ValueError(f'ref must have shape (H+1, 2), got {ref.shape}')
-        out = np.empty((n, 2))
-        m = min(n, ref.shape[0])
-        out[:m] = ref[:m]
-        out[m:] = ref[m - 1]
-        good = np.isfinite(out).all(axis=1)
-        last = self._last_ref if self._last_ref is not None else fallback
-        for k in range(n):
-            if good[k]:
-                last = out[k]
-            else:
-                out[k] = last
-        self._last_ref = out[0].copy()
-        return out
 
     def step(self, pose, ref, dt: float) -> np.ndarray:
         """Return the limited command [v, w] for the measured pose and the reference preview.
@@ -583,8 +558,9 @@ class FuzzyPredictiveController:
             [x, y, phi] [m, m, rad]; non-finite values mean "no measurement" (the estimator
             then runs on its model).
         ref : array_like, shape (H+1, 2)
-            Reference points of P at t + k dt [m]; non-finite rows are held from the last
-            finite one.
+            Reference points of the axle at t + k dt [m]; non-finite rows are held from the
+            last finite one. P tracks them shifted by ``offset_m`` along the path
+            (:func:`~chaos_patrol.control.base.lead_reference`), so the axle follows the path.
         dt : float
             Time since the previous step [s]; an invalid dt reuses the previous one.
         """
@@ -614,7 +590,7 @@ class FuzzyPredictiveController:
             xi = None
         xi_hat = est.xi_hat
         self.estimate = xi_hat * ell
-        ref_n = self._sanitize_ref(ref, self.estimate) / ell
+        ref_n = lead_reference(self._preview(ref, self.estimate), cfg.offset_m, self._phi) / ell
 
         e_hat = est.correct(xi, h)
         f0 = est.f0

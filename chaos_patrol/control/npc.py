@@ -45,7 +45,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from chaos_patrol.config import ConfigError, param
-from chaos_patrol.control.base import Limits, limit_command
+from chaos_patrol.control.base import Limits, PreviewSanitizer, lead_reference, limit_command
 
 
 @dataclass(frozen=True)
@@ -124,7 +124,7 @@ class NonlinearMPC:
         self._u = np.zeros(2 * H)
         self._prev_cmd = np.zeros(2)
         self._pose = None
-        self._last_ref = None
+        self._preview = PreviewSanitizer(self.config.horizon_steps + 1)
         self._dt = self.config.nominal_period_s
         self.last_cost = math.nan
         self.last_iterations = 0
@@ -170,28 +170,6 @@ class NonlinearMPC:
         grad[H:] = np.cumsum(grad_w[::-1])[::-1] + 2.0 * cfg.rate_weight_w * dw
         return J, grad
 
-    def _sanitize_ref(self, ref, fallback: np.ndarray) -> np.ndarray:
-        H = self.config.horizon_steps
-        ref = np.asarray(ref, dtype=float)
-        if ref.ndim == 1:
-            ref = ref.reshape(1, -1)
-        if ref.ndim != 2 or ref.shape[1] != 2 or ref.shape[0] < 1:
-            raise ValueError(f'ref must have shape (H+1, 2), got {ref.shape}')
-        out = np.empty((H + 1, 2))
-        m = min(H + 1, ref.shape[0])
-        out[:m] = ref[:m]
-        out[m:] = ref[m - 1]
-        good = np.isfinite(out).all(axis=1)
-        if not good.all():
-            last = self._last_ref if self._last_ref is not None else fallback
-            for k in range(H + 1):
-                if good[k]:
-                    last = out[k]
-                else:
-                    out[k] = last
-        self._last_ref = out[0].copy()
-        return out
-
     def step(self, pose, ref, dt: float) -> np.ndarray:
         """Return the limited command [v, w] (see :class:`~chaos_patrol.control.base.
         TrackingController`). A non-finite pose is replaced by the model's prediction from
@@ -214,7 +192,7 @@ class NonlinearMPC:
         self._pose = state
         d = cfg.offset_m
         point = state[:2] + d * np.array([math.cos(state[2]), math.sin(state[2])])
-        ref = self._sanitize_ref(ref, point)[1:]
+        ref = lead_reference(self._preview(ref, point), d, float(state[2]))[1:]
         # warm start: the previous plan shifted by one, as increments from the last command
         plan = np.concatenate((self._u[1:H], self._u[H - 1:H], self._u[H + 1:],
                                self._u[-1:]))
