@@ -40,6 +40,7 @@ def ros_env(domain_id: int, base: dict | None = None) -> dict:
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('OPENBLAS_NUM_THREADS', '1')  # small arrays: threads only add latency
     root = str(Path(__file__).resolve().parent.parent)
     env['PYTHONPATH'] = root + (os.pathsep + env['PYTHONPATH'] if env.get('PYTHONPATH') else '')
     return env

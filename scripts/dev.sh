@@ -31,6 +31,8 @@ export PATH="$venv/bin:$PATH"
 export PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 export MPLBACKEND=Agg
+# small arrays everywhere: BLAS threads only add overhead and fight over the 2 cores
+export OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1}
 
 job=${1:-test}
 shift || true

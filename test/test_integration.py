@@ -1,7 +1,7 @@
 """Integration: the real node processes on their own ROS domain, under a namespace.
 
-Bound chosen for "follows the reference": over 22 s, once the controller tracks and has had
-8 s to catch up, RMSE below 0.15 m and no error above 0.5 m. The robot's footprint is about 0.2 m across and the reference moves
+Bound chosen for "follows the reference": over 22 s, once the controller tracks and the robot
+has reached the path (within 30 s), RMSE below 0.15 m and no error above 0.5 m. The robot's footprint is about 0.2 m across and the reference moves
 at up to 0.25 m/s, so 0.15 m RMS means the robot stays on the path within its own width, while
 a robot that stands still or drives off loses the reference by metres within seconds (the
 patrol covers a 10 m square). The Kanayama baseline runs here; the predictive controllers are
@@ -16,7 +16,15 @@ from chaos_patrol.patrol_sim import Recorder
 from chaos_patrol.report import resample, rmse
 
 FOLLOW_S = 22.0
-CATCH_UP_S = 8.0
+CATCH_UP_S = 30.0
+
+
+def current_error(rec) -> float:
+    """Distance between the latest ground truth and the latest reference point [m]."""
+    if not rec.data['truth'] or not rec.data['reference']:
+        return float('inf')
+    truth, ref = rec.data['truth'][-1], rec.data['reference'][-1]
+    return float(np.hypot(truth[1] - ref[1], truth[2] - ref[2]))
 
 
 @pytest.fixture(scope='module')
@@ -36,7 +44,8 @@ def graph(tmp_path_factory, config_dir):
         assert tracking, f'controller never started tracking; logs in {logs}'
         # the reference leaves the dock when reference_node starts; on a loaded machine the
         # controller may start seconds later and first has to catch up
-        rec.spin_for(CATCH_UP_S)
+        caught_up = rec.spin_until(lambda: current_error(rec) < 0.1, CATCH_UP_S)
+        assert caught_up, f'robot did not reach the path within {CATCH_UP_S} s; logs in {logs}'
         yield procs, rec, logs
     finally:
         procs.stop()

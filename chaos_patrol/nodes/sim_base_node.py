@@ -107,7 +107,8 @@ class SimBaseNode(Node):
     def on_sim(self) -> None:
         """Advance the simulation by the elapsed time and apply the guarded command."""
         now = self.now_s()
-        dt = min(max(now - self.last_tick, 0.0), 5.0 / self.params.config.rate_hz)
+        # follow the wall clock through timer jitter; a longer stall is not made up for
+        dt = min(max(now - self.last_tick, 0.0), 0.25)
         self.last_tick = now
         stale = now - self.cmd_time > self.params.config.cmd_timeout_s
         if stale and not self.timed_out:
