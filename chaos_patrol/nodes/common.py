@@ -22,6 +22,7 @@ from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterVal
                               ParameterException, ParameterUninitializedException)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu, Range
 
 from chaos_patrol import config as cfg
 
@@ -269,6 +270,36 @@ def odometry_msg(stamp, pose, twist, frame_id: str, child_frame_id: str,
     msg.twist.twist.angular.z = float(twist[1])
     msg.twist.covariance = _diag6(speed_var, 1e-6, big, big, big, yaw_rate_var)
     return msg
+
+
+def imu_msg(stamp, frame_id: str, yaw_rate: float, yaw_rate_var: float):
+    """sensor_msgs/Imu with the yaw rate only (orientation and acceleration marked unknown)."""
+    msg = Imu()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.orientation_covariance[0] = -1.0
+    msg.angular_velocity.z = float(yaw_rate)
+    msg.angular_velocity_covariance = [1e6, 0.0, 0.0, 0.0, 1e6, 0.0, 0.0, 0.0,
+                                       max(float(yaw_rate_var), 1e-9)]
+    msg.linear_acceleration_covariance[0] = -1.0
+    return msg
+
+
+def range_msgs(stamp, names, values, field_of_view: float, min_range: float,
+               max_range: float) -> list:
+    """One sensor_msgs/Range (INFRARED, frame ``ir_<name>``) per IR sensor reading [m]."""
+    out = []
+    for name, value in zip(names, values):
+        msg = Range()
+        msg.header.stamp = stamp
+        msg.header.frame_id = f'ir_{name}'
+        msg.radiation_type = Range.INFRARED
+        msg.field_of_view = float(field_of_view)
+        msg.min_range = float(min_range)
+        msg.max_range = float(max_range)
+        msg.range = float(value)
+        out.append(msg)
+    return out
 
 
 def _diag6(*d: float) -> list[float]:

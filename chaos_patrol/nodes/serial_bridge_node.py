@@ -27,7 +27,8 @@ from sensor_msgs.msg import Imu, Range
 from chaos_patrol.link import protocol as p
 from chaos_patrol.link.host import BridgeConfig, BridgeCore, SerialLink, TelemetrySample
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, cmd_vel_type,
-                                       odometry_msg, run_node, twist_from_msg)
+                                       imu_msg, odometry_msg, range_msgs, run_node,
+                                       twist_from_msg)
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS
 
 _LEVELS = {'ok': Diagnostics.OK, 'warn': Diagnostics.WARN, 'error': Diagnostics.ERROR}
@@ -126,24 +127,10 @@ class SerialBridgeNode(Node):
                                            c.odom_heading_var_rad2, c.odom_speed_var,
                                            c.gyro_var_rps2))
         self.tf.send(stamp, s.pose, c.odom_frame_id, c.base_frame_id)
-        imu = Imu()
-        imu.header.stamp = stamp
-        imu.header.frame_id = c.base_frame_id
-        imu.orientation_covariance[0] = -1.0
-        imu.angular_velocity.z = float(s.yaw_rate)
-        imu.angular_velocity_covariance = [1e6, 0.0, 0.0, 0.0, 1e6, 0.0, 0.0, 0.0,
-                                           max(c.gyro_var_rps2, 1e-9)]
-        imu.linear_acceleration_covariance[0] = -1.0
-        self.pub_imu.publish(imu)
-        for name, pub, value in zip(SENSOR_NAMES, self.pub_ir, s.ranges):
-            msg = Range()
-            msg.header.stamp = stamp
-            msg.header.frame_id = f'ir_{name}'
-            msg.radiation_type = Range.INFRARED
-            msg.field_of_view = c.ir_field_of_view_rad
-            msg.min_range = c.ir_min_range_m
-            msg.max_range = c.ir_max_range_m
-            msg.range = float(value)
+        self.pub_imu.publish(imu_msg(stamp, c.base_frame_id, s.yaw_rate, c.gyro_var_rps2))
+        for pub, msg in zip(self.pub_ir, range_msgs(stamp, SENSOR_NAMES, s.ranges,
+                                                    c.ir_field_of_view_rad, c.ir_min_range_m,
+                                                    c.ir_max_range_m)):
             pub.publish(msg)
 
     @_contained

@@ -23,7 +23,8 @@ from sensor_msgs.msg import Imu, Range
 from chaos_patrol.config import param
 from chaos_patrol.guard import GuardConfig, SafetyGuard
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, cmd_vel_type,
-                                       odometry_msg, run_node, twist_from_msg)
+                                       imu_msg, odometry_msg, range_msgs, run_node,
+                                       twist_from_msg)
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS, IRArray, RangingConfig
 from chaos_patrol.robot import DiffDriveSim, RobotParams
 
@@ -134,30 +135,17 @@ class SimBaseNode(Node):
         self.tf.send(stamp, measured, c.odom_frame_id, c.base_frame_id)
         self.pub_truth.publish(odometry_msg(stamp, self.sim.pose, twist, c.odom_frame_id,
                                             c.base_frame_id, 0.0, 0.0, 0.0, 0.0))
-        imu = Imu()
-        imu.header.stamp = stamp
-        imu.header.frame_id = c.base_frame_id
-        imu.orientation_covariance[0] = -1.0
-        imu.angular_velocity.z = self.sim.gyro_rate()
-        imu.angular_velocity_covariance = [1e6, 0.0, 0.0, 0.0, 1e6, 0.0, 0.0, 0.0,
-                                           max(p.gyro_noise_rps ** 2, 1e-9)]
-        imu.linear_acceleration_covariance[0] = -1.0
-        self.pub_imu.publish(imu)
+        self.pub_imu.publish(imu_msg(stamp, c.base_frame_id, self.sim.gyro_rate(),
+                                     p.gyro_noise_rps ** 2))
 
     def on_ir(self) -> None:
         """Ray-cast and publish the eight IR ranges."""
         cfg = self.params.config.ranging
         self.ranges = self.ir.ranges(self.sim.pose)
         stamp = self.get_clock().now().to_msg()
-        for name, pub, value in zip(SENSOR_NAMES, self.pub_ir, self.ranges):
-            msg = Range()
-            msg.header.stamp = stamp
-            msg.header.frame_id = f'ir_{name}'
-            msg.radiation_type = Range.INFRARED
-            msg.field_of_view = cfg.field_of_view_rad
-            msg.min_range = cfg.min_range_m
-            msg.max_range = cfg.max_range_m
-            msg.range = float(value)
+        for pub, msg in zip(self.pub_ir, range_msgs(stamp, SENSOR_NAMES, self.ranges,
+                                                    cfg.field_of_view_rad, cfg.min_range_m,
+                                                    cfg.max_range_m)):
             pub.publish(msg)
 
     def on_diagnostics(self) -> None:
