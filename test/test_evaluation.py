@@ -14,9 +14,11 @@ from chaos_patrol.control.registry import CONTROLLER_NAMES
 from chaos_patrol.evaluation import cli, closed_loop, metrics
 from chaos_patrol.evaluation.closed_loop import (RecordedReference, RunRecord, record_reference,
                                                  run_closed_loop, run_paired)
-from chaos_patrol.evaluation.scenario import (EXAMPLES, load_scenario, reference_key,
+from chaos_patrol.evaluation.scenario import (EXAMPLES, MismatchConfig, NoiseConfig, Scenario,
+                                              load_scenario, reference_key,
                                               scenario_from_mapping, true_robot)
 from chaos_patrol.reference import ReferenceBuffer, SecureReference
+from chaos_patrol.robot import RobotParams
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / 'config' / 'scenarios'
@@ -100,6 +102,14 @@ def test_shipped_scenarios_load(tmp_path):
     bad.write_text('name: bad\nseeds: 0\n')
     with pytest.raises(ConfigError, match=r'bad\.yaml: seeds'):
         load_scenario(bad)
+
+
+def test_docs_list_every_scenario_key():
+    text = (ROOT / 'docs' / 'evaluation.md').read_text()
+    for cls, prefix in ((Scenario, ''), (MismatchConfig, 'mismatch.'), (NoiseConfig, 'noise.'),
+                        (RobotParams, 'robot.')):
+        for f in dataclasses.fields(cls):
+            assert f'`{prefix}{f.name}`' in text, f'{prefix}{f.name} missing from the docs'
 
 
 def test_mismatch_is_drawn_per_seed_within_the_fraction():
