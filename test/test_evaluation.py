@@ -162,12 +162,10 @@ def test_run_metrics_constant_offset_and_divergence():
     assert m['step_ms_median'] == pytest.approx(1.0) and not m['diverged']
     assert m['realtime_factor'] == pytest.approx(20.0)
     assert math.isnan(metrics.run_metrics(_record(0.05), 5.0, 1.0)['estimator_rmse_m'])
-    assert m['rmse_tracked_point_m'] == pytest.approx(0.05)
     trailing = _record(0.0)              # heading +x, axle 0.1 m behind the reference point
     trailing.pose[:, 0] -= 0.1
-    trailing.point_offset_m = 0.1
-    m = metrics.run_metrics(trailing, 5.0, 1.0)
-    assert m['rmse_m'] == pytest.approx(0.1) and m['rmse_tracked_point_m'] == pytest.approx(0.0)
+    trailing.point_offset_m = 0.1        # the steered point does not change what is scored
+    assert metrics.run_metrics(trailing, 5.0, 1.0)['rmse_m'] == pytest.approx(0.1)
     assert metrics.run_metrics(_record(1.5), 5.0, 1.0)['diverged']
     broken = _record(0.05)
     broken.pose[150:] = np.nan
@@ -226,17 +224,13 @@ def test_paired_runs_share_the_noise_draws_the_robot_and_the_path():
 
 
 #: "Follows the path", on the nominal robot under sigma = 20 mm position noise, after a 2 s
-#: settle, while the reference travels well over a metre:
-#: * the point each controller steers (the axle for kanayama and pure pursuit, the point
-#:   d_p = 0.1 m ahead of it for t3fpc, t2fpc and npc) has RMSE <= 0.10 m: the lag of a
-#:   0.25 m/s path behind 0.05 s of transport delay and motor lag is 0.0125 m, the noise passed
-#:   through a tracking bandwidth of a few rad/s adds millimetres; 0.10 m leaves room for the
-#:   start and the mode switches; a robot that stays put is more than ten times beyond it;
-#: * the robot itself (its axle, what every metric of the evaluation scores) has RMSE
-#:   <= 0.15 m and max error <= 0.35 m: it stays within its own footprint (wheel separation
-#:   0.18 m). An offset-point controller trails by about d_p by construction, so 0.15 m is
-#:   d_p plus 0.05 m.
-FOLLOW_POINT_RMSE_M = 0.10
+#: settle, while the reference travels well over a metre: the robot (its axle, what every
+#: metric of the evaluation scores; the offset-point controllers lead their point P by d_p
+#: along the path so that the axle is on it) has RMSE <= 0.15 m and max error <= 0.35 m: it
+#: stays within its own footprint (wheel separation 0.18 m). The lag of a 0.25 m/s path
+#: behind 0.05 s of transport delay and motor lag is 0.0125 m and the noise passed through a
+#: tracking bandwidth of a few rad/s adds millimetres, so 0.15 m leaves room for the start and
+#: the mode switches; a robot that stays put is more than six times beyond it.
 FOLLOW_RMSE_M = 0.15
 FOLLOW_MAX_M = 0.35
 FOLLOW_CONTROLLERS = [c for c in ('kanayama', 'pure_pursuit', 't3fpc', 't2fpc', 'npc')
@@ -257,7 +251,6 @@ def test_closed_loop_follows_the_examples_under_noise(follow_scenario, example, 
     m = metrics.run_metrics(run, follow_scenario.settle_s, follow_scenario.divergence_error_m)
     travelled = np.sum(np.hypot(*np.diff(run.ref, axis=0).T))
     assert travelled > 1.5
-    assert m['rmse_tracked_point_m'] <= FOLLOW_POINT_RMSE_M, m
     assert m['rmse_m'] <= FOLLOW_RMSE_M, m
     assert m['max_error_m'] <= FOLLOW_MAX_M, m
     assert not m['diverged'] and m['stopped_steps'] == 0
@@ -279,7 +272,7 @@ def test_follow_bound_rejects_a_robot_that_does_not_follow(follow_scenario):
     for ref in follow_scenario.references:
         run = run_closed_loop(follow_scenario, ref, 1, 0.02, Idle())
         m = metrics.run_metrics(run, follow_scenario.settle_s, 1.0)
-        assert m['rmse_m'] > 3 * FOLLOW_RMSE_M and m['rmse_m'] > 10 * FOLLOW_POINT_RMSE_M
+        assert m['rmse_m'] > 6 * FOLLOW_RMSE_M
 
 
 class Faulty:

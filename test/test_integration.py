@@ -1,11 +1,11 @@
 """Integration: the real node processes on their own ROS domain, under a namespace.
 
 Bound chosen for "follows the reference": over 22 s, once the controller tracks and the robot
-has reached the path (within 30 s), RMSE below 0.15 m and no error above 0.5 m. The robot's footprint is about 0.2 m across and the reference moves
-at up to 0.25 m/s, so 0.15 m RMS means the robot stays on the path within its own width, while
-a robot that stands still or drives off loses the reference by metres within seconds (the
-patrol covers a 10 m square). The Kanayama baseline runs here; the predictive controllers are
-checked headless and in their own node tests.
+has reached the path (within 30 s), RMSE below 0.15 m and no error above 0.5 m. The robot's
+footprint is about 0.2 m across and the reference moves at up to 0.25 m/s, so 0.15 m RMS
+means the robot stays on the path within its own width, while a robot that stands still or
+drives off loses the reference by metres within seconds (the patrol covers a 10 m square).
+The Kanayama baseline runs here; test_integration_fpc.py runs the type-3 controller.
 """
 
 import numpy as np

@@ -84,7 +84,7 @@ class FPCConfig:
                                   low=0.0, high=100.0)
     approx_error_bound: float = param(0.1, 'delta_bar, bound of the approximation error',
                                       low=0.0, high=100.0)
-    eps_m: float = param(0.05, 'eps of the smoothed sign e/(|e|+eps) [m]', low=1e-4, high=10.0)
+    eps_m: float = param(0.2, 'eps of the smoothed sign e/(|e|+eps) [m]', low=1e-4, high=10.0)
     u_bound_mps: float = param(0.0, 'U, bound of each channel velocity |u| [m/s]; '
                                '0 = the linear velocity limit', low=0.0, high=10.0)
     alpha_levels: tuple = param([0.2, 0.5, 0.5, 0.9], 'type-3 slice levels as (lo, hi) pairs, '
@@ -105,7 +105,7 @@ class FPCConfig:
                                     low=1e-4, high=100.0)
     error_integral_scale: float = param(0.2, 'scale of the D^-q e input [m s^q]',
                                         low=1e-4, high=100.0)
-    offset_m: float = param(0.1, 'distance d_p of the controlled point ahead of the axle [m]',
+    offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
                                     'dt [s]', low=1e-4, high=1.0)

@@ -71,8 +71,6 @@ def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
     """Scalar metrics of one run (JSON-ready; NaN stands for "not applicable").
 
     Keys: ``rmse_m`` and ``max_error_m`` (steady state), ``rmse_all_m`` (whole run),
-    ``rmse_tracked_point_m`` (steady state, of the point ``point_offset_m`` ahead of the axle
-    that the controller steers; for information, the ranking uses ``rmse_m``),
     ``rmse_per_mode_m`` (steady state, per mode), ``effort_v_mps`` / ``effort_w_rps`` (RMS
     command), ``chatter_v_mps`` / ``chatter_w_rps`` (mean |delta u| per step),
     ``estimator_rmse_m`` (estimate vs the true position of the estimated point, steady
@@ -85,7 +83,6 @@ def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
     e_ss = error[steady]
     cmd_ss = record.command[steady]
     point = estimated_point(record.pose, record.point_offset_m)
-    e_point = tracking_error(point[steady], record.ref[steady])
     est_err = math.nan
     if record.has_estimate:
         ok = steady & np.all(np.isfinite(record.estimate), axis=1)
@@ -104,7 +101,6 @@ def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
         'rmse_m': rmse(e_ss),
         'max_error_m': max_err,
         'rmse_all_m': rmse(error[finite]),
-        'rmse_tracked_point_m': rmse(e_point),
         'rmse_per_mode_m': per_mode_rmse(e_ss, record.mode[steady]),
         'effort_v_mps': float(eff[0]),
         'effort_w_rps': float(eff[1]),
@@ -153,8 +149,6 @@ def aggregate(runs: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
         rows.append({
             'reference': ref, 'sigma_m': sigma, 'controller': ctl, 'n': len(members),
             'rmse_mean_m': mean, 'rmse_sd_m': sd, 'rmse_ci95_m': ci,
-            'rmse_tracked_point_mean_m': _nanmean([m['rmse_tracked_point_m']
-                                                   for m in members]),
             'max_error_m': float(np.nanmax([m['max_error_m'] for m in members])),
             'chatter_w_rps': float(np.nanmean([m['chatter_w_rps'] for m in members])),
             'effort_v_mps': float(np.nanmean([m['effort_v_mps'] for m in members])),
