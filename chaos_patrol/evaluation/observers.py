@@ -23,6 +23,7 @@ Pure numpy/scipy; no ROS, no plotting.
 
 from __future__ import annotations
 
+import abc
 import itertools
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -85,7 +86,7 @@ def observe(t: np.ndarray, xy: np.ndarray, period_s: float, noise_m: float,
     return t_obs, truth, truth + rng.normal(0.0, noise_m, truth.shape)
 
 
-class Observer:
+class Observer(abc.ABC):
     """Base class: a hyper-parameter grid, a fit on training segments and a prediction.
 
     Subclasses implement :meth:`candidates`, :meth:`fit` and :meth:`predict`. A model is fitted
@@ -107,10 +108,10 @@ class Observer:
         """Fit on ``segments`` (each (n_i, 2)) for horizon ``h`` samples; return a model."""
         return None
 
+    @abc.abstractmethod
     def predict(self, model: Any, z: np.ndarray, idx: np.ndarray, h: int,
                 params: dict[str, Any]) -> np.ndarray:
         """Predict ``z[idx + h]`` from ``z[:idx + 1]``; return shape (len(idx), 2)."""
-        raise NotImplementedError
 
 
 class StayPut(Observer):
