@@ -33,7 +33,7 @@ controller_node:
     reference_timeout_s: 0.5
     use_stamped_cmd_vel: true
     control:
-      controller: kanayama
+      controller: t3fpc           # t3fpc (default), t2fpc, npc, kanayama, pure_pursuit
       limits:
         v_max_mps: 0.15
         w_max_rps: 1.5

@@ -5,7 +5,8 @@ has reached the path (within 30 s), RMSE below 0.15 m and no error above 0.5 m. 
 footprint is about 0.2 m across and the reference moves at up to 0.25 m/s, so 0.15 m RMS
 means the robot stays on the path within its own width, while a robot that stands still or
 drives off loses the reference by metres within seconds (the patrol covers a 10 m square).
-The Kanayama baseline runs here; test_integration_fpc.py runs the type-3 controller.
+The default controller of config/sim.yaml (the type-3 fuzzy predictive one) runs here;
+test_integration_fpc.py runs it on the paper's Examples 1 and 2 under noise.
 """
 
 import numpy as np
