@@ -76,3 +76,41 @@ def test_limit_command_caps_magnitude_wheel_speed_and_rate():
     assert out[0] == pytest.approx(0.02)
     out = limit_command([math.nan, math.inf], [0.0, 0.0], lim, 0.02)
     assert np.all(out == 0.0)
+
+
+class _Flaky:
+    name = 'flaky'
+
+    def __init__(self):
+        self.resets = 0
+        self.out = [0.2, 0.1]
+
+    def reset(self):
+        self.resets += 1
+
+    def step(self, pose, ref, dt):
+        if self.out is None:
+            raise ValueError('singular')
+        return np.array(self.out)
+
+
+def test_safe_controller_never_sends_an_unsafe_command():
+    from chaos_patrol.control.base import SafeController
+    lim = Limits(a_max_mps2=1.0)
+    flaky = _Flaky()
+    safe = SafeController(flaky, lim)
+    r = safe.step(np.zeros(3), None, 0.02)
+    assert r.problem is None and r.command[0] == pytest.approx(0.02)  # rate limited
+    flaky.out = [math.nan, 0.0]
+    r = safe.step(np.zeros(3), None, 0.02)
+    assert r.problem == 'controller output not finite' and np.all(r.command == 0.0)
+    assert flaky.resets == 1
+    safe.step(np.zeros(3), None, 0.02)
+    assert flaky.resets == 1  # the same problem does not reset again
+    flaky.out = None
+    r = safe.step(np.zeros(3), None, 0.02)
+    assert r.problem.startswith('controller error') and flaky.resets == 2
+    r = safe.step(np.array([math.nan, 0.0, 0.0]), None, 0.02)
+    assert r.problem == 'measurement not finite' and math.isnan(r.step_time_s)
+    r = safe.step(np.zeros(3), None, 0.02, problem='odometry stale')
+    assert r.problem == 'odometry stale' and np.all(r.command == 0.0)

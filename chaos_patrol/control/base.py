@@ -12,8 +12,9 @@ every controller meets the same limits.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -174,3 +175,52 @@ def lead_reference(ref: np.ndarray, offset_m: float, heading: float,
             last = steps[k] / length[k]
         direction[k] = last
     return ref + offset_m * direction
+
+
+class StepResult(NamedTuple):
+    """One step of :class:`SafeController`."""
+
+    command: np.ndarray      # (2,) the limited command actually sent [m/s, rad/s]
+    raw: np.ndarray          # (2,) what the controller returned (NaN if it did not run)
+    problem: str | None      # why the robot is stopped, or None
+    step_time_s: float       # wall time of controller.step (NaN if it did not run)
+
+
+class SafeController:
+    """Run a controller the same way in the node and in the headless loop.
+
+    Whatever happens, the command is finite and limited: a known input problem (stale or
+    non-finite pose or reference), a controller exception or a non-finite controller output
+    gives a zero command, and the controller is reset when a new problem begins.
+    """
+
+    def __init__(self, controller: TrackingController, limits: Limits):
+        self.controller = controller
+        self.limits = limits
+        self.prev = np.zeros(2)
+        self.problem: str | None = None
+
+    def step(self, pose, ref, dt: float, problem: str | None = None) -> StepResult:
+        """One control step; ``problem`` is an input problem the caller already found."""
+        raw = np.full(2, np.nan)
+        step_time = math.nan
+        if problem is None and not np.all(np.isfinite(pose)):
+            problem = 'measurement not finite'
+        if problem is None:
+            t0 = time.perf_counter()
+            try:
+                raw = np.asarray(self.controller.step(pose, ref, dt), dtype=float).reshape(2)
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+                problem = f'controller error: {exc}'
+            step_time = time.perf_counter() - t0
+            if problem is None and not np.all(np.isfinite(raw)):
+                problem = 'controller output not finite'
+        if problem is None:
+            cmd = limit_command(raw, self.prev, self.limits, dt)
+        else:
+            cmd = np.zeros(2)
+            if problem != self.problem:
+                self.controller.reset()
+        self.problem = problem
+        self.prev = cmd
+        return StepResult(cmd, raw, problem, step_time)

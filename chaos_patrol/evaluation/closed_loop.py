@@ -7,9 +7,9 @@ One control step does what the three nodes do between them, with the same core c
 2. the preview ``ref`` comes from :class:`~chaos_patrol.reference.ReferenceBuffer` over the
    :class:`~chaos_patrol.reference.SecureReference` of the seed's key (reference_node);
 3. the controller of :func:`~chaos_patrol.control.registry.make_controller` turns pose and
-   preview into ``[v, w]``, :func:`~chaos_patrol.control.base.limit_command` limits it, and a
-   non-finite measurement, a non-finite output or a controller error give a zero command and
-   reset the controller, as controller_node does;
+   preview into ``[v, w]`` through :class:`~chaos_patrol.control.base.SafeController`, the
+   same step controller_node runs: the command is limited, and a non-finite measurement, a
+   non-finite output or a controller error give a zero command and reset the controller;
 4. the serial bridge maps the twist to wheel rates with the *nominal* wheel radius and track
    (the true, mismatched ones are unknown to it) and the simulator integrates one period.
 
@@ -28,7 +28,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from chaos_patrol.config import check
-from chaos_patrol.control.base import TrackingController, limit_command
+from chaos_patrol.control.base import SafeController, TrackingController
 from chaos_patrol.control.registry import ControllerSuiteConfig, make_controller
 from chaos_patrol.evaluation.scenario import (STREAM_ROBOT, NamedReference, Scenario,
                                               noise_draws, reference_key, true_robot)
@@ -241,8 +241,7 @@ def run_closed_loop(scenario: Scenario, reference: NamedReference, seed: int, si
     rec_est = np.full((n, 2), np.nan)
     rec_stop = np.zeros(n, dtype=bool)
 
-    prev = np.zeros(2)
-    last_problem: str | None = None
+    safe = SafeController(controller, limits)
     state_finite = True
     wall0 = time.perf_counter()
     for k in range(n):
@@ -262,32 +261,15 @@ def run_closed_loop(scenario: Scenario, reference: NamedReference, seed: int, si
         _, ref = buffer.window(t, scenario.preview_s, dt)
         rec_ref[k] = ref[0]
 
-        problem = None
-        cmd = np.zeros(2)
-        if not (math.isfinite(meas[0]) and math.isfinite(meas[1]) and math.isfinite(meas[2])):
-            problem = 'measurement not finite'
-        else:
-            t0 = time.perf_counter()
-            try:
-                raw = np.asarray(controller.step(meas, ref, dt), dtype=float).reshape(2)
-            except (ValueError, FloatingPointError, np.linalg.LinAlgError):
-                raw = np.zeros(2)
-                problem = 'controller error'
-            rec_step[k] = time.perf_counter() - t0
-            rec_raw[k] = raw
+        result = safe.step(meas, ref, dt)
+        rec_step[k] = result.step_time_s
+        rec_raw[k] = result.raw
+        if not math.isnan(result.step_time_s):
             est = _read_estimate(controller)
             if est is not None:
                 rec_est[k] = est
-            cmd = limit_command(raw, prev, limits, dt)
-            if not np.all(np.isfinite(raw)):
-                problem = 'controller output not finite'
-        if problem is not None or not np.all(np.isfinite(cmd)):
-            cmd = np.zeros(2)
-            if problem != last_problem:
-                controller.reset()
-            rec_stop[k] = True
-        last_problem = problem
-        prev = cmd
+        cmd = result.command
+        rec_stop[k] = result.problem is not None
         rec_cmd[k] = cmd
         sim.set_wheel_rates(*wheel_rates_from_twist(cmd[0], cmd[1], r_nom, l_nom))
         sim.step(dt)

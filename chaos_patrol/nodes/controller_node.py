@@ -9,7 +9,6 @@ a zero command and a diagnostics warning, never an exception.
 from __future__ import annotations
 
 import math
-import time
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -19,7 +18,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from chaos_patrol.config import param
-from chaos_patrol.control.base import limit_command
+from chaos_patrol.control.base import SafeController
 from chaos_patrol.control.registry import ControllerSuiteConfig, make_controller
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, cmd_vel_type,
                                        path_arrays, pose_from_odometry, run_node, twist_msg)
@@ -51,8 +50,8 @@ class ControllerNode(Node):
         self.params = ConfigParameters(self, ControllerNodeConfig, on_change=self.on_config)
         c = self.params.config
         self.controller = make_controller(c.control)
+        self.safe = SafeController(self.controller, c.control.limits)
         self.dt = 1.0 / c.rate_hz
-        self.prev_cmd = np.zeros(2)
         self.pose: np.ndarray | None = None
         self.pose_time = -math.inf
         self.ref_times: np.ndarray | None = None
@@ -91,6 +90,7 @@ class ControllerNode(Node):
     def on_config(self, config: ControllerNodeConfig) -> None:
         """Apply accepted runtime parameter changes (a new controller starts from scratch)."""
         self.controller = make_controller(config.control)
+        self.safe = SafeController(self.controller, config.control.limits)
         self.get_logger().info(f'parameters changed: controller {self.controller.name}')
 
     # ------------------------------------------------------------------ control
@@ -115,33 +115,23 @@ class ControllerNode(Node):
         c = self.params.config
         now = self.now_s()
         problem = self._inputs_problem(now)
-        cmd = np.zeros(2)
+        ref = None
         if problem is None:
             n = int(round(c.preview_s / self.dt)) + 1
             times = now + self.dt * np.arange(n)
             ref = np.column_stack([np.interp(times, self.ref_times, self.ref_pts[:, 0]),
                                    np.interp(times, self.ref_times, self.ref_pts[:, 1])])
-            t0 = time.perf_counter()
-            try:
-                raw = self.controller.step(self.pose, ref, self.dt)
-            except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-                raw = np.zeros(2)
-                problem = f'controller error: {exc}'
-            self.step_times.append(time.perf_counter() - t0)
-            cmd = limit_command(raw, self.prev_cmd, c.control.limits, self.dt)
-            if not np.all(np.isfinite(raw)):
-                problem = 'controller output not finite'
-        if problem is not None:
-            cmd = np.zeros(2)
-            if problem != self.stop_reason:
-                self.get_logger().warning(f'stopping the robot: {problem}')
-                self.stops += 1
-                self.controller.reset()
-        elif self.stop_reason is not None:
+        result = self.safe.step(self.pose, ref, self.dt, problem)
+        if math.isfinite(result.step_time_s):
+            self.step_times.append(result.step_time_s)
+        problem = result.problem
+        if problem is not None and problem != self.stop_reason:
+            self.get_logger().warning(f'stopping the robot: {problem}')
+            self.stops += 1
+        elif problem is None and self.stop_reason is not None:
             self.get_logger().info('inputs healthy: tracking')
         self.stop_reason = problem
-        self.prev_cmd = cmd
-        self.publish_cmd(cmd)
+        self.publish_cmd(result.command)
 
     def publish_cmd(self, cmd) -> None:
         """Publish a velocity command."""
