@@ -11,7 +11,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 EXECUTABLES = ('reference_node', 'controller_node', 'sim_base_node', 'serial_bridge_node',
-               'patrol_sim', 'chaos_patrol_keygen', 'chaos_patrol_eval', 'robot_emulator')
+               'patrol_sim', 'chaos_patrol_keygen', 'chaos_patrol_eval',
+               'chaos_patrol_security_eval', 'robot_emulator')
 
 
 @pytest.fixture(scope='module')
