@@ -192,11 +192,6 @@ def check(config: T, name: str, value: Any) -> T:
     return dataclasses.replace(config, **{name: new})
 
 
-def scalar_fields(cls: type) -> list[dataclasses.Field]:
-    """Return the fields of a config dataclass that map to one ROS parameter each."""
-    return [f for f in dataclasses.fields(cls) if _nested_type(f) is None]
-
-
 def to_dict(config: Any) -> dict[str, Any]:
     """Return a plain (YAML-friendly) dict of a config dataclass, lists as lists."""
     out = {}
@@ -245,9 +240,3 @@ def ros_section(data: Mapping[str, Any], node_name: str) -> dict[str, Any]:
             raise ConfigError(f'{key}: expected a "ros__parameters" mapping')
         out.update(block['ros__parameters'] or {})
     return out
-
-
-def check_positive(name: str, value: float) -> None:
-    """Raise ConfigError unless ``value`` is finite and > 0."""
-    if not (math.isfinite(value) and value > 0.0):
-        raise ConfigError(f'{name}: expected a finite value > 0, got {value!r}')

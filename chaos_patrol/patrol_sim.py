@@ -82,6 +82,13 @@ class Recorder:
         """Recorder clock [s]."""
         return self.node.get_clock().now().nanoseconds * 1e-9
 
+    def current_error(self) -> float:
+        """Distance between the latest ground truth and reference point [m] (inf before)."""
+        if not self.data['truth'] or not self.data['reference']:
+            return float('inf')
+        truth, ref = self.data['truth'][-1], self.data['reference'][-1]
+        return float(np.hypot(truth[1] - ref[1], truth[2] - ref[2]))
+
     def spin_for(self, seconds: float) -> None:
         """Process callbacks for ``seconds``."""
         end = time.monotonic() + seconds

@@ -12,7 +12,6 @@ Pure numpy; no ROS.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -305,7 +304,6 @@ class SecureReference:
         self._switch_value = 0.0
         self._out = np.array([c.start_x_m, c.start_y_m], dtype=float)
         self._last: Sample | None = None
-        self._prev: Sample | None = None
         self._pending: list[Sample] = []
         if c.guidance == 'waypoint':
             self._init_waypoints()
@@ -508,7 +506,7 @@ class SecureReference:
 
     def _ensure(self, t: float) -> None:
         while self._last is None or self._last.t < t:
-            self._prev, self._last = self._last, self._generate()
+            self._last = self._generate()
             self._pending.append(self._last)
 
     def advance(self, t: float) -> list[Sample]:
@@ -573,8 +571,3 @@ class ReferenceBuffer:
         self._extend(t)
         i = int(np.clip(np.searchsorted(self._t, t, side='right') - 1, 0, len(self._t) - 1))
         return int(self._mode[i]), float(self._value[i])
-
-
-def replace(config: ReferenceConfig, **changes) -> ReferenceConfig:
-    """Return a copy of ``config`` with ``changes`` (validated again)."""
-    return dataclasses.replace(config, **changes)

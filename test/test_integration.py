@@ -20,14 +20,6 @@ FOLLOW_S = 22.0
 CATCH_UP_S = 30.0
 
 
-def current_error(rec) -> float:
-    """Distance between the latest ground truth and the latest reference point [m]."""
-    if not rec.data['truth'] or not rec.data['reference']:
-        return float('inf')
-    truth, ref = rec.data['truth'][-1], rec.data['reference'][-1]
-    return float(np.hypot(truth[1] - ref[1], truth[2] - ref[2]))
-
-
 @pytest.fixture(scope='module')
 def graph(tmp_path_factory, config_dir):
     domain = (free_domain_id() + 37) % 100 + 1
@@ -45,7 +37,7 @@ def graph(tmp_path_factory, config_dir):
         assert tracking, f'controller never started tracking; logs in {logs}'
         # the reference leaves the dock when reference_node starts; on a loaded machine the
         # controller may start seconds later and first has to catch up
-        caught_up = rec.spin_until(lambda: current_error(rec) < 0.1, CATCH_UP_S)
+        caught_up = rec.spin_until(lambda: rec.current_error() < 0.1, CATCH_UP_S)
         assert caught_up, f'robot did not reach the path within {CATCH_UP_S} s; logs in {logs}'
         yield procs, rec, logs
     finally:

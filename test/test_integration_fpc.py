@@ -15,13 +15,6 @@ from chaos_patrol.patrol_sim import Recorder
 from chaos_patrol.report import resample, rmse
 
 
-def _error(rec):
-    if not rec.data['truth'] or not rec.data['reference']:
-        return float('inf')
-    truth, ref = rec.data['truth'][-1], rec.data['reference'][-1]
-    return float(np.hypot(truth[1] - ref[1], truth[2] - ref[2]))
-
-
 @pytest.mark.parametrize('example', ['example1', 'example2'])
 def test_t3fpc_follows_the_example_under_noise(example, config_dir, tmp_path):
     domain = (free_domain_id() + 11 + (example == 'example2')) % 100 + 1
@@ -35,7 +28,7 @@ def test_t3fpc_follows_the_example_under_noise(example, config_dir, tmp_path):
     try:
         assert rec.spin_until(lambda: rec.diagnostics.get('controller_node', (1, ''))[0] == 0,
                               40.0), f'controller never tracked; logs in {tmp_path}'
-        assert rec.spin_until(lambda: _error(rec) < 0.1, 30.0), 'never reached the path'
+        assert rec.spin_until(lambda: rec.current_error() < 0.1, 30.0), 'never reached the path'
         t0 = rec.now()
         rec.spin_for(15.0)
         data = resample(rec.series(), t0, rec.now(), 0.02)

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import signal
 from typing import Any, Callable, Type, TypeVar
 
 import numpy as np
@@ -403,13 +401,6 @@ def run_node(factory: Callable[[], Node], args=None) -> int:
     return code
 
 
-def exit_on_sigterm() -> None:
-    """Turn SIGTERM into KeyboardInterrupt so nodes stop the robot before they exit."""
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, handler)
-
-
 class OdomTf:
     """Broadcast odom -> base_link on /tf when tf2_ros is installed (no-op otherwise).
 
@@ -446,11 +437,3 @@ class OdomTf:
         t.transform.translation.y = float(pose[1])
         t.transform.rotation = yaw_to_quaternion(float(pose[2]))
         self._broadcaster.sendTransform(t)
-
-
-def domain_id_from_env(default: int = 0) -> int:
-    """The ROS_DOMAIN_ID in effect (for logs and diagnostics)."""
-    try:
-        return int(os.environ.get('ROS_DOMAIN_ID', default))
-    except ValueError:
-        return default
