@@ -206,6 +206,17 @@ def to_dict(config: Any) -> dict[str, Any]:
     return out
 
 
+def merge(base: Mapping[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` updated by ``changes``; nested sections are updated key by key."""
+    out = dict(base)
+    for name, value in changes.items():
+        if isinstance(value, Mapping) and isinstance(out.get(name), Mapping):
+            out[name] = merge(out[name], value)
+        else:
+            out[name] = value
+    return out
+
+
 def load_yaml(path: str | Path) -> dict[str, Any]:
     """Read a YAML file into a dict; raise ConfigError naming the file on any problem."""
     import yaml

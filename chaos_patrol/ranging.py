@@ -1,9 +1,14 @@
 """The eight Sharp IR distance sensors: mounting, ray casting and the voltage curve.
 
-Sensors (two on each side, METHOD.md section 1) cast one ray each against the walls of the
-patrol rectangle and the configured obstacles (circles and axis-aligned boxes). Following REP
-117, a reading closer than the minimum range is ``-inf`` and nothing within the maximum range is
-``+inf``. Pure numpy; no ROS.
+Sensors (two on each side, METHOD.md section 1) cast one ray each against the world: the
+occupied cells of a map (``map_yaml``, the same Nav2 map the patrol plans on) or, without a map,
+the walls of the patrol rectangle; plus the configured circles and axis-aligned boxes, which
+can stand for obstacles the map does not know. Following REP 117, a reading closer than the
+minimum range is ``-inf`` and nothing within the maximum range is ``+inf``.
+
+:meth:`IRArray.collides` tells whether the robot's footprint (a disc of
+``footprint_radius_m``) touches an obstacle: the simulator counts collisions with it.
+Pure numpy; no ROS.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from chaos_patrol.config import ConfigError, param
+from chaos_patrol.maps import OccupancyMap, load_map
 
 #: (name, x [m], y [m], yaw [rad]) in base_link: front, right, back, left; two on each side.
 SENSOR_MOUNTS = (
@@ -41,10 +47,16 @@ class RangingConfig:
     noise_m: float = param(0.005, 'std of the range noise [m]', low=0.0, high=1.0)
     field_of_view_rad: float = param(0.1, 'field of view reported in sensor_msgs/Range [rad]',
                                      low=0.0, high=3.2)
-    area_width_m: float = param(10.0, 'walls at x = 0 and x = area_width_m [m]',
-                                low=0.1, high=1000.0)
-    area_height_m: float = param(10.0, 'walls at y = 0 and y = area_height_m [m]',
-                                 low=0.1, high=1000.0)
+    map_yaml: str = param('', 'Nav2 map_server YAML of the simulated world (a relative '
+                          'path not found from the working directory names a shipped map); '
+                          'empty = the walls of the area rectangle', read_only=True)
+    area_width_m: float = param(10.0, 'without a map: walls at x = 0 and x = area_width_m '
+                                '[m]', low=0.1, high=1000.0)
+    area_height_m: float = param(10.0, 'without a map: walls at y = 0 and y = area_height_m '
+                                 '[m]', low=0.1, high=1000.0)
+    footprint_radius_m: float = param(0.12, 'radius of the robot\'s footprint; touching an '
+                                      'obstacle with it is a collision [m]', low=0.01,
+                                      high=10.0)
     circle_obstacles: tuple = param([], 'circles as flat triples cx, cy, radius [m]',
                                     low=-1000.0, high=1000.0, kind=float)
     box_obstacles: tuple = param([], 'boxes as flat quadruples xmin, ymin, xmax, ymax [m]',
@@ -93,15 +105,33 @@ def _ray_circle(ox, oy, dx, dy, cx, cy, radius) -> np.ndarray:
 
 
 class IRArray:
-    """Ray-cast the eight sensors for a robot pose."""
+    """Ray-cast the eight sensors for a robot pose.
 
-    def __init__(self, config: RangingConfig, rng: np.random.Generator | None = None):
+    Parameters
+    ----------
+    config
+        Sensor and world configuration.
+    rng
+        Generator of the range noise.
+    grid
+        The world's map (default: ``config.map_yaml`` if set, else the area walls).
+    """
+
+    def __init__(self, config: RangingConfig, rng: np.random.Generator | None = None,
+                 grid: OccupancyMap | None = None):
         self.config = config
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self._mx = np.array([m[1] for m in SENSOR_MOUNTS])
         self._my = np.array([m[2] for m in SENSOR_MOUNTS])
         self._circles = config.circles()
         self._boxes = config.boxes()
+        if grid is None and config.map_yaml:
+            grid = load_map(config.map_yaml)
+        self.grid = grid
+        if grid is not None:
+            # a quarter cell between samples: a hit is placed to within 1/4 cell
+            step = 0.25 * grid.resolution
+            self._t = np.arange(step, config.max_range_m + 2 * step, step)
 
     def true_distances(self, pose) -> np.ndarray:
         """Noise-free distance from each sensor to the first surface along its ray, (8,)."""
@@ -111,12 +141,45 @@ class IRArray:
         oy = y + s * self._mx + c * self._my
         dx, dy = np.cos(phi + SENSOR_YAWS), np.sin(phi + SENSOR_YAWS)
         cfg = self.config
-        d = _ray_box(ox, oy, dx, dy, 0.0, 0.0, cfg.area_width_m, cfg.area_height_m, True)
+        if self.grid is None:
+            d = _ray_box(ox, oy, dx, dy, 0.0, 0.0, cfg.area_width_m, cfg.area_height_m, True)
+        else:
+            d = self._ray_grid(ox, oy, dx, dy)
         for cx, cy, r in self._circles:
             d = np.minimum(d, _ray_circle(ox, oy, dx, dy, cx, cy, r))
         for box in self._boxes:
             d = np.minimum(d, _ray_box(ox, oy, dx, dy, *box, False))
         return d
+
+    def _ray_grid(self, ox, oy, dx, dy) -> np.ndarray:
+        """Distance along each ray to its first occupied cell (inf beyond the samples)."""
+        t = self._t
+        pts = np.stack([ox[:, None] + dx[:, None] * t, oy[:, None] + dy[:, None] * t],
+                       axis=-1)
+        hit = self.grid.occupied_at(pts)
+        start = self.grid.occupied_at(np.stack([ox, oy], axis=-1))
+        first = np.argmax(hit, axis=1)
+        d = np.where(hit.any(axis=1), t[first] - 0.5 * (t[1] - t[0]), np.inf)
+        return np.where(start, 0.0, d)
+
+    def collides(self, pose) -> bool:
+        """True if the footprint disc at ``pose`` touches a map cell, wall or obstacle."""
+        x, y = float(pose[0]), float(pose[1])
+        r = self.config.footprint_radius_m
+        if self.grid is not None:
+            if self.grid.footprint_hits((x, y), r):
+                return True
+        else:
+            cfg = self.config
+            if x < r or y < r or x > cfg.area_width_m - r or y > cfg.area_height_m - r:
+                return True
+        for cx, cy, radius in self._circles:
+            if math.hypot(x - cx, y - cy) < radius + r:
+                return True
+        for x0, y0, x1, y1 in self._boxes:
+            if math.hypot(max(x0 - x, 0.0, x - x1), max(y0 - y, 0.0, y - y1)) < r:
+                return True
+        return False
 
     def ranges(self, pose) -> np.ndarray:
         """Sensor readings (8,) in metres: noisy, ``-inf`` below and ``+inf`` beyond range."""

@@ -1,11 +1,15 @@
-"""The multi-switching chaotic reference path (METHOD.md section 2).
+"""The multi-switching chaotic reference path (METHOD.md section 2): the chaotic core.
 
 Several chaotic systems run in parallel in *chaos time*. Every ``switching_period_s`` seconds
 the value of one of their signals (the switching signal) selects a mode from a threshold table;
-a mode names one signal for x and one for y. The selected pair is normalised by its attractor's
-range, mapped into the patrol rectangle minus a margin and time-scaled so that the path speed
-stays within what the robot can do. Initial conditions (and, optionally, the table) derive from
-a secret key, so knowing the equations does not let an observer predict the path.
+a mode names one signal for x and one for y. Initial conditions (and, optionally, the table and
+the thresholds) derive from a secret key, so knowing the equations does not let an observer
+predict the path.
+
+This module is the core: the systems, the switching and the key derivation. How the active
+mode's signals become a path is a guidance strategy of :mod:`chaos_patrol.guidance`, chosen by
+``guidance`` and tuned in its own section (``track``, ``waypoint``, ``mapped``); the patrol area
+is the ``area_*`` rectangle or, for ``mapped`` guidance, the map of the ``map`` section.
 
 Pure numpy; no ROS.
 """
@@ -14,7 +18,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -22,6 +26,10 @@ import numpy as np
 from chaos_patrol import keys
 from chaos_patrol.chaos import RK4, SYSTEMS, get_system
 from chaos_patrol.config import ConfigError, param
+from chaos_patrol.guidance import (Guidance, MappedConfig, MappedGuidance, TrackConfig,
+                                   TrackGuidance, WaypointConfig, WaypointGuidance)
+from chaos_patrol.maps import MapConfig, OccupancyMap, load_map, parse_polygon
+from chaos_patrol.planning import PlanningGrid
 
 
 def parse_signal(name: str, n_systems: int, dims: list[int]) -> tuple[int, int]:
@@ -61,22 +69,19 @@ class ReferenceConfig:
                                   read_only=True)
     switching_period_s: float = param(5.0, 'time between switching instants [s]',
                                       low=0.1, high=3600.0, read_only=True)
-    switching: str = param('bumpless', 'jump: follow the new signal at once (the paper); '
-                           'bumpless: move towards it at speed_cap_mps',
-                           choices=('jump', 'bumpless'), read_only=True)
-    area_width_m: float = param(10.0, 'patrol area extent along x, from x = 0 [m]',
+    area_width_m: float = param(10.0, 'patrol rectangle extent along x, from x = 0 (track '
+                                'and waypoint guidance; mapped guidance without a map) [m]',
                                 low=0.5, high=1000.0, read_only=True)
     area_height_m: float = param(10.0, 'patrol area extent along y, from y = 0 [m]',
                                  low=0.5, high=1000.0, read_only=True)
-    margin_m: float = param(1.0, 'distance the path keeps from the area border [m]',
+    margin_m: float = param(1.0, 'distance the track and waypoint paths keep from the '
+                            'rectangle border [m]',
                             low=0.0, high=100.0, read_only=True)
     mapping: str = param('linear', 'signal to position map: linear (attractor range) or '
                          'quantile (attractor distribution, spreads the path evenly)',
                          choices=('linear', 'quantile'), read_only=True)
     max_speed_mps: float = param(0.12, 'typical (95th percentile) path speed that sets the '
                                  'time scale [m/s]', low=0.001, high=10.0, read_only=True)
-    speed_cap_mps: float = param(0.25, 'hard cap on the path speed outside jumps [m/s]',
-                                 low=0.001, high=10.0, read_only=True)
     time_scale: float = param(0.0, 'chaos time per second; 0 = derive from max_speed_mps',
                               low=0.0, high=100.0, read_only=True)
     sample_period_s: float = param(0.02, 'spacing of the generated path samples [s]',
@@ -93,37 +98,6 @@ class ReferenceConfig:
                                low=0.0, high=1000.0, read_only=True)
     randomize_table: bool = param(False, 'permute the signals of the mode table from the key',
                                   read_only=True)
-    guidance: str = param('track', 'track: the path follows the mapped signal pair between '
-                          'switches (the paper); waypoint: the mapped pair picks waypoints '
-                          'among the least recently visited cells, walked at max_speed_mps',
-                          choices=('track', 'waypoint'), read_only=True)
-    chaos_time_per_switch: float = param(1.0, 'waypoint guidance: chaos time run per '
-                                         'switching period when time_scale is 0',
-                                         low=0.01, high=100.0, read_only=True)
-    waypoint_cell_m: float = param(0.5, 'waypoint guidance: cell size of the visit memory [m]',
-                                   low=0.05, high=100.0, read_only=True)
-    waypoint_stale_fraction: float = param(0.2, 'waypoint guidance: waypoints are drawn among '
-                                           'this fraction of the least recently visited '
-                                           'cells', low=0.001, high=1.0, read_only=True)
-    waypoint_min_distance_m: float = param(2.0, 'waypoint guidance: nearest waypoint distance '
-                                           'preferred [m]', low=0.0, high=1000.0,
-                                           read_only=True)
-    waypoint_max_distance_m: float = param(6.0, 'waypoint guidance: farthest waypoint '
-                                           'distance preferred [m]', low=0.0, high=1000.0,
-                                           read_only=True)
-    waypoint_long_fraction: float = param(0.2, 'waypoint guidance: share of waypoints, chosen '
-                                          'by the switching signal, drawn at the long-leg '
-                                          'distances instead', low=0.0, high=1.0,
-                                          read_only=True)
-    waypoint_long_min_distance_m: float = param(6.0, 'waypoint guidance: nearest distance of '
-                                                'a long leg [m]', low=0.0, high=1000.0,
-                                                read_only=True)
-    waypoint_long_max_distance_m: float = param(14.0, 'waypoint guidance: farthest distance '
-                                                'of a long leg [m]', low=0.0, high=1000.0,
-                                                read_only=True)
-    retarget_on_switch: bool = param(False, 'waypoint guidance: a mode change draws a new '
-                                     'waypoint from the new mode, redirecting the path',
-                                     read_only=True)
     randomize_thresholds: bool = param(False, 'shift the mode thresholds by key-derived '
                                        'amounts within threshold_jitter of their gaps',
                                        read_only=True)
@@ -133,6 +107,16 @@ class ReferenceConfig:
     rekey_period_s: float = param(0.0, 'derive fresh chaotic states (and table, thresholds) '
                                   'from key + epoch every this many seconds; 0 = never [s]',
                                   low=0.0, high=1.0e6, read_only=True)
+    guidance: str = param('track', 'track: the path follows the mapped signal pair (the '
+                          'paper; rectangle only); waypoint: straight legs to waypoints the '
+                          'signals pick among the least recently visited cells (rectangle '
+                          'only); mapped: the same waypoints in the free space of a map, '
+                          'joined by planned, rounded legs',
+                          choices=('track', 'waypoint', 'mapped'), read_only=True)
+    track: TrackConfig = field(default_factory=TrackConfig)
+    waypoint: WaypointConfig = field(default_factory=WaypointConfig)
+    mapped: MappedConfig = field(default_factory=MappedConfig)
+    map: MapConfig = field(default_factory=MapConfig)
 
     def __post_init__(self):
         dims = [get_system(s).dim for s in self.systems]
@@ -153,17 +137,16 @@ class ReferenceConfig:
         if 2 * self.margin_m >= min(self.area_width_m, self.area_height_m):
             raise ConfigError(f'margin_m: {self.margin_m} leaves no room in a '
                               f'{self.area_width_m} x {self.area_height_m} m area')
-        if self.speed_cap_mps < self.max_speed_mps:
-            raise ConfigError(f'speed_cap_mps: {self.speed_cap_mps} must be >= '
+        if self.track.speed_cap_mps < self.max_speed_mps:
+            raise ConfigError(f'track.speed_cap_mps: {self.track.speed_cap_mps} must be >= '
                               f'max_speed_mps ({self.max_speed_mps})')
-        if self.waypoint_max_distance_m < self.waypoint_min_distance_m:
-            raise ConfigError(f'waypoint_max_distance_m: {self.waypoint_max_distance_m} must '
-                              f'be >= waypoint_min_distance_m ({self.waypoint_min_distance_m})')
-        if self.waypoint_long_max_distance_m < self.waypoint_long_min_distance_m:
-            raise ConfigError(f'waypoint_long_max_distance_m: '
-                              f'{self.waypoint_long_max_distance_m} must be >= '
-                              f'waypoint_long_min_distance_m '
-                              f'({self.waypoint_long_min_distance_m})')
+        uses_map = self.map.yaml_file or self.map.use_map_topic or self.map.patrol_zones or \
+            self.map.keep_out
+        if uses_map and self.guidance != 'mapped':
+            raise ConfigError(f'guidance: {self.guidance} guidance knows only the area '
+                              'rectangle and would run through the obstacles of a map; use '
+                              '"guidance: mapped" with map.yaml_file, map.use_map_topic, '
+                              'map.patrol_zones or map.keep_out')
         if 0.0 < self.rekey_period_s < self.switching_period_s:
             raise ConfigError(f'rekey_period_s: {self.rekey_period_s} must be 0 or >= '
                               f'switching_period_s ({self.switching_period_s})')
@@ -230,27 +213,30 @@ class SecureReference:
         The 256-bit secret key (bytes). Initial conditions and, if configured, the switching
         table, the thresholds and the re-keying epochs derive from it; none of them is
         exposed by this class.
+    start
+        ``(x, y)`` or ``(x, y, yaw)`` the path starts from, normally the robot's current
+        pose; default ``(start_x_m, start_y_m)`` of the configuration.
+    grid
+        The patrol map for ``mapped`` guidance (e.g. received on the ``map`` topic); default:
+        ``map.yaml_file``, or the area rectangle when that is empty.
+    prepared
+        A :class:`~chaos_patrol.planning.PlanningGrid` of that map to reuse (it must have
+        been prepared with this configuration's inflation and lattice).
 
     Notes
     -----
     Time ``t`` is seconds since the start of the patrol. Samples lie on the grid
-    ``k * sample_period_s``.
-
-    Two guidance laws share the chaotic core (the systems, the switching signal sampled every
-    ``switching_period_s`` and the mode table):
-
-    * ``track`` (the paper): between switches the path follows the active mode's signal pair,
-      normalised and mapped into the area; a mode change jumps or moves bumplessly.
-    * ``waypoint``: the active mode's signal pair, mapped to [0, 1)^2, picks the next waypoint
-      among the least recently visited cells of the area at a preferred distance; the path
-      walks straight to it at ``max_speed_mps``. With ``retarget_on_switch`` a mode change
-      draws a new waypoint at once, so the chaotic switching redirects the path at
-      unpredictable instants.
-      Chaos runs at ``chaos_time_per_switch`` per switching period, far faster than a
-      position-tracking map allows, so successive waypoints are decorrelated.
+    ``k * sample_period_s``. The strategy (``self.guidance``) turns the active mode's signals
+    into the path; see :mod:`chaos_patrol.guidance`. Track guidance steps the chaos with the
+    samples (its map from signal to position sets the time scale); waypoint and mapped
+    guidance read it only at switching instants and arrivals and run it at
+    ``waypoint.chaos_time_per_switch`` per switching period on its own grid of
+    ``chaos_step``, far faster than a position-tracking map allows, so successive waypoints
+    are decorrelated.
     """
 
-    def __init__(self, config: ReferenceConfig, key: bytes):
+    def __init__(self, config: ReferenceConfig, key: bytes, start=None,
+                 grid: OccupancyMap | None = None, prepared: PlanningGrid | None = None):
         self.config = config
         c = config
         systems = [get_system(s) for s in c.systems]
@@ -269,18 +255,27 @@ class SecureReference:
         lo = np.array([c.margin_m, c.margin_m])
         hi = np.array([c.area_width_m - c.margin_m, c.area_height_m - c.margin_m])
         self._box_lo, self._box_hi = lo, hi
+        if start is None:
+            start = (c.start_x_m, c.start_y_m)
+        start = np.asarray(start, dtype=float).reshape(-1)
+        if start.size not in (2, 3) or not np.all(np.isfinite(start)):
+            raise ConfigError(f'start pose {tuple(start)!r}: expected finite (x, y) or '
+                              '(x, y, yaw)')
+        heading = float(start[2]) if start.size == 3 else None
+        self.guidance = self._make_guidance(start[:2], heading, grid, prepared)
         if c.time_scale > 0.0:
             self.time_scale = c.time_scale
-        elif c.guidance == 'waypoint':
-            self.time_scale = c.chaos_time_per_switch / c.switching_period_s
+        elif self.guidance.chaos_time_per_s is not None:
+            self.time_scale = self.guidance.chaos_time_per_s
         else:
             self.time_scale = self._auto_time_scale()
         chaos_per_sample = self.time_scale * c.sample_period_s
         self._chaos_per_sample = chaos_per_sample
         self._substeps = max(1, math.ceil(chaos_per_sample / c.chaos_step - 1e-9))
-        # Track guidance steps the chaos with the samples; waypoint guidance only reads it at
+        # Track guidance steps the chaos with the samples; the others only read it at
         # switching instants and arrivals, so it runs on its own grid of chaos_step.
-        h = chaos_per_sample / self._substeps if c.guidance == 'track' else c.chaos_step
+        self._per_sample = c.guidance == 'track'
+        h = chaos_per_sample / self._substeps if self._per_sample else c.chaos_step
         self._chaos_steps = 0
 
         self._steppers = []
@@ -300,18 +295,27 @@ class SecureReference:
         self._steps_per_epoch = (round(c.rekey_period_s / c.sample_period_s)
                                  if c.rekey_period_s > 0.0 else 0)
         self._k = 0
-        self._mode = 0
+        self.mode = 0
         self._switch_value = 0.0
-        self._out = np.array([c.start_x_m, c.start_y_m], dtype=float)
         self._last: Sample | None = None
         self._pending: list[Sample] = []
-        if c.guidance == 'waypoint':
-            self._init_waypoints()
 
     def __repr__(self) -> str:
         c = self.config
         return (f'SecureReference({len(c.systems)} systems, {c.n_modes} modes, '
                 f'{c.guidance} guidance, t = {self._k * c.sample_period_s:.2f} s)')
+
+    def _make_guidance(self, start, heading, grid, prepared) -> Guidance:
+        c = self.config
+        if c.guidance == 'track':
+            return TrackGuidance(c.track, start, c.sample_period_s)
+        if c.guidance == 'waypoint':
+            return WaypointGuidance(c.waypoint, self._box_lo, self._box_hi, start,
+                                    c.max_speed_mps, c.sample_period_s, c.switching_period_s)
+        grid = load_patrol_map(c, grid)
+        return MappedGuidance(c.mapped, c.waypoint, grid, c.map.inflation_m, start, heading,
+                              c.max_speed_mps, c.sample_period_s, c.switching_period_s,
+                              prepared)
 
     # ------------------------------------------------------------------ key material
     def _derive_table(self, key: bytes) -> None:
@@ -335,8 +339,8 @@ class SecureReference:
         """Enter re-keying epoch ``epoch``: fresh table, thresholds and chaotic states.
 
         The chaotic states get a key-derived kick of ``key_ic_spread`` of their range and a
-        short settling run; the path itself stays continuous (the bumpless law or the
-        waypoint walk never jump).
+        short settling run; the path itself stays continuous (the bumpless law and the
+        waypoint and mapped walks never jump).
         """
         c = self.config
         ek = keys.epoch_key(self._secret, epoch)
@@ -382,69 +386,33 @@ class SecureReference:
             speeds.append(np.quantile(step, 0.95))
         return self.config.max_speed_mps / max(max(speeds), 1e-9)
 
-    # ------------------------------------------------------------------ waypoints
-    def _init_waypoints(self) -> None:
-        c = self.config
-        cell = c.waypoint_cell_m
-        nx = max(1, math.ceil(c.area_width_m / cell - 1e-9))
-        ny = max(1, math.ceil(c.area_height_m / cell - 1e-9))
-        i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing='ij')
-        origin = np.column_stack([i.ravel() * cell, j.ravel() * cell])
-        # Keep the cells that intersect the reachable box.
-        inside = np.all((origin < self._box_hi) & (origin + cell > self._box_lo), axis=1)
-        self._cell_ny = ny
-        self._cell_id = np.flatnonzero(inside)
-        self._cell_origin = origin[inside]
-        self._cell_centre = np.clip(origin[inside] + 0.5 * cell, self._box_lo, self._box_hi)
-        self._cell_slot = np.full(nx * ny, -1)
-        self._cell_slot[self._cell_id] = np.arange(len(self._cell_id))
-        self._last_visit = np.full(len(self._cell_id), -np.inf)
-        self._waypoint: np.ndarray | None = None
+    # ------------------------------------------------------------------ the guidance's view
+    def quantiles(self) -> tuple[float, float, float]:
+        """Quantiles in [0, 1) of the active mode's x and y signals and the switching signal.
 
-    def _visit(self, t: float) -> None:
-        c = self.config
-        i = int(self._out[0] // c.waypoint_cell_m)
-        j = int(self._out[1] // c.waypoint_cell_m)
-        flat = i * self._cell_ny + j
-        if 0 <= i and 0 <= j and flat < len(self._cell_slot):
-            slot = self._cell_slot[flat]
-            if slot >= 0:
-                self._last_visit[slot] = t
-
-    def _pick_waypoint(self) -> np.ndarray:
-        """Map the active mode's signal pair to a waypoint in a stale cell.
-
-        The switching signal's quantile picks the distance band (a long leg with probability
-        ``waypoint_long_fraction``); among the cells in that band, the stalest
-        ``waypoint_stale_fraction`` are candidates, ordered by index; the x signal's quantile
-        picks the cell and, with the y signal's, the point inside it.
+        What waypoint and mapped guidance draw their waypoints from.
         """
-        c = self.config
-        (sx, jx), (sy, jy) = self._x_sig[self._mode], self._y_sig[self._mode]
-        ux = min(self._frac(sx, jx, self._steppers[sx].x[jx]), 1.0 - 1e-12)
-        uy = min(self._frac(sy, jy, self._steppers[sy].x[jy]), 1.0 - 1e-12)
+        (sx, jx), (sy, jy) = self._x_sig[self.mode], self._y_sig[self.mode]
         si, sj = self._switch
-        if self._frac(si, sj, self._steppers[si].x[sj]) < c.waypoint_long_fraction:
-            near, far = c.waypoint_long_min_distance_m, c.waypoint_long_max_distance_m
-        else:
-            near, far = c.waypoint_min_distance_m, c.waypoint_max_distance_m
-        d = np.hypot(*(self._cell_centre - self._out).T)
-        ring = np.flatnonzero((d >= near) & (d <= far))
-        if len(ring) == 0:
-            ring = np.arange(len(d))
-        age = self._last_visit[ring]
-        limit = np.quantile(age, c.waypoint_stale_fraction, method='lower')
-        cand = ring[age <= limit]
-        pos = ux * len(cand)
-        slot = cand[min(int(pos), len(cand) - 1)]
-        offset = np.array([pos - math.floor(pos), uy]) * c.waypoint_cell_m
-        return np.clip(self._cell_origin[slot] + offset, self._box_lo, self._box_hi)
+        return (min(self._frac(sx, jx, self._steppers[sx].x[jx]), 1.0 - 1e-12),
+                min(self._frac(sy, jy, self._steppers[sy].x[jy]), 1.0 - 1e-12),
+                self._frac(si, sj, self._steppers[si].x[sj]))
+
+    def mapped_pair(self) -> np.ndarray:
+        """The active mode's signal pair mapped into the patrol rectangle (the track law)."""
+        (sx, jx), (sy, jy) = self._x_sig[self.mode], self._y_sig[self.mode]
+        return np.array([self._map(sx, jx, self._steppers[sx].x[jx], 0),
+                         self._map(sy, jy, self._steppers[sy].x[jy], 1)])
+
+    def observe(self, t: float, pose, lag_m: float, guard_stopped: bool = False) -> None:
+        """Feedback from the robot for the guidance (see :meth:`Guidance.observe`)."""
+        self.guidance.observe(t, pose, lag_m, guard_stopped)
 
     # ------------------------------------------------------------------ generation
     def _generate(self) -> Sample:
         c = self.config
         t = self._k * c.sample_period_s
-        if c.guidance == 'track':
+        if self._per_sample:
             if self._k > 0:
                 for stepper in self._steppers:
                     for _ in range(self._substeps):
@@ -462,47 +430,11 @@ class SecureReference:
             si, sj = self._switch
             self._switch_value = float(self._steppers[si].x[sj])
             new_mode = int(np.searchsorted(self._thresholds, self._switch_value, side='left'))
-            jumped = new_mode != self._mode or self._k == 0
-            self._mode = new_mode
-        if c.guidance == 'waypoint':
-            self._walk(t, jumped)
-        else:
-            self._track(jumped)
+            jumped = new_mode != self.mode or self._k == 0
+            self.mode = new_mode
+        out = self.guidance.step(self, t, jumped)
         self._k += 1
-        return Sample(t, float(self._out[0]), float(self._out[1]), self._mode,
-                      self._switch_value)
-
-    def _track(self, jumped: bool) -> None:
-        """Follow the mapped signal pair of the active mode (the paper's law)."""
-        c = self.config
-        (sx, jx), (sy, jy) = self._x_sig[self._mode], self._y_sig[self._mode]
-        target = np.array([self._map(sx, jx, self._steppers[sx].x[jx], 0),
-                           self._map(sy, jy, self._steppers[sy].x[jy], 1)])
-        if c.switching == 'jump' and jumped:
-            self._out = target
-        else:
-            d = target - self._out
-            dist = float(np.hypot(d[0], d[1]))
-            max_step = c.speed_cap_mps * c.sample_period_s
-            self._out = target if dist <= max_step else self._out + d * (max_step / dist)
-
-    def _walk(self, t: float, jumped: bool) -> None:
-        """Walk towards the waypoint at max_speed_mps; draw a new one on arrival."""
-        c = self.config
-        if self._waypoint is None or (jumped and c.retarget_on_switch):
-            self._waypoint = self._pick_waypoint()
-        if self._k > 0:
-            target = self._waypoint
-            dx, dy = target[0] - self._out[0], target[1] - self._out[1]
-            dist = math.hypot(dx, dy)
-            step = c.max_speed_mps * c.sample_period_s
-            if dist <= step:
-                self._out = target.copy()
-                self._visit(t)
-                self._waypoint = self._pick_waypoint()
-            else:
-                self._out = self._out + np.array([dx, dy]) * (step / dist)
-        self._visit(t)
+        return Sample(t, float(out[0]), float(out[1]), self.mode, self._switch_value)
 
     def _ensure(self, t: float) -> None:
         while self._last is None or self._last.t < t:
@@ -527,6 +459,27 @@ class SecureReference:
         xy = np.array([(s.x, s.y) for s in samples])
         mode = np.array([s.mode for s in samples])
         return t, xy, mode
+
+
+def load_patrol_map(config: ReferenceConfig, grid: OccupancyMap | None = None
+                    ) -> OccupancyMap:
+    """The patrol area of ``config`` as a map, with its zones and keep-out polygons applied.
+
+    ``grid`` (e.g. received on the ``map`` topic) comes first, then ``map.yaml_file``, then
+    the ``area_*`` rectangle.
+    """
+    m = config.map
+    if grid is None:
+        if m.yaml_file:
+            grid = load_map(m.yaml_file)
+        elif m.use_map_topic:
+            raise ConfigError('map.use_map_topic: the map has not been received yet')
+        else:
+            grid = OccupancyMap.rectangle(config.area_width_m, config.area_height_m)
+    if m.keep_out or m.patrol_zones:
+        grid = grid.with_polygons([parse_polygon(p) for p in m.keep_out],
+                                  [parse_polygon(p) for p in m.patrol_zones])
+    return grid
 
 
 class ReferenceBuffer:

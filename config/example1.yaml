@@ -11,4 +11,8 @@ reference_node:
       mode_x_signals: ['1.4', '1.3']     # zeta_11 <= 0 -> zeta_14 ; zeta_11 > 0 -> zeta_13
       mode_y_signals: ['1.3', '1.4']
       switching_period_s: 5.0
-      switching: jump                    # as in the paper; 'bumpless' avoids the steps
+      guidance: track                    # the paper's law: rectangle only, knows no obstacle
+      map:
+        yaml_file: ''                    # so no map (sim.yaml's room stays the simulated world)
+      track:
+        switching: jump                  # as in the paper; 'bumpless' avoids the steps

@@ -12,4 +12,8 @@ reference_node:
       mode_x_signals: ['1.4', '2.3', '2.2', '2.1']
       mode_y_signals: ['2.1', '1.3', '2.3', '2.2']
       switching_period_s: 5.0
-      switching: jump
+      guidance: track                    # the paper's law: rectangle only, knows no obstacle
+      map:
+        yaml_file: ''                    # so no map (sim.yaml's room stays the simulated world)
+      track:
+        switching: jump

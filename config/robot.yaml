@@ -16,12 +16,13 @@ reference_node:
       mode_x_signals: ['1.4', '2.3', '2.2', '2.1']
       mode_y_signals: ['2.1', '1.3', '2.3', '2.2']
       switching_period_s: 5.0
-      switching: bumpless
+      track:
+        switching: bumpless
+        speed_cap_mps: 0.15
       area_width_m: 4.0           # measure your patrol area; its corner is the odom origin
       area_height_m: 3.0
       margin_m: 0.5
       max_speed_mps: 0.08
-      speed_cap_mps: 0.15
       start_x_m: 0.5              # where the robot stands when it starts (odom origin offset)
       start_y_m: 0.5
 

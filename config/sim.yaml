@@ -13,28 +13,41 @@ reference_node:
     reference:
       # The secure patrol design of docs/security.md: two hyperchaotic systems, chaotically
       # switched every 5 s; the active mode's signals pick the next waypoint among the least
-      # recently visited cells (waypoint guidance). config/example1.yaml and example2.yaml
-      # give the paper's signal-tracking examples instead.
+      # recently visited reachable cells of the map, joined by legs planned around the
+      # obstacles and rounded into arcs (mapped guidance, docs/maps.md).
+      # config/example1.yaml and example2.yaml give the paper's signal-tracking examples.
       systems: [hyper_lorenz, hyper_chen]
       switching_signal: '1.1'
       mode_thresholds: [-10.0, 0.0, 10.0]
       mode_x_signals: ['1.4', '2.3', '2.2', '2.1']
       mode_y_signals: ['2.1', '1.3', '2.3', '2.2']
       switching_period_s: 5.0
-      switching: bumpless
-      guidance: waypoint
+      guidance: mapped
       mapping: quantile
       randomize_table: true
       randomize_thresholds: true
-      chaos_time_per_switch: 1.0
       chaos_step: 0.025
-      area_width_m: 10.0
+      area_width_m: 10.0         # the rectangle of track/waypoint guidance (examples)
       area_height_m: 10.0
-      margin_m: 0.6              # keeps the path outside the IR guard's slow-down distance
+      margin_m: 0.6
       max_speed_mps: 0.2
-      speed_cap_mps: 0.25
       start_x_m: 1.0
       start_y_m: 1.0
+      track:
+        switching: bumpless
+        speed_cap_mps: 0.25
+      waypoint:
+        chaos_time_per_switch: 1.0
+        min_distance_m: 2.0
+        max_distance_m: 6.0
+      mapped:
+        corner_radius_m: 0.6
+        turn_rate_max_rps: 1.0   # half the controller's w_max_rps
+        accel_max_mps2: 0.3      # half the controller's a_max_mps2
+      map:
+        yaml_file: room.yaml     # config/maps/room.yaml: the 10 x 10 m room, obstacle at (6, 4)
+        robot_radius_m: 0.15
+        clearance_m: 0.1
 
 controller_node:
   ros__parameters:
@@ -74,9 +87,8 @@ sim_base_node:
       fault_wheel: none
       position_noise_m: 0.003
     ranging:
-      area_width_m: 10.0
-      area_height_m: 10.0
-      circle_obstacles: [6.0, 4.0, 0.3]
+      map_yaml: room.yaml        # the world the IR sensors see and the robot can hit
+      footprint_radius_m: 0.12
     guard:
       enabled: true
       slowdown_distance_m: 0.4

@@ -19,7 +19,7 @@ from chaos_patrol.report import resample, rmse
 def test_t3fpc_follows_the_example_under_noise(example, config_dir, tmp_path):
     domain = (free_domain_id() + 11 + (example == 'example2')) % 100 + 1
     overrides = {'controller_node': ['control.controller:=t3fpc'],
-                 'reference_node': ['reference.switching:=bumpless'],
+                 'reference_node': ['reference.track.switching:=bumpless'],
                  'sim_base_node': ['robot.position_noise_m:=0.02']}
     procs = NodeProcesses(SIM_NODES, [config_dir / 'sim.yaml', config_dir / f'{example}.yaml'],
                           domain, overrides=overrides, log_dir=tmp_path)

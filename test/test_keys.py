@@ -194,8 +194,9 @@ def test_waypoint_path_stays_in_the_area_at_the_patrol_speed(patrol_cfg):
 
 
 def test_rekeying_is_bumpless_deterministic_and_changes_the_future(patrol_cfg):
-    cfg = sec.secure_patrol_reference(rekey_period_s=20.0, retarget_on_switch=True)
-    plain = sec.secure_patrol_reference(retarget_on_switch=True)
+    cfg = sec.secure_patrol_reference(rekey_period_s=20.0,
+                                      waypoint={'retarget_on_switch': True})
+    plain = sec.secure_patrol_reference(waypoint={'retarget_on_switch': True})
     t, a, _ = SecureReference(cfg, KEY).trajectory(90.0)
     _, a2, _ = SecureReference(cfg, KEY).trajectory(90.0)
     _, p, _ = SecureReference(plain, KEY).trajectory(90.0)
@@ -209,10 +210,10 @@ def test_rekeying_is_bumpless_deterministic_and_changes_the_future(patrol_cfg):
 
 def test_rekeying_in_track_guidance_keeps_the_speed_cap():
     cfg = sec.secure_patrol_reference(guidance='track', rekey_period_s=20.0,
-                                      switching='bumpless', chaos_step=0.005)
+                                      track={'switching': 'bumpless'}, chaos_step=0.005)
     t, xy, _ = SecureReference(cfg, KEY).trajectory(60.0)
     speed = np.hypot(*np.diff(xy, axis=0).T) / np.diff(t)
-    assert speed.max() <= cfg.speed_cap_mps + 1e-9
+    assert speed.max() <= cfg.track.speed_cap_mps + 1e-9
 
 
 def test_randomized_thresholds_are_used_by_the_switching(patrol_cfg):

@@ -59,7 +59,8 @@ def test_switching_rule_of_the_paper_examples(mapping, rule):
 @pytest.mark.parametrize('switching', ['jump', 'bumpless'])
 @pytest.mark.parametrize('mapping', [EXAMPLE1, EXAMPLE2])
 def test_path_stays_inside_the_area_minus_margin(mapping, switching):
-    cfg = build(ReferenceConfig, {**mapping, 'switching': switching, 'area_width_m': 8.0,
+    cfg = build(ReferenceConfig, {**mapping, 'track': {'switching': switching},
+                                  'area_width_m': 8.0,
                                   'area_height_m': 6.0, 'margin_m': 0.5, 'start_x_m': 1.0,
                                   'start_y_m': 1.0, 'time_scale': 0.05})
     _, xy, _ = SecureReference(cfg, KEY_A).trajectory(600.0)
@@ -70,7 +71,7 @@ def test_path_stays_inside_the_area_minus_margin(mapping, switching):
 
 
 def test_bumpless_speed_respects_the_cap_and_jumps_only_at_switches():
-    base = build(ReferenceConfig, {**EXAMPLE2, 'speed_cap_mps': 0.25})
+    base = build(ReferenceConfig, {**EXAMPLE2, 'track': {'speed_cap_mps': 0.25}})
     gen = SecureReference(base, KEY_A)
     t, xy, mode = gen.trajectory(300.0)
     speed = np.hypot(*np.diff(xy, axis=0).T) / np.diff(t)
@@ -78,7 +79,7 @@ def test_bumpless_speed_respects_the_cap_and_jumps_only_at_switches():
     # the automatic time scale keeps the typical speed at max_speed_mps
     assert np.quantile(speed, 0.5) <= base.max_speed_mps * 1.5
 
-    jump = dataclasses.replace(base, switching='jump')
+    jump = dataclasses.replace(base, track=dataclasses.replace(base.track, switching='jump'))
     t, xy, mode = SecureReference(jump, KEY_A).trajectory(300.0)
     speed = np.hypot(*np.diff(xy, axis=0).T) / np.diff(t)
     fast = np.nonzero(speed > 0.25 + 1e-9)[0] + 1
@@ -128,8 +129,8 @@ def test_preview_buffer_memory_stays_bounded():
     ({'switching_signal': 'x'}, 'system.state'),
     ({'systems': ['hyper_lorenz', 'nope']}, "systems"),
     ({'margin_m': 6.0}, 'margin_m'),
-    ({'switching': 'smooth'}, 'switching'),
-    ({'speed_cap_mps': 0.05}, 'speed_cap_mps'),
+    ({'track': {'switching': 'smooth'}}, 'switching'),
+    ({'track': {'speed_cap_mps': 0.05}}, 'speed_cap_mps'),
     ({'colour': 'red'}, 'unknown key'),
 ])
 def test_bad_reference_config_is_rejected_by_name(changes, message):

@@ -30,7 +30,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from chaos_patrol import keys
-from chaos_patrol.config import ConfigError, build, check, coerce, load_yaml, param, to_dict
+from chaos_patrol.config import (ConfigError, build, check, coerce, load_yaml, merge, param,
+                                 to_dict)
 from chaos_patrol.control.registry import CONTROLLER_NAMES, ControllerSuiteConfig
 from chaos_patrol.reference import ReferenceConfig
 from chaos_patrol.robot import RobotParams
@@ -41,7 +42,7 @@ from chaos_patrol.robot import RobotParams
 #: minute at a speed the robot can follow. The switching is bumpless (``config/example1.yaml``
 #: jumps, as the paper does): after a jump every controller drives at its speed limit for
 #: seconds, which measures the limits, not the tracking; a scenario can ask for jumps with
-#: ``{name: ..., base: example1, config: {switching: jump}}``.
+#: ``{name: ..., base: example1, config: {track: {switching: jump}}}``.
 EXAMPLE_1: dict[str, Any] = {
     'systems': ['hyper_lorenz'],
     'switching_signal': '1.1',
@@ -49,12 +50,11 @@ EXAMPLE_1: dict[str, Any] = {
     'mode_x_signals': ['1.4', '1.3'],
     'mode_y_signals': ['1.3', '1.4'],
     'switching_period_s': 5.0,
-    'switching': 'bumpless',
+    'track': {'switching': 'bumpless', 'speed_cap_mps': 0.25},
     'area_width_m': 5.0,
     'area_height_m': 5.0,
     'margin_m': 0.5,
     'max_speed_mps': 0.15,
-    'speed_cap_mps': 0.25,
     'start_x_m': 1.0,
     'start_y_m': 1.0,
 }
@@ -242,8 +242,7 @@ def parse_reference(item: Any, where: str) -> NamedReference:
     overrides = item.get('config') or {}
     if not isinstance(overrides, Mapping):
         raise ConfigError(f'{where}.config: expected a mapping, got {overrides!r}')
-    merged = dict(EXAMPLES.get(base, {}))
-    merged.update(overrides)
+    merged = merge(EXAMPLES.get(base, {}), overrides)
     return NamedReference(name, build(ReferenceConfig, merged, f'{where}.config'))
 
 

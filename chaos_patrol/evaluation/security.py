@@ -23,7 +23,7 @@ from typing import Any, Callable, TextIO
 import numpy as np
 
 from chaos_patrol import keys
-from chaos_patrol.config import ConfigError, build, param, to_dict
+from chaos_patrol.config import ConfigError, build, merge, param, to_dict
 from chaos_patrol.evaluation import baselines as bl
 from chaos_patrol.evaluation import coverage as cov
 from chaos_patrol.evaluation import observers as obs
@@ -42,15 +42,20 @@ SECURE_PATROL: dict[str, Any] = {
     'mode_y_signals': ['2.1', '1.3', '2.3', '2.2'],
     'mapping': 'quantile', 'guidance': 'waypoint', 'randomize_table': True,
     'randomize_thresholds': True, 'margin_m': 0.25, 'max_speed_mps': 0.2,
-    'speed_cap_mps': 0.25, 'waypoint_min_distance_m': 2.0, 'waypoint_max_distance_m': 6.0,
-    'waypoint_stale_fraction': 0.2, 'retarget_on_switch': False,
-    'chaos_time_per_switch': 1.0, 'chaos_step': 0.025, 'waypoint_long_fraction': 0.2,
+    'chaos_step': 0.025, 'track': {'speed_cap_mps': 0.25},
+    'waypoint': {'min_distance_m': 2.0, 'max_distance_m': 6.0, 'stale_fraction': 0.2,
+                 'retarget_on_switch': False, 'chaos_time_per_switch': 1.0,
+                 'long_fraction': 0.2},
 }
 
 
 def secure_patrol_reference(**changes: Any) -> ReferenceConfig:
-    """The tuned generator configuration (:data:`SECURE_PATROL`) with ``changes``."""
-    return build(ReferenceConfig, {**SECURE_PATROL, **changes}, 'reference')
+    """The tuned generator configuration (:data:`SECURE_PATROL`) with ``changes``.
+
+    A change of a nested section (``waypoint={...}``) updates single keys of it.
+    """
+    return build(ReferenceConfig, merge(SECURE_PATROL, changes), 'reference')
+
 
 
 @dataclass(frozen=True)
@@ -100,7 +105,8 @@ class SecurityConfig:
         return dataclasses.replace(
             r, area_width_m=self.area_width_m, area_height_m=self.area_height_m,
             max_speed_mps=self.speed_mps,
-            speed_cap_mps=max(r.speed_cap_mps, self.speed_mps),
+            track=dataclasses.replace(r.track,
+                                      speed_cap_mps=max(r.track.speed_cap_mps, self.speed_mps)),
             sample_period_s=self.sample_period_s)
 
     def area(self) -> bl.Area:
@@ -121,7 +127,7 @@ def load_config(mapping: dict[str, Any] | None) -> SecurityConfig:
     reference = mapping.get('reference', {})
     if not isinstance(reference, dict):
         raise ConfigError(f'security.reference: expected a mapping, got {reference!r}')
-    mapping['reference'] = {**SECURE_PATROL, **reference}
+    mapping['reference'] = merge(SECURE_PATROL, reference)
     return build(SecurityConfig, mapping, 'security')
 
 

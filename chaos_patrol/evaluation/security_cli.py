@@ -121,7 +121,7 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument('--config', help='YAML file with a "security" section')
     parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                         help='override one setting, e.g. n_keys=30, observer.noise_m=0.2, '
-                             'reference.waypoint_max_distance_m=8.0 (repeatable)')
+                             'reference.waypoint.max_distance_m=8.0 (repeatable)')
     parser.add_argument('--quick', action='store_true',
                         help=f'short smoke run: {QUICK} (figures indicative only)')
     parser.add_argument('--out', default='report/security', help='output directory')

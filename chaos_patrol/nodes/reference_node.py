@@ -18,15 +18,17 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
 from geometry_msgs.msg import PointStamped
-from nav_msgs.msg import Path
+from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64, Int32
 
 from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, StartupError, path_msg,
-                                       run_node)
+                                       pose_from_odometry, run_node)
 from chaos_patrol.reference import ReferenceBuffer, ReferenceConfig, SecureReference
 
 #: Longest preview the node publishes: a controller needs a horizon, not the future path.
@@ -70,8 +72,8 @@ class ReferenceNode(Node):
         del key
         self.get_logger().info(f'reference generator ready in {time.monotonic() - t0:.2f} s '
                                f'({len(c.reference.systems)} systems, '
-                               f'{c.reference.n_modes} modes, {c.reference.switching} '
-                               'switching)')
+                               f'{c.reference.n_modes} modes, {c.reference.guidance} '
+                               'guidance)')
         self.pub_path = self.create_publisher(Path, 'reference/path', 10)
         self.pub_point = self.create_publisher(PointStamped, 'reference/point', 10)
         self.pub_mode = self.create_publisher(Int32, 'reference/mode', 10)
@@ -82,6 +84,9 @@ class ReferenceNode(Node):
             self.get_logger().warning('publish_switching_signal ignored: with a secret key the '
                                       'chaotic state is never published')
         self.diag = Diagnostics(self)
+        # the robot's pose tells mapped guidance when the robot is blocked
+        self.create_subscription(Odometry, 'odom', self.on_odom, QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self.start = self.get_clock().now().nanoseconds * 1e-9
         self.published = 0
         self.last_mode = -1
@@ -122,12 +127,25 @@ class ReferenceNode(Node):
         self.pub_mode.publish(Int32(data=mode))
         self.published += 1
 
+    def on_odom(self, msg: Odometry) -> None:
+        """Hand the robot's pose and its distance from the path to the guidance."""
+        pose, _ = pose_from_odometry(msg)
+        t = self.get_clock().now().nanoseconds * 1e-9 - self.start
+        _, pts = self.buffer.window(t, 0.0, 1.0)
+        lag = float(np.hypot(pts[0, 0] - pose[0], pts[0, 1] - pose[1]))
+        self.buffer.generator.observe(t, pose, lag)
+
     def on_diagnostics(self) -> None:
         """Report the generator state (never anything secret)."""
-        level = Diagnostics.WARN if self.demo_key else Diagnostics.OK
+        status = self.buffer.generator.guidance.status()
+        state = status.get('guidance_state', 'patrolling')
+        level = Diagnostics.WARN if self.demo_key or state != 'patrolling' else Diagnostics.OK
         message = 'public demo key in use' if self.demo_key else 'publishing'
+        if state != 'patrolling':
+            message = f'{state}: ' + ('holding the path for the robot' if state == 'blocked'
+                                      else 'new route from the robot around the blocked cells')
         self.diag.publish(level, message, {'mode': self.last_mode,
-                                           'messages_published': self.published})
+                                           'messages_published': self.published, **status})
 
     def on_shutdown(self) -> None:
         """Nothing to stop: the controller zeroes cmd_vel when the reference goes stale."""

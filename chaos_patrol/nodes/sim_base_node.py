@@ -73,6 +73,8 @@ class SimBaseNode(Node):
         self.timed_out = True
         self.timeouts = 0
         self.rejected = 0
+        self.collisions = 0
+        self.in_collision = False
         qos = QoSProfile(depth=1)
         self.create_subscription(cmd_vel_type(c.use_stamped_cmd_vel), 'cmd_vel', self.on_cmd,
                                  qos)
@@ -121,6 +123,13 @@ class SimBaseNode(Node):
         self.sim.set_twist(v, w)
         if dt > 0.0:
             self.sim.step(dt)
+        hit = self.ir.collides(self.sim.pose)
+        if hit and not self.in_collision:
+            self.collisions += 1
+            self.get_logger().error(f'collision at ({self.sim.pose[0]:.2f}, '
+                                    f'{self.sim.pose[1]:.2f}): the footprint touches an '
+                                    'obstacle')
+        self.in_collision = hit
 
     def on_odom(self) -> None:
         """Publish odometry, IMU and ground truth."""
@@ -151,8 +160,12 @@ class SimBaseNode(Node):
     def on_diagnostics(self) -> None:
         """Report command health and the guard state."""
         values = {'cmd_timeouts': self.timeouts, 'rejected_cmds': self.rejected,
-                  'guard': self.guard.state, 'sim_time_s': self.sim.t}
-        if self.timed_out:
+                  'guard': self.guard.state, 'sim_time_s': self.sim.t,
+                  'collisions': self.collisions}
+        if self.in_collision:
+            self.diag.publish(Diagnostics.ERROR, 'collision: the footprint touches an '
+                              'obstacle', values)
+        elif self.timed_out:
             self.diag.publish(Diagnostics.WARN, 'no fresh cmd_vel: wheels stopped', values)
         elif self.guard.state != 'clear':
             self.diag.publish(Diagnostics.WARN, f'safety guard {self.guard.state}', values)

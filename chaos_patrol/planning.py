@@ -1,0 +1,301 @@
+"""Paths through free space: clearance field, lattice planner, shortcuts and round corners.
+
+:class:`PlanningGrid` prepares a :class:`~chaos_patrol.maps.OccupancyMap` once:
+
+* the *clearance* of every cell, the distance from its centre to the nearest occupied cell's
+  edge [m] (a Euclidean distance transform, scipy.ndimage);
+* a lattice of nodes every ``lattice_m`` (a sub-grid of the cells), 8-connected; a node or
+  edge is usable when every cell it touches has a clearance of at least the inflation
+  radius (robot radius plus clearance margin), so the robot's disc never touches an
+  obstacle. An edge costs its length times ``1 + cost_weight * exp(-(c - inflation) /
+  cost_decay_m)`` with ``c`` the clearance at its ends, so paths keep to the middle of
+  corridors and doors where there is room (Nav2's inflation-layer idea);
+* the connected component of the lattice reachable from the start.
+
+:meth:`PlanningGrid.plan` finds the cheapest lattice path between two points (Dijkstra,
+scipy.sparse.csgraph, bounded by a search radius first), :func:`shortcut` pulls it tight
+where the straight line keeps the clearance the lattice path had (Theta*-like any-angle
+legs), and :func:`fillet` replaces a corner by a circular arc of bounded curvature that
+stays in free space. Pure numpy/scipy; no ROS.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+from chaos_patrol.config import ConfigError
+from chaos_patrol.maps import OccupancyMap
+
+_DIRECTIONS = ((0, 1), (1, 0), (1, 1), (1, -1))  # (d_row, d_col) of the 8-neighbourhood
+
+
+class PlanningGrid:
+    """A map prepared for planning.
+
+    Parameters
+    ----------
+    grid
+        The occupancy map (keep-out and zones already applied).
+    inflation_m
+        Least clearance of the robot's centre from any occupied cell [m].
+    lattice_m
+        Node spacing of the planning lattice [m] (rounded to whole cells).
+    cost_weight, cost_decay_m
+        Extra cost near obstacles (see the module docstring).
+    blocked_cells
+        Optional (rows, cols) bool mask of cells to treat as occupied for planning only.
+    """
+
+    def __init__(self, grid: OccupancyMap, inflation_m: float, lattice_m: float = 0.1,
+                 cost_weight: float = 2.0, cost_decay_m: float = 0.3):
+        self.grid = grid
+        self.inflation_m = float(inflation_m)
+        res = grid.resolution
+        # centre to the nearest occupied cell's near edge (exact when that cell is in line)
+        self.clearance = ((ndimage.distance_transform_edt(~grid.occupied) - 0.5) * res
+                          ).astype(np.float32)
+        self.cost_weight = float(cost_weight)
+        f = max(1, int(round(lattice_m / res)))
+        self.step = f
+        self.lattice_m = f * res
+        rows, cols = grid.shape
+        nr, nc = max(1, rows // f), max(1, cols // f)
+        self.node_rows = np.arange(nr) * f + f // 2
+        self.node_cols = np.arange(nc) * f + f // 2
+        self.node_shape = (nr, nc)
+        node_clear = self.clearance[np.ix_(self.node_rows, self.node_cols)]
+        self.node_clearance = node_clear.reshape(-1)
+        node_free = node_clear >= self.inflation_m
+        self.node_free = node_free.reshape(-1)
+        self.node_xy = grid.grid_to_world(np.stack(np.meshgrid(
+            self.node_cols + 0.5, self.node_rows + 0.5), axis=-1)).reshape(-1, 2)
+        penalty = 1.0 + cost_weight * np.exp(
+            -np.maximum(node_clear - self.inflation_m, 0.0) / max(cost_decay_m, 1e-6))
+        ids = np.arange(nr * nc).reshape(nr, nc)
+        src, dst, w = [], [], []
+        for dr, dc in _DIRECTIONS:
+            r0, r1 = 0, nr - dr
+            c0, c1 = max(0, -dc), nc - max(0, dc)
+            if r1 <= r0 or c1 <= c0:
+                continue
+            a = (slice(r0, r1), slice(c0, c1))
+            b = (slice(r0 + dr, r1 + dr), slice(c0 + dc, c1 + dc))
+            ok = node_free[a] & node_free[b]
+            # every cell the edge passes, sampled at each cell along it
+            rr = self.node_rows[r0:r1][:, None]
+            cc = self.node_cols[c0:c1][None, :]
+            for k in range(1, f):
+                ok &= self.clearance[rr + k * dr, cc + k * dc] >= self.inflation_m
+                if dr and dc:  # diagonal: the two cells beside each step as well
+                    ok &= self.clearance[rr + k * dr, cc + (k - 1) * dc] >= self.inflation_m
+            length = self.lattice_m * math.hypot(dr, dc)
+            cost = length * 0.5 * (penalty[a] + penalty[b])
+            src.append(ids[a][ok])
+            dst.append(ids[b][ok])
+            w.append(cost[ok])
+        src, dst, w = (np.concatenate(v) if v else np.empty(0) for v in (src, dst, w))
+        n = nr * nc
+        self.graph = csr_matrix((np.concatenate([w, w]),
+                                 (np.concatenate([src, dst]).astype(np.int64),
+                                  np.concatenate([dst, src]).astype(np.int64))),
+                                shape=(n, n))
+        self._n_edges = len(w)
+        _, self.component = connected_components(self.graph, directed=False)
+        self.component[~self.node_free] = -1
+
+    def __repr__(self) -> str:
+        nr, nc = self.node_shape
+        return (f'PlanningGrid({self.grid.name!r}, lattice {nc} x {nr} at {self.lattice_m} m, '
+                f'{int(self.node_free.sum())} free nodes, {self._n_edges} edges, inflation '
+                f'{self.inflation_m} m)')
+
+    # ------------------------------------------------------------------ queries
+    def clearance_at(self, xy) -> np.ndarray:
+        """Clearance [m] at map-frame points (..., 2); 0 outside the map."""
+        r, c, inside = self.grid.cell_of(xy)
+        return np.where(inside, self.clearance[r, c], 0.0)
+
+    def is_free(self, xy) -> np.ndarray:
+        """True where points (..., 2) keep the inflation clearance."""
+        return self.clearance_at(xy) >= self.inflation_m
+
+    def nearest_node(self, xy, component: int | None = None, max_m: float = 1.0) -> int:
+        """Index of the usable node nearest to ``xy`` (in ``component`` if given), or -1.
+
+        Only nodes within ``max_m`` are considered.
+        """
+        uv = self.grid.world_to_grid(np.asarray(xy, dtype=float))
+        f = self.step
+        reach = int(math.ceil(max_m / self.lattice_m)) + 1
+        nr, nc = self.node_shape
+        i0 = int(round((uv[1] - f // 2 - 0.5) / f))
+        j0 = int(round((uv[0] - f // 2 - 0.5) / f))
+        ii = np.arange(max(0, i0 - reach), min(nr, i0 + reach + 1))
+        jj = np.arange(max(0, j0 - reach), min(nc, j0 + reach + 1))
+        if not len(ii) or not len(jj):
+            return -1
+        ids = (ii[:, None] * nc + jj[None, :]).reshape(-1)
+        ok = self.node_free[ids]
+        if component is not None:
+            ok &= self.component[ids] == component
+        if not ok.any():
+            return -1
+        ids = ids[ok]
+        d = np.hypot(*(self.node_xy[ids] - np.asarray(xy, dtype=float)).T)
+        k = int(np.argmin(d))
+        return int(ids[k]) if d[k] <= max_m else -1
+
+    def segment_clearance(self, a, b) -> float:
+        """Least clearance [m] along the straight segment from ``a`` to ``b``."""
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        n = max(2, int(math.ceil(2.0 * float(np.hypot(*(b - a))) / self.grid.resolution)) + 1)
+        s = np.linspace(0.0, 1.0, n)[:, None]
+        return float(self.clearance_at(a + s * (b - a)).min())
+
+    def plan(self, start, goal, blocked_nodes: np.ndarray | None = None,
+             max_snap_m: float = 1.0) -> np.ndarray | None:
+        """Cheapest lattice path from ``start`` to ``goal`` (map-frame points).
+
+        Both ends snap to the nearest usable node within ``max_snap_m``; the returned (n, 2)
+        points are ``start``, the lattice nodes, ``goal``. ``blocked_nodes`` (bool per node)
+        are avoided. Returns None when no path exists.
+        """
+        s = self.nearest_node(start, max_m=max_snap_m)
+        if s < 0:
+            return None
+        comp = int(self.component[s])
+        g = self.nearest_node(goal, comp, max_m=max_snap_m)
+        if g < 0:
+            return None
+        graph = self.graph
+        if blocked_nodes is not None and blocked_nodes.any():
+            keep = ~blocked_nodes
+            keep[s] = keep[g] = True
+            graph = _drop_nodes(graph, keep)
+        straight = float(np.hypot(*(self.node_xy[g] - self.node_xy[s])))
+        # search a disc first (cost >= length); the whole graph only if that fails
+        for limit in (3.0 * (1.0 + self.cost_weight) * straight + 4.0, np.inf):
+            dist, pred = dijkstra(graph, directed=True, indices=s, return_predecessors=True,
+                                  limit=limit)
+            if math.isfinite(dist[g]):
+                break
+        else:
+            return None
+        nodes = [g]
+        while nodes[-1] != s:
+            nodes.append(int(pred[nodes[-1]]))
+        nodes.reverse()
+        pts = self.node_xy[nodes]
+        return np.vstack([np.asarray(start, dtype=float), pts, np.asarray(goal, dtype=float)])
+
+    def nodes_near(self, xy, radius_m: float) -> np.ndarray:
+        """Bool mask of the nodes within ``radius_m`` of ``xy``."""
+        d = np.hypot(*(self.node_xy - np.asarray(xy, dtype=float)).T)
+        return d <= radius_m
+
+
+def _drop_nodes(graph: csr_matrix, keep: np.ndarray) -> csr_matrix:
+    """The graph without edges into or out of nodes where ``keep`` is False."""
+    coo = graph.tocoo()
+    ok = keep[coo.row] & keep[coo.col]
+    return csr_matrix((coo.data[ok], (coo.row[ok], coo.col[ok])), shape=graph.shape)
+
+
+def shortcut(grid: PlanningGrid, path: np.ndarray, comfort_m: float = 0.3) -> np.ndarray:
+    """Pull a path tight: drop vertices where a straight line keeps enough clearance.
+
+    A straight line from vertex i to j replaces the vertices between them when its least
+    clearance is at least ``min(inflation + comfort_m, least clearance of the path from i
+    to j)``: the shortcut never runs closer to obstacles than the planned path did there,
+    nor below the inflation radius.
+    """
+    if len(path) <= 2:
+        return path
+    goal = grid.inflation_m + comfort_m
+    clear = grid.clearance_at(path)
+    # the snapped end points may sit anywhere; judge them by their neighbours
+    clear[0], clear[-1] = clear[1], clear[-2]
+    # collinear runs of the lattice path collapse to their ends; each kept vertex carries
+    # the least clearance of the run that leads to it
+    d = np.diff(path, axis=0)
+    turns = np.flatnonzero(np.abs(d[1:, 0] * d[:-1, 1] - d[1:, 1] * d[:-1, 0]) > 1e-9) + 1
+    keep = np.concatenate([[0], turns, [len(path) - 1]])
+    run_min = np.minimum.reduceat(clear, keep)
+    vertex_clear = np.minimum(np.concatenate([[run_min[0]], run_min[:-1]]), clear[keep])
+    pts = path[keep]
+    out = [pts[0]]
+    i, n = 0, len(pts)
+    while i < n - 1:
+        j = i + 1
+        low = vertex_clear[j]
+        while j + 1 < n:
+            low_next = min(low, vertex_clear[j + 1])
+            need = max(min(goal, low_next), grid.inflation_m)
+            if grid.segment_clearance(pts[i], pts[j + 1]) < need - 1e-6:
+                break
+            j, low = j + 1, low_next
+        out.append(pts[j])
+        i = j
+    return _drop_duplicates(np.array(out))
+
+
+def _drop_duplicates(path: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    keep = np.ones(len(path), dtype=bool)
+    keep[1:] = np.hypot(*np.diff(path, axis=0).T) > tol
+    return path[keep]
+
+
+def fillet(a, v, b, radius_m: float, room_in_m: float, room_out_m: float):
+    """Round the corner at ``v`` between the segments a->v and v->b with an arc.
+
+    Returns ``(p_in, p_out, centre, turn)``: the arc leaves a->v at ``p_in`` and joins v->b
+    at ``p_out`` (both tangent), with signed turning angle ``turn`` [rad]; or None if the
+    tangent length ``radius tan(|turn| / 2)`` exceeds ``room_in_m`` or ``room_out_m``.
+    A straight continuation (|turn| < 1e-9) returns ``(v, v, None, 0.0)``.
+    """
+    a, v, b = (np.asarray(p, dtype=float) for p in (a, v, b))
+    u1, u2 = v - a, b - v
+    n1, n2 = float(np.hypot(*u1)), float(np.hypot(*u2))
+    if n1 < 1e-12 or n2 < 1e-12:
+        return None
+    u1, u2 = u1 / n1, u2 / n2
+    turn = math.atan2(u1[0] * u2[1] - u1[1] * u2[0], float(u1 @ u2))
+    if abs(turn) < 1e-9:
+        return v, v, None, 0.0
+    tangent = radius_m * math.tan(abs(turn) / 2.0)
+    if tangent > room_in_m + 1e-12 or tangent > room_out_m + 1e-12:
+        return None
+    p_in, p_out = v - tangent * u1, v + tangent * u2
+    normal = np.array([-u1[1], u1[0]]) * math.copysign(1.0, turn)
+    return p_in, p_out, p_in + radius_m * normal, turn
+
+
+def arc_points(p_in, centre, turn: float, radius_m: float, spacing_m: float) -> np.ndarray:
+    """Points along an arc from ``p_in`` around ``centre`` by ``turn`` [rad], end included."""
+    p_in, centre = np.asarray(p_in, dtype=float), np.asarray(centre, dtype=float)
+    a0 = math.atan2(p_in[1] - centre[1], p_in[0] - centre[0])
+    n = max(2, int(math.ceil(abs(turn) * radius_m / spacing_m)) + 1)
+    ang = a0 + np.linspace(0.0, turn, n)
+    return centre + radius_m * np.column_stack([np.cos(ang), np.sin(ang)])
+
+
+def line_points(a, b, spacing_m: float) -> np.ndarray:
+    """Points from ``a`` to ``b`` (``a`` excluded, ``b`` included) every ``spacing_m`` or less."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    n = max(1, int(math.ceil(float(np.hypot(*(b - a))) / spacing_m)))
+    s = np.arange(1, n + 1)[:, None] / n
+    return a + s * (b - a)
+
+
+def prepare(grid: OccupancyMap, inflation_m: float, lattice_m: float) -> PlanningGrid:
+    """Check the inflation against the map and prepare it (raises ConfigError if no room)."""
+    pg = PlanningGrid(grid, inflation_m, lattice_m)
+    if not pg.node_free.any():
+        raise ConfigError(f'map {grid.name!r}: no free space keeps {inflation_m} m from '
+                          'every obstacle (robot radius + clearance too large?)')
+    return pg
