@@ -342,10 +342,11 @@ class MappedGuidance(Guidance):
         pg = self.planner
         start = np.asarray(start, dtype=float)[:2].copy()
         node = pg.nearest_node(start, max_m=max(1.0, 4 * pg.lattice_m))
-        if node < 0:
-            raise ConfigError(f'start position ({start[0]:.2f}, {start[1]:.2f}) is not within '
-                              f'1 m of free space that keeps {pg.inflation_m} m from the '
-                              f'obstacles of map {grid.name!r}')
+        if node < 0 or grid.occupied_at(start):
+            raise ConfigError(f'start position ({start[0]:.2f}, {start[1]:.2f}) is on an '
+                              f'occupied or unknown cell of map {grid.name!r}, or not within '
+                              f'1 m of free space that keeps {pg.inflation_m} m from its '
+                              'obstacles (is the robot localised in the map frame?)')
         self.component = int(pg.component[node])
         reachable = pg.component == self.component
         self.reachable = reachable

@@ -1,0 +1,162 @@
+"""Mapped guidance: a path in free space the robot can drive, and recovery from a block."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from chaos_patrol.config import ConfigError, build, load_yaml, merge, ros_section
+from chaos_patrol.maps import load_map
+from chaos_patrol.planning import PlanningGrid
+from chaos_patrol.reference import ReferenceConfig, SecureReference
+
+ROOT = Path(__file__).resolve().parent.parent
+KEY = bytes(range(32))
+
+
+def shipped_design(**changes) -> ReferenceConfig:
+    """The reference section of config/sim.yaml (the shipped secure design) with changes."""
+    section = ros_section(load_yaml(ROOT / 'config' / 'sim.yaml'), 'reference_node')
+    return build(ReferenceConfig, merge(section['reference'], changes), 'reference')
+
+
+def turn_rate(xy, dt, window=5):
+    """Heading change per second over ``window`` samples, where the path moves (rad/s)."""
+    d = np.diff(xy, axis=0)
+    speed = np.hypot(*d.T) / dt
+    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    rate = (heading[window:] - heading[:-window]) / (window * dt)
+    moving = (speed[window:] > 0.05) & (speed[:-window] > 0.05)
+    return np.abs(rate[moving])
+
+
+@pytest.fixture(scope='module')
+def office_run():
+    cfg = shipped_design(map={'yaml_file': 'office.yaml'})
+    gen = SecureReference(cfg, KEY, start=(1.0, 10.0, 0.0))
+    t, xy, _ = gen.trajectory(900.0)
+    return cfg, gen, t, xy
+
+
+def test_the_mapped_path_stays_in_the_inflated_free_space(office_run):
+    cfg, gen, t, xy = office_run
+    planner = gen.guidance.planner
+    assert planner.clearance_at(xy).min() >= cfg.map.inflation_m - 1e-6
+    grid = load_map('office.yaml')
+    assert not any(grid.footprint_hits(p, cfg.map.robot_radius_m) for p in xy[::25])
+
+
+def test_the_mapped_path_is_drivable_constant_speed_bounded_turns_no_reversing(office_run):
+    cfg, gen, t, xy = office_run
+    dt = cfg.sample_period_s
+    speed = np.hypot(*np.diff(xy, axis=0).T) / dt
+    assert speed.max() <= cfg.max_speed_mps + 1e-9
+    accel = np.abs(np.diff(speed)) / dt
+    assert accel.max() <= cfg.mapped.accel_max_mps2 + 1e-6
+    # no stop anywhere after the start ramp, hence no stop at a corner
+    ramp = cfg.max_speed_mps / cfg.mapped.accel_max_mps2
+    assert speed[t[1:] > ramp + 0.1].min() > 0.2 * cfg.max_speed_mps
+    assert np.median(speed) == pytest.approx(cfg.max_speed_mps, rel=1e-6)
+    assert turn_rate(xy, dt).max() <= cfg.mapped.turn_rate_max_rps * 1.05
+    # no reversing: consecutive 0.1 s displacements never point more than 90 deg apart
+    step = xy[5::5] - xy[:-5:5]
+    cos = np.sum(step[1:] * step[:-1], axis=1)
+    assert np.all(cos > -1e-12)
+    assert gen.guidance.status()['sharp_corners'] == 0
+
+
+def test_the_mapped_path_covers_the_reachable_office(office_run):
+    cfg, gen, t, xy = office_run
+    from scipy.spatial import cKDTree
+    g = gen.guidance
+    nodes = g.planner.node_xy[g.reachable]
+    seen = cKDTree(xy[::10]).query(nodes, distance_upper_bound=1.0)[0] <= 1.0
+    # 900 s at 0.2 m/s is 180 m: 1 m either side, at most 360 m^2 of the 557 m^2 free, and
+    # every leg from one office to another runs along the corridor (34 % measured)
+    assert seen.mean() > 0.25
+    rooms = {(int(x // 6.0), y > 10.0) for x, y in xy if abs(y - 10.0) > 1.2}
+    assert len(rooms) >= 4        # it goes through the 0.8 m doors into the offices
+
+
+def test_keys_give_different_paths_and_a_key_its_own():
+    cfg = shipped_design()
+    _, a, _ = SecureReference(cfg, KEY).trajectory(120.0)
+    _, a2, _ = SecureReference(cfg, KEY).trajectory(120.0)
+    _, b, _ = SecureReference(cfg, bytes(32)).trajectory(120.0)
+    np.testing.assert_array_equal(a, a2)
+    assert np.max(np.hypot(*(a - b).T)) > 1.0
+
+
+def test_track_and_waypoint_guidance_refuse_a_map_with_a_clear_message():
+    for guidance in ('track', 'waypoint'):
+        with pytest.raises(ConfigError, match='rectangle.*guidance: mapped'):
+            shipped_design(guidance=guidance)
+
+
+def test_keep_out_polygons_are_never_entered():
+    zone = '4.0,4.0; 8.0,4.0; 8.0,8.0; 4.0,8.0'
+    cfg = shipped_design(map={'keep_out': [zone]})
+    _, xy, _ = SecureReference(cfg, KEY).trajectory(600.0)
+    margin = cfg.map.inflation_m - 0.06
+    inside = (xy[:, 0] > 4.0 - margin) & (xy[:, 0] < 8.0 + margin) & \
+        (xy[:, 1] > 4.0 - margin) & (xy[:, 1] < 8.0 + margin)
+    assert not inside.any()
+    assert np.ptp(xy[:, 0]) > 6.0      # still patrols the rest of the room
+
+
+def test_a_start_outside_free_space_is_refused():
+    for start in ((6.0, 4.0), (14.0, 3.0)):   # on the obstacle; outside the room
+        with pytest.raises(ConfigError, match='start position'):
+            SecureReference(shipped_design(), KEY, start=start)
+    SecureReference(shipped_design(), KEY, start=(0.2, 0.2))    # docked in a corner: fine
+
+
+def test_a_blocked_robot_makes_the_path_hold_then_replan_around_the_block():
+    """A robot stuck at its pose: blocked -> hold -> re-planned from the robot, around."""
+    cfg = shipped_design()
+    gen = SecureReference(cfg, KEY, start=(1.0, 1.0, 0.0))
+    dt = cfg.sample_period_s
+    pose = np.array([1.0, 1.0, 0.0])
+    states, points = [], []
+    t = 0.0
+    # the robot follows the path for 20 s, then stops dead where it is
+    for k in range(int(40.0 / dt)):
+        t = k * dt
+        s = gen.advance(t)[-1]
+        ref = np.array([s.x, s.y])
+        if t < 20.0:
+            d = ref - pose[:2]
+            if np.hypot(*d) > 1e-9:
+                pose = np.array([ref[0], ref[1], math.atan2(d[1], d[0])])
+        gen.observe(t, pose, float(np.hypot(*(ref - pose[:2]))))
+        states.append(gen.guidance.status()['guidance_state'])
+        points.append(ref)
+    points = np.array(points)
+    assert 'blocked' in states and 're-planned' in states
+    first_block = states.index('blocked') * dt
+    assert 20.0 < first_block <= 20.0 + cfg.mapped.progress_timeout_s + 1.0
+    first_replan = states.index('re-planned') * dt
+    assert first_replan - first_block == pytest.approx(cfg.mapped.hold_s, abs=0.05)
+    # while blocked the path stands still
+    held = points[states.index('blocked') + 60:states.index('re-planned')]
+    assert np.ptp(held, axis=0).max() < 1e-9
+    # after the re-plan it starts again from the robot's position, and leaves it
+    k = states.index('re-planned')
+    assert np.hypot(*(points[k + 1] - pose[:2])) < 0.01
+    assert gen.guidance.status()['replans'] >= 1
+    ahead = pose[:2] + (cfg.map.inflation_m + 0.5 * cfg.mapped.block_radius_m) * \
+        np.array([math.cos(pose[2]), math.sin(pose[2])])
+    blocked_nodes = gen.guidance.planner.node_xy[gen.guidance.block_until > t]
+    assert np.hypot(*(blocked_nodes - ahead).T).max() <= cfg.mapped.block_radius_m + 1e-9
+
+
+def test_preparing_a_map_reuses_a_planning_grid():
+    cfg = shipped_design()
+    grid = load_map('room.yaml')
+    pg = PlanningGrid(grid, cfg.map.inflation_m, cfg.mapped.lattice_m)
+    a = SecureReference(cfg, KEY, grid=grid, prepared=pg)
+    assert a.guidance.planner is pg
+    _, xa, _ = a.trajectory(30.0)
+    _, xb, _ = SecureReference(cfg, KEY).trajectory(30.0)
+    np.testing.assert_array_equal(xa, xb)
