@@ -65,9 +65,13 @@ class NodeProcesses:
     namespace
         Optional namespace (e.g. ``robot1``) for the whole graph.
     overrides
-        Per node, extra ``name:=value`` parameter overrides.
+        Per node, extra ``name:=value`` parameter overrides. They are written to a parameter
+        file of their own, keyed by the node's fully qualified name and passed after the
+        others: rcl stores ``-p name:=value`` under ``/**``, which a file's own
+        ``/**/node_name`` block overrides, so ``-p`` cannot override a value the file sets.
     log_dir
-        Where each node's stdout/stderr go (``<node>.log``); default: inherit.
+        Where each node's stdout/stderr go (``<node>.log``, truncated at the first start of
+        this object, so a report's logs belong to its run); default: inherit.
     """
 
     def __init__(self, nodes: Sequence[str], params_files: Sequence[str | Path],
@@ -82,17 +86,41 @@ class NodeProcesses:
         self.log_dir = Path(log_dir) if log_dir else None
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: list = []
+        self._tmp: Path | None = None
+
+    def fully_qualified_name(self, node: str) -> str:
+        """``/namespace/node`` of a node of this graph."""
+        return f'/{self.namespace}/{node}' if self.namespace else f'/{node}'
 
     def command(self, node: str) -> list[str]:
         """The command line that starts ``node``."""
         cmd = [sys.executable, '-m', f'chaos_patrol.nodes.{node}', '--ros-args']
         for p in self.params_files:
             cmd += ['--params-file', p]
+        if self.overrides.get(node):
+            cmd += ['--params-file', str(self._overrides_file(node))]
         if self.namespace:
             cmd += ['-r', f'__ns:=/{self.namespace}']
-        for item in self.overrides.get(node, ()):
-            cmd += ['-p', item]
         return cmd
+
+    def _overrides_file(self, node: str) -> Path:
+        import tempfile
+
+        import yaml
+
+        from chaos_patrol.config import nest
+        if self._tmp is None:
+            self._tmp = Path(tempfile.mkdtemp(prefix='chaos_patrol_params_'))
+        values = {}
+        for item in self.overrides[node]:
+            name, sep, text = item.partition(':=')
+            if not sep:
+                raise ValueError(f'override {item!r}: expected name:=value')
+            values[name] = yaml.safe_load(text)   # as rcl reads -p values
+        path = self._tmp / f'{node}.yaml'
+        path.write_text(yaml.safe_dump({self.fully_qualified_name(node): {
+            'ros__parameters': nest(values)}}))
+        return path
 
     def start(self, node: str | None = None) -> None:
         """Start one node (or all that are not running)."""
@@ -103,7 +131,9 @@ class NodeProcesses:
             out = None
             if self.log_dir is not None:
                 self.log_dir.mkdir(parents=True, exist_ok=True)
-                out = open(self.log_dir / f'{name}.log', 'ab')
+                # one log per run: a restarted node of the same run appends to its own
+                mode = 'ab' if name in self.procs else 'wb'
+                out = open(self.log_dir / f'{name}.log', mode)
                 self._logs.append(out)
             self.procs[name] = subprocess.Popen(self.command(name), env=env, stdout=out,
                                                 stderr=subprocess.STDOUT if out else None,
@@ -130,6 +160,10 @@ class NodeProcesses:
             for f in self._logs:
                 f.close()
             self._logs = []
+            if self._tmp is not None:
+                import shutil
+                shutil.rmtree(self._tmp, ignore_errors=True)
+                self._tmp = None
 
     def kill(self, node: str) -> None:
         """Kill a node abruptly (SIGKILL), as a crash would."""

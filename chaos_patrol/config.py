@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 from typing import Any, Mapping, Sequence, Type, TypeVar
 
@@ -226,17 +227,103 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def ros_section(data: Mapping[str, Any], node_name: str) -> dict[str, Any]:
-    """Return the ``ros__parameters`` of ``node_name`` in a ROS parameter-file mapping.
+def _node_key_regex(key: str) -> re.Pattern:
+    """rcl's rule for a node key of a parameter file, as a regular expression.
 
-    Parameters under the wildcard key ``/**`` apply to every node and are merged first.
+    A key without a leading slash gets one (``controller_node`` is the node
+    ``/controller_node``, in the root namespace only); ``/*`` matches one name token and
+    ``/**`` any number of them, including none; everything else matches literally.
     """
+    if not key.startswith('/'):
+        key = '/' + key
+    parts = re.split(r'(/\*\*|/\*)', key)
+    pattern = ''.join({'/**': r'(?:/\w+)*', '/*': r'(?:/\w+)'}.get(p, re.escape(p))
+                      for p in parts)
+    return re.compile(pattern)
+
+
+def _flatten(mapping: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for key in ('/**', node_name, '/' + node_name):
-        block = data.get(key)
-        if block is None:
+    for key, value in mapping.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            out.update(_flatten(value, name + '.'))
+        else:
+            out[name] = value
+    return out
+
+
+def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
+    """``{'a.b': 1}`` -> ``{'a': {'b': 1}}`` (dotted parameter names to sections)."""
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        parts = key.split('.')
+        d = out
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+        d[parts[-1]] = value
+    return out
+
+
+def fully_qualified_name(node_name: str, namespace: str = '/') -> str:
+    """``/namespace/node_name`` (a name that already starts with ``/`` is returned as is)."""
+    if node_name.startswith('/'):
+        return node_name
+    ns = '/' + namespace.strip('/')
+    return (ns.rstrip('/') + '/' + node_name)
+
+
+def ros_section(data: Mapping[str, Any], node_name: str,
+                namespace: str = '/') -> dict[str, Any]:
+    """Return the parameters a ROS parameter file gives the node ``namespace/node_name``.
+
+    Follows rcl: every key whose pattern matches the node's fully qualified name applies
+    (``/**`` to every node, ``/**/controller_node`` to a controller_node in any namespace, a
+    plain ``controller_node`` only to ``/controller_node``), in file order, later values
+    overriding earlier ones parameter by parameter (nested sections are merged, not
+    replaced). Returns the nested mapping of the ``ros__parameters``.
+    """
+    fqn = fully_qualified_name(node_name, namespace)
+    flat: dict[str, Any] = {}
+    for key, block in data.items():
+        if not _node_key_regex(str(key)).fullmatch(fqn):
             continue
         if not isinstance(block, Mapping) or 'ros__parameters' not in block:
             raise ConfigError(f'{key}: expected a "ros__parameters" mapping')
-        out.update(block['ros__parameters'] or {})
+        flat.update(_flatten(block['ros__parameters'] or {}))
+    return nest(flat)
+
+
+def declared_only(cls: type, mapping: Mapping[str, Any]) -> dict[str, Any]:
+    """Keep the entries of a nested parameter mapping that ``cls`` declares, as rclpy does.
+
+    A node ignores the parameters of a file that it does not declare (a shared ``/**`` block
+    carries values for several nodes); the shipped files are checked for typos by the tests.
+    """
+    out: dict[str, Any] = {}
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key, value in mapping.items():
+        f = fields.get(key)
+        if f is None:
+            continue
+        sub = _nested_type(f)
+        if sub is not None and isinstance(value, Mapping):
+            out[key] = declared_only(sub, value)
+        else:
+            out[key] = value
+    return out
+
+
+def undeclared(cls: type, mapping: Mapping[str, Any], prefix: str = '') -> list[str]:
+    """Dotted names in ``mapping`` that ``cls`` does not declare (typos in a parameter file)."""
+    out = []
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key, value in mapping.items():
+        f = fields.get(key)
+        if f is None:
+            out.append(f'{prefix}{key}')
+            continue
+        sub = _nested_type(f)
+        if sub is not None and isinstance(value, Mapping):
+            out += undeclared(sub, value, f'{prefix}{key}.')
     return out

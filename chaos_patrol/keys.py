@@ -136,6 +136,27 @@ def epoch_key(key: bytes, epoch: int) -> bytes:
     return hkdf(key, b'epoch/' + int(epoch).to_bytes(8, 'big'), KEY_BYTES)
 
 
+#: Length of a start nonce [bytes]: 128 random bits, so two starts never share one.
+START_NONCE_BYTES = 16
+
+
+def new_start_nonce() -> bytes:
+    """A fresh random start nonce from the operating system (``os.urandom``)."""
+    return os.urandom(START_NONCE_BYTES)
+
+
+def start_key(key: bytes, nonce: bytes) -> bytes:
+    """Return the 256-bit key of one start: HKDF of the key bound to the start ``nonce``.
+
+    Every start of a patrol draws a fresh nonce, so two starts with one key give paths as
+    unrelated as two keys, and an observer of earlier patrols learns nothing about the next.
+    An empty nonce returns the key itself (reproducible offline runs and tests).
+    """
+    if not nonce:
+        return bytes(key)
+    return hkdf(key, b'start/' + bytes(nonce), KEY_BYTES)
+
+
 def derive_permutation(key: bytes, label: str, n: int) -> np.ndarray:
     """Return a key-derived permutation of ``range(n)`` for the purpose ``label``."""
     return derive_rng(key, label).permutation(n)

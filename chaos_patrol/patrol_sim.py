@@ -192,7 +192,8 @@ def main(argv=None) -> int:
                 print(f'patrol_sim: a node exited early: {procs.exited()}', file=sys.stderr)
                 return 1
         t_end = recorder.now()
-        return write_report(out, recorder, t_start, t_end, args.settle, params)
+        return write_report(out, recorder, t_start, t_end, args.settle, params,
+                            args.namespace)
     except KeyboardInterrupt:
         return 130
     finally:
@@ -202,7 +203,7 @@ def main(argv=None) -> int:
 
 
 def write_report(out: Path, recorder: Recorder, t_start: float, t_end: float,
-                 settle_s: float, params: list[str]) -> int:
+                 settle_s: float, params: list[str], namespace: str = '') -> int:
     """Write CSV, plots and summary; print the RMSE."""
     from chaos_patrol import report
     from chaos_patrol.config import load_yaml, ros_section
@@ -211,7 +212,8 @@ def write_report(out: Path, recorder: Recorder, t_start: float, t_end: float,
     report.write_csv(out / 'run.csv', data)
     ref_params = {}
     for path in params:
-        ref_params.update(ros_section(load_yaml(path), 'reference_node').get('reference', {}))
+        section = ros_section(load_yaml(path), 'reference_node', namespace or '/')
+        ref_params.update(section.get('reference', {}))
     area = (ref_params.get('area_width_m', 10.0), ref_params.get('area_height_m', 10.0))
     plots = report.write_plots(out, data, area, settle_s)
     steady = data['t'] >= settle_s

@@ -230,6 +230,13 @@ class SecureReference:
         The 256-bit secret key (bytes). Initial conditions and, if configured, the switching
         table, the thresholds and the re-keying epochs derive from it; none of them is
         exposed by this class.
+    nonce
+        The start nonce (:func:`chaos_patrol.keys.new_start_nonce`); everything above then
+        derives from :func:`chaos_patrol.keys.start_key` of key and nonce, so every start
+        gives a new path. Empty (the default): from the key alone, reproducibly.
+    start
+        ``(x, y)`` the path starts from, normally the robot's current position; default
+        ``(start_x_m, start_y_m)`` of the configuration.
 
     Notes
     -----
@@ -250,7 +257,8 @@ class SecureReference:
       position-tracking map allows, so successive waypoints are decorrelated.
     """
 
-    def __init__(self, config: ReferenceConfig, key: bytes):
+    def __init__(self, config: ReferenceConfig, key: bytes, nonce: bytes = b'',
+                 start: tuple[float, float] | None = None):
         self.config = config
         c = config
         systems = [get_system(s) for s in c.systems]
@@ -262,7 +270,7 @@ class SecureReference:
         self._base_y = [parse_signal(s, n, dims) for s in c.mode_y_signals]
         self._cal = [calibrate(s.name) for s in systems]
         self._base_thresholds = np.asarray(c.mode_thresholds, dtype=float)
-        self._secret = bytes(key)
+        self._secret = keys.start_key(key, nonce)
         self._epoch = 0
         self._derive_table(self._secret)
 
@@ -302,7 +310,11 @@ class SecureReference:
         self._k = 0
         self._mode = 0
         self._switch_value = 0.0
-        self._out = np.array([c.start_x_m, c.start_y_m], dtype=float)
+        if start is None:
+            start = (c.start_x_m, c.start_y_m)
+        if not np.all(np.isfinite(start)):
+            raise ConfigError(f'start position {tuple(start)!r} is not finite')
+        self._out = np.array(start, dtype=float)
         self._last: Sample | None = None
         self._pending: list[Sample] = []
         if c.guidance == 'waypoint':
@@ -478,8 +490,8 @@ class SecureReference:
         (sx, jx), (sy, jy) = self._x_sig[self._mode], self._y_sig[self._mode]
         target = np.array([self._map(sx, jx, self._steppers[sx].x[jx], 0),
                            self._map(sy, jy, self._steppers[sy].x[jy], 1)])
-        if c.switching == 'jump' and jumped:
-            self._out = target
+        if c.switching == 'jump' and jumped and self._k > 0:
+            self._out = target  # the start is no jump: the path leaves from the start point
         else:
             d = target - self._out
             dist = float(np.hypot(d[0], d[1]))

@@ -2,7 +2,7 @@
 # zeta_11 > 0 the reference follows zeta_13, else zeta_14. The paper tracks one coordinate;
 # here each mode is an (x, y) pair and the two signals swap axes between modes.
 # Use on top of sim.yaml:  scripts/dev.sh demo --params config/sim.yaml --params config/example1.yaml
-reference_node:
+/**/reference_node:
   ros__parameters:
     reference:
       systems: [hyper_lorenz]

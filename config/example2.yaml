@@ -3,7 +3,7 @@
 # zeta_23; zeta_11 <= -10 -> zeta_14 (x signals, lowest mode first). y signals are this
 # project's choice (METHOD.md section 2).
 # Use on top of sim.yaml:  scripts/dev.sh demo --params config/sim.yaml --params config/example2.yaml
-reference_node:
+/**/reference_node:
   ros__parameters:
     reference:
       systems: [hyper_lorenz, hyper_chen]

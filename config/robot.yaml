@@ -1,7 +1,15 @@
 # The real patrol robot: reference_node + controller_node + serial_bridge_node.
 # On the robot laptop:  ros2 launch chaos_patrol robot.launch.py
 # Doubles must be written with a decimal point (1.0, not 1). Every value is range-checked.
-reference_node:
+# Values several nodes share (rcl applies /** to every node; a node ignores what it does not
+# declare). Node blocks are /**/<node> so they apply under any namespace.
+/**:
+  ros__parameters:
+    use_stamped_cmd_vel: true    # controller_node publishes, the base subscribes
+    base_frame_id: base_link
+    odom_frame_id: odom
+
+/**/reference_node:
   ros__parameters:
     key_file: ''                  # set to your key (chaos_patrol_keygen ~/.config/chaos_patrol/patrol.key)
     allow_insecure_key_permissions: false
@@ -25,13 +33,12 @@ reference_node:
       start_x_m: 0.5              # where the robot stands when it starts (odom origin offset)
       start_y_m: 0.5
 
-controller_node:
+/**/controller_node:
   ros__parameters:
     rate_hz: 20.0                 # the 9600-baud link carries 20 commands/s (docs/protocol.md)
     preview_s: 0.6
     odom_timeout_s: 0.4
     reference_timeout_s: 0.5
-    use_stamped_cmd_vel: true
     control:
       controller: t3fpc           # t3fpc (default), t2fpc, npc, kanayama, pure_pursuit
       limits:
@@ -42,7 +49,7 @@ controller_node:
         wheel_speed_max_mps: 0.2
         half_track_m: 0.09
 
-serial_bridge_node:               # docs/serial.md (port, udev, emulator), docs/protocol.md
+/**/serial_bridge_node:               # docs/serial.md (port, udev, emulator), docs/protocol.md
   ros__parameters:
     port: /dev/ttyUSB0            # prefer /dev/serial/by-id/usb-...; robot.launch.py port:=...
     baud: 9600
@@ -56,7 +63,6 @@ serial_bridge_node:               # docs/serial.md (port, udev, emulator), docs/
     cmd_timeout_s: 0.3
     reject_linear_mps: 5.0
     reject_angular_rps: 20.0
-    use_stamped_cmd_vel: true
     publish_tf: true
     initial_x_m: 0.5              # = reference start_x_m / start_y_m above
     initial_y_m: 0.5

@@ -3,7 +3,15 @@
 #  or: ros2 launch chaos_patrol patrol_sim.launch.py
 # Every value is checked at start-up and on runtime set; a bad one names the parameter and
 # the allowed range. Doubles must be written with a decimal point (1.0, not 1).
-reference_node:
+# Values several nodes share (rcl applies /** to every node; a node ignores what it does not
+# declare). Node blocks are /**/<node> so they apply under any namespace.
+/**:
+  ros__parameters:
+    use_stamped_cmd_vel: true    # controller_node publishes, the base subscribes
+    base_frame_id: base_link
+    odom_frame_id: odom
+
+/**/reference_node:
   ros__parameters:
     key_file: ''                 # empty = public demo key (a loud warning); see README
     publish_rate_hz: 20.0
@@ -36,13 +44,12 @@ reference_node:
       start_x_m: 1.0
       start_y_m: 1.0
 
-controller_node:
+/**/controller_node:
   ros__parameters:
     rate_hz: 50.0
     preview_s: 0.6
     odom_timeout_s: 0.25
     reference_timeout_s: 0.5
-    use_stamped_cmd_vel: true
     control:
       controller: t3fpc           # t3fpc (default), t2fpc, npc, kanayama, pure_pursuit
       limits:
@@ -53,13 +60,12 @@ controller_node:
         wheel_speed_max_mps: 0.4
         half_track_m: 0.09
 
-sim_base_node:
+/**/sim_base_node:
   ros__parameters:
     rate_hz: 100.0
     odom_rate_hz: 50.0
     ir_rate_hz: 20.0
     cmd_timeout_s: 0.3
-    use_stamped_cmd_vel: true
     initial_x_m: 1.0
     initial_y_m: 1.0
     initial_yaw_rad: 0.0

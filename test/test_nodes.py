@@ -192,18 +192,32 @@ def test_sim_base_publishes_odometry_imu_and_ranges(rclpy_context):
         h.close()
 
 
-def test_reference_node_publishes_a_stamped_preview_and_the_mode(rclpy_context):
+def _reference_node_at(context, pose, **overrides):
+    """A reference_node that has received the robot's pose; returns (harness, paths, modes)."""
     from std_msgs.msg import Int32
 
-    from chaos_patrol.nodes.reference_node import MAX_PREVIEW_S, ReferenceNode
-    h = Harness(rclpy_context, ReferenceNode(context=rclpy_context))
+    from chaos_patrol.nodes.reference_node import ReferenceNode
+    params = [Parameter(k, value=v) for k, v in overrides.items()]
+    h = Harness(context, ReferenceNode(context=context, parameter_overrides=params))
     paths, modes = [], []
     h.peer.create_subscription(Path, 'reference/path', paths.append, 10)
     h.peer.create_subscription(Int32, 'reference/mode', modes.append, 10)
+    odom = h.peer.create_publisher(Odometry, 'odom', 10)
+
+    def fed():
+        odom.publish(odometry_msg(h.node.get_clock().now().to_msg(), pose, (0.0, 0.0), 'odom',
+                                  'base_link', 1e-4, 1e-4, 1e-4, 1e-4))
+        return len(paths) >= 3 and modes
+    assert h.spin_until(fed, 15.0)
+    return h, paths, modes
+
+
+def test_reference_node_publishes_a_stamped_preview_and_the_mode(rclpy_context):
+    from chaos_patrol.nodes.common import path_arrays, stamp_to_s
+    from chaos_patrol.nodes.reference_node import MAX_PREVIEW_S
+    h, paths, modes = _reference_node_at(rclpy_context, (3.0, 7.0, 0.5))
     try:
-        assert h.spin_until(lambda: len(paths) >= 3 and modes, 15.0)
         msg = paths[-1]
-        from chaos_patrol.nodes.common import path_arrays, stamp_to_s
         times, pts = path_arrays(msg)
         now = stamp_to_s(msg.header.stamp)
         assert times[0] == pytest.approx(now, abs=1e-3)
@@ -212,7 +226,36 @@ def test_reference_node_publishes_a_stamped_preview_and_the_mode(rclpy_context):
         assert times[-1] - now <= MAX_PREVIEW_S
         assert np.all((pts >= 1.0 - 1e-9) & (pts <= 9.0 + 1e-9))
         assert 0 <= modes[-1].data < 2
+        # the path leaves from where the robot stands, at most at the speed cap
+        first, _ = path_arrays(paths[0])
+        assert np.hypot(*(path_arrays(paths[0])[1][0] - (3.0, 7.0))) < 0.25 * 0.1 + 1e-6
         bad = h.node.set_parameters([Parameter('preview_horizon_s', value=10.0)])[0]
         assert not bad.successful and 'preview_horizon_s' in bad.reason
     finally:
         h.close()
+
+
+def _path_points(buffer):
+    """The node's path at 5, 10, ..., 120 s after its start."""
+    return np.array([buffer.window(t, 0.0, 0.02)[1][0] for t in np.arange(5.0, 120.1, 5.0)])
+
+
+def test_a_restarted_reference_node_continues_from_the_robot_with_a_new_path(rclpy_context):
+    """Found 2: two starts with one key gave the same path (0.0 m apart over 120 s), and a
+    restart snapped the reference back to the dock."""
+    from chaos_patrol.nodes.common import path_arrays
+    paths_of_starts = []
+    for pose in [(1.0, 1.0, 0.0), (6.5, 2.5, 1.0)]:
+        h, paths, _ = _reference_node_at(rclpy_context, pose)
+        try:
+            assert np.hypot(*(path_arrays(paths[0])[1][0] - pose[:2])) < 0.05
+            paths_of_starts.append(_path_points(h.node.buffer))
+        finally:
+            h.close()
+    # the same key and the same start point: still a different path
+    h, _, _ = _reference_node_at(rclpy_context, (6.5, 2.5, 1.0))
+    try:
+        again = _path_points(h.node.buffer)
+    finally:
+        h.close()
+    assert np.max(np.hypot(*(again - paths_of_starts[1]).T)) > 2.0

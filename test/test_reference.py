@@ -135,3 +135,47 @@ def test_preview_buffer_memory_stays_bounded():
 def test_bad_reference_config_is_rejected_by_name(changes, message):
     with pytest.raises(ConfigError, match=message):
         build(ReferenceConfig, {**EXAMPLE1, **changes}, 'reference')
+
+
+def _secure_design(config_dir):
+    from chaos_patrol.config import load_yaml, ros_section
+    section = ros_section(load_yaml(config_dir / 'sim.yaml'), 'reference_node', '/robot1')
+    return build(ReferenceConfig, section['reference'], 'reference')
+
+
+def test_two_starts_with_one_key_are_as_unrelated_as_two_keys(config_dir):
+    """Found 2: the same key gave the same path at every start (0.0 m apart over 120 s)."""
+    cfg = _secure_design(config_dir)
+
+    def path(key, nonce):
+        return SecureReference(cfg, key, nonce).trajectory(120.0)[1]
+
+    nonces = [bytes([i]) * keys.START_NONCE_BYTES for i in range(1, 5)]
+    starts = [path(KEY_A, n) for n in nonces]
+    others = [path(bytes([i]) * 32, b'') for i in range(1, 5)]
+
+    def mean_separation(paths):
+        return np.mean([np.mean(np.hypot(*(a - b).T))
+                        for i, a in enumerate(paths) for b in paths[i + 1:]])
+
+    same_key, two_keys = mean_separation(starts), mean_separation(others)
+    assert same_key > 2.0                       # metres apart on average, in a 10 m room
+    assert 0.6 < same_key / two_keys < 1.6
+    np.testing.assert_array_equal(path(KEY_A, nonces[0]), starts[0])   # the nonce is all
+    assert keys.start_key(KEY_A, b'') == KEY_A
+    assert keys.new_start_nonce() != keys.new_start_nonce()
+
+
+@pytest.mark.parametrize('changes', [dict(EXAMPLE1, switching='jump'),
+                                     dict(EXAMPLE2, switching='bumpless'),
+                                     dict(EXAMPLE2, guidance='waypoint')])
+def test_the_path_starts_where_the_robot_is(changes):
+    """Found 2: the reference snapped back to the dock; it leaves from the given start now."""
+    cfg = build(ReferenceConfig, changes)
+    t, xy, _ = SecureReference(cfg, KEY_A, b'n', start=(7.25, 2.5)).trajectory(6.0)
+    cap = max(cfg.speed_cap_mps, cfg.max_speed_mps) * cfg.sample_period_s + 1e-9
+    assert np.hypot(*(xy[0] - (7.25, 2.5))) <= cap       # one sample step from the start
+    step = np.hypot(*np.diff(xy[: int(4.9 / cfg.sample_period_s)], axis=0).T)
+    assert step.max() <= cap
+    with pytest.raises(ConfigError, match='start'):
+        SecureReference(cfg, KEY_A, start=(float('nan'), 1.0))

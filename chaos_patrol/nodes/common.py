@@ -70,17 +70,6 @@ def _ros_value(f: dataclasses.Field, value: Any) -> Any:
     return list(value) if isinstance(value, tuple) else value
 
 
-def _nest(flat: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in flat.items():
-        parts = key.split('.')
-        d = out
-        for p in parts[:-1]:
-            d = d.setdefault(p, {})
-        d[parts[-1]] = value
-    return out
-
-
 class ConfigParameters:
     """Declare a config dataclass as ROS parameters and keep the validated config current.
 
@@ -152,7 +141,7 @@ class ConfigParameters:
 
     def _build(self, values: dict[str, Any]) -> T:
         plain = {k[len(self._prefix):]: v for k, v in values.items()}
-        return cfg.build(self.cls, _nest(plain), self._prefix.rstrip('.'))
+        return cfg.build(self.cls, cfg.nest(plain), self._prefix.rstrip('.'))
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         mine = [p for p in params if p.name in self._fields]
@@ -217,6 +206,20 @@ class Diagnostics:
         status.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in (values or {}).items()]
         msg.status = [status]
         self._pub.publish(msg)
+
+    def publish_final(self, message: str, values: dict[str, Any] | None = None) -> None:
+        """Publish the node's last status (level STALE: it will not be updated again).
+
+        Waits until the matched subscribers acknowledged it, so an operator sees why the node
+        went away.
+        """
+        msg = DiagnosticArray()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        status = DiagnosticStatus(level=self.STALE, name=self.name, message=message,
+                                  hardware_id=self.hardware_id)
+        status.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in (values or {}).items()]
+        msg.status = [status]
+        publish_final(self._pub, msg)
 
 
 def _fmt(v: Any) -> str:
@@ -370,34 +373,99 @@ def cmd_vel_type(stamped: bool):
     return TwistStamped if stamped else Twist
 
 
-def run_node(factory: Callable[[], Node], args=None) -> int:
-    """Run a node the ROS way: init, spin, clean shutdown; report start-up errors clearly.
+#: How long a node waits, at shutdown, for its last messages to be acknowledged [s].
+FINAL_ACK_TIMEOUT_S = 0.5
 
-    Returns the process exit code (2 for a start-up error such as a bad parameter).
+
+def publish_final(publisher, msg, timeout_s: float = FINAL_ACK_TIMEOUT_S) -> bool:
+    """Publish ``msg`` and wait until every matched reliable subscriber acknowledged it.
+
+    Used for the last messages of a node (the zero command, the final status): destroying
+    the node right after ``publish`` could drop a sample still in flight. Returns False if
+    not all subscribers acknowledged within ``timeout_s``.
     """
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.duration import Duration
 
-    rclpy.init(args=args)
+    publisher.publish(msg)
+    return publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9)))
+
+
+class _StopRequest:
+    """SIGINT/SIGTERM handler that only records the request.
+
+    rclpy's own handler shuts the context down at once, before a node can publish its zero
+    command; and a KeyboardInterrupt raised inside a message conversion surfaces as a
+    ``RuntimeError`` from ``take_message``. This handler raises nothing: the spin loop sees the
+    flag within one wait period and the node stops in order, its context still alive.
+    """
+
+    def __init__(self):
+        import signal
+        self.signum: int | None = None
+        self._previous = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        self.signum = signum
+
+    @property
+    def requested(self) -> bool:
+        """True once SIGINT or SIGTERM arrived."""
+        return self.signum is not None
+
+    def restore(self) -> None:
+        """Put the previous handlers back."""
+        import signal
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+#: Longest time the spin loop waits before it looks at the stop flag [s].
+SPIN_PERIOD_S = 0.05
+
+
+def run_node(factory: Callable[[], Node], args=None) -> int:
+    """Run a node the ROS way: init, spin, orderly shutdown; report start-up errors clearly.
+
+    SIGINT (Ctrl-C) and SIGTERM (``ros2 launch``, systemd) stop the spin loop; then, with the
+    context still alive, the node's ``on_shutdown()`` runs (the controller publishes its zero
+    command and waits for it to be acknowledged), the node is destroyed and the context shut
+    down. Returns the process exit code: 0 after a signal, 2 for a start-up error such as a bad
+    parameter, 1 if the node raised.
+    """
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = _StopRequest()
     node = None
     code = 0
     try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        executor = SingleThreadedExecutor()
         node = factory()
-        rclpy.spin(node)
+        executor.add_node(node)
+        while not stop.requested and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_PERIOD_S)
     except StartupError as exc:
-        import sys
         print(f'[chaos_patrol] cannot start: {exc}', file=sys.stderr, flush=True)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
-            shutdown = getattr(node, 'on_shutdown', None)
-            if shutdown is not None:
-                shutdown()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
+        try:
+            if node is not None:
+                shutdown = getattr(node, 'on_shutdown', None)
+                if shutdown is not None and rclpy.ok():
+                    shutdown()
+                node.destroy_node()
+        finally:
+            if rclpy.ok():
+                rclpy.try_shutdown()
+            stop.restore()
     return code
 
 

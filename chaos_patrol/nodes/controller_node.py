@@ -21,7 +21,8 @@ from chaos_patrol.config import param
 from chaos_patrol.control.base import SafeController
 from chaos_patrol.control.registry import ControllerSuiteConfig, make_controller
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, cmd_vel_type,
-                                       path_arrays, pose_from_odometry, run_node, twist_msg)
+                                       path_arrays, pose_from_odometry, publish_final, run_node,
+                                       twist_msg)
 
 
 @dataclass(frozen=True)
@@ -152,11 +153,13 @@ class ControllerNode(Node):
             self.diag.publish(Diagnostics.WARN, f'robot stopped: {self.stop_reason}', values)
 
     def on_shutdown(self) -> None:
-        """Leave the robot with a zero command."""
-        try:
-            self.publish_cmd(np.zeros(2))
-        except Exception:  # noqa: BLE001 - the context may already be shut down
-            pass
+        """Leave the robot with a zero command, acknowledged by the base, and say so."""
+        c = self.params.config
+        self.timer.cancel()
+        acked = publish_final(self.pub_cmd, twist_msg(
+            c.use_stamped_cmd_vel, self.get_clock().now().to_msg(), c.base_frame_id, 0.0, 0.0))
+        self.diag.publish_final('shut down: zero command sent',
+                                {'zero_command_acknowledged': acked})
 
 
 def main(args=None) -> int:

@@ -9,6 +9,11 @@ Publishes (all names relative, so the graph runs under a namespace):
   ``publish_switching_signal``, for plots;
 * ``/diagnostics``.
 
+It subscribes ``odom`` (nav_msgs/Odometry, in ``frame_id``): the path starts where the robot
+is, so a restarted reference_node continues from the robot's position instead of snapping
+back to the dock. Every start draws a fresh start nonce (``os.urandom``) into the key
+derivation, so no two starts with one key share a path.
+
 The secret key is read from the file named by ``key_file``; neither the key nor anything derived
 from it (initial conditions, table, chaotic states) is logged, published or declared.
 """
@@ -18,15 +23,17 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
 from geometry_msgs.msg import PointStamped
-from nav_msgs.msg import Path
+from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Float64, Int32
 
 from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, StartupError, path_msg,
-                                       run_node)
+                                       pose_from_odometry, run_node)
 from chaos_patrol.reference import ReferenceBuffer, ReferenceConfig, SecureReference
 
 #: Longest preview the node publishes: a controller needs a horizon, not the future path.
@@ -47,7 +54,10 @@ class ReferenceNodeConfig:
                                      low=0.0, high=MAX_PREVIEW_S)
     preview_step_s: float = param(0.02, 'spacing of the preview poses [s]',
                                   low=0.005, high=1.0)
-    frame_id: str = param('odom', 'frame of the published path')
+    frame_id: str = param('odom', 'frame of the published path', read_only=True)
+    start_at_robot_pose: bool = param(True, 'start the path where the robot is (the first '
+                                      'pose on odom, in frame_id); false: at '
+                                      'reference.start_x_m/start_y_m at once', read_only=True)
     publish_switching_signal: bool = param(False, 'publish reference/switching_signal for '
                                            'plots; honoured only with the public demo key',
                                            read_only=True)
@@ -61,17 +71,19 @@ class ReferenceNode(Node):
         super().__init__('reference_node', **kwargs)
         self.params = ConfigParameters(self, ReferenceNodeConfig)
         c = self.params.config
-        key = self._load_key(c)
+        self._key = self._load_key(c)
         t0 = time.monotonic()
-        try:
-            self.buffer = ReferenceBuffer(SecureReference(c.reference, key))
+        try:  # checks the configuration and warms the calibration cache
+            SecureReference(c.reference, self._key)
         except ConfigError as exc:
             raise StartupError(f'reference: {exc}') from None
-        del key
         self.get_logger().info(f'reference generator ready in {time.monotonic() - t0:.2f} s '
                                f'({len(c.reference.systems)} systems, '
                                f'{c.reference.n_modes} modes, {c.reference.switching} '
                                'switching)')
+        self.buffer: ReferenceBuffer | None = None
+        self.start = 0.0
+        self.frame_warnings = 0
         self.pub_path = self.create_publisher(Path, 'reference/path', 10)
         self.pub_point = self.create_publisher(PointStamped, 'reference/point', 10)
         self.pub_mode = self.create_publisher(Int32, 'reference/mode', 10)
@@ -82,9 +94,13 @@ class ReferenceNode(Node):
             self.get_logger().warning('publish_switching_signal ignored: with a secret key the '
                                       'chaotic state is never published')
         self.diag = Diagnostics(self)
-        self.start = self.get_clock().now().nanoseconds * 1e-9
         self.published = 0
         self.last_mode = -1
+        if c.start_at_robot_pose:
+            self.sub_odom = self.create_subscription(Odometry, 'odom', self.on_odom,
+                                                     qos_profile_sensor_data)
+        else:
+            self.begin((c.reference.start_x_m, c.reference.start_y_m))
         self.timer = self.create_timer(1.0 / c.publish_rate_hz, self.on_timer)
         self.diag_timer = self.create_timer(1.0, self.on_diagnostics)
 
@@ -99,8 +115,36 @@ class ReferenceNode(Node):
         except keys.KeyFileError as exc:
             raise StartupError(str(exc)) from None
 
+    def begin(self, position) -> None:
+        """Start a new path at ``position`` (x, y) now, from a fresh start nonce."""
+        c = self.params.config
+        self.buffer = ReferenceBuffer(SecureReference(c.reference, self._key,
+                                                      keys.new_start_nonce(),
+                                                      (float(position[0]), float(position[1]))))
+        self.start = self.get_clock().now().nanoseconds * 1e-9
+        self.get_logger().info(f'patrol path starts at ({position[0]:.2f}, {position[1]:.2f}) '
+                               f'in {c.frame_id}')
+
+    def on_odom(self, msg: Odometry) -> None:
+        """The first pose in frame_id starts the path there."""
+        if self.buffer is not None:
+            return
+        c = self.params.config
+        if msg.header.frame_id != c.frame_id:
+            self.frame_warnings += 1
+            self.get_logger().warning(f'odom is in frame {msg.header.frame_id!r}, the path in '
+                                      f'{c.frame_id!r}: not starting', throttle_duration_sec=5.0)
+            return
+        pose, _ = pose_from_odometry(msg)
+        if not np.all(np.isfinite(pose)):
+            return
+        self.begin(pose[:2])
+        self.destroy_subscription(self.sub_odom)
+
     def on_timer(self) -> None:
         """Publish the preview, the current point and the mode."""
+        if self.buffer is None:
+            return
         c = self.params.config
         now = self.get_clock().now()
         t_abs = now.nanoseconds * 1e-9
@@ -126,11 +170,15 @@ class ReferenceNode(Node):
         """Report the generator state (never anything secret)."""
         level = Diagnostics.WARN if self.demo_key else Diagnostics.OK
         message = 'public demo key in use' if self.demo_key else 'publishing'
+        if self.buffer is None:
+            level, message = Diagnostics.WARN, "waiting for the robot's pose on odom"
         self.diag.publish(level, message, {'mode': self.last_mode,
                                            'messages_published': self.published})
 
     def on_shutdown(self) -> None:
-        """Nothing to stop: the controller zeroes cmd_vel when the reference goes stale."""
+        """Say that the reference ends: the controller stops when its preview goes stale."""
+        self.timer.cancel()
+        self.diag.publish_final('shut down: no reference', {'messages_published': self.published})
 
 
 def main(args=None) -> int:

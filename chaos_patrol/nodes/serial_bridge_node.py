@@ -144,6 +144,7 @@ class SerialBridgeNode(Node):
         """Disable the motors (best effort) and close the port."""
         frame = p.encode(p.Command(0, 0, 0), self.core.tx_seq)
         self.link.stop(final=frame)
+        self.diag.publish_final('shut down: motors disabled, port closed')
 
 
 def main(args=None) -> int:

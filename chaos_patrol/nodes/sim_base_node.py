@@ -160,8 +160,9 @@ class SimBaseNode(Node):
             self.diag.publish(Diagnostics.OK, 'driving', values)
 
     def on_shutdown(self) -> None:
-        """Stop the simulated wheels."""
+        """Stop the simulated wheels and say so."""
         self.sim.stop()
+        self.diag.publish_final('shut down: wheels stopped', {'sim_time_s': self.sim.t})
 
 
 def main(args=None) -> int:

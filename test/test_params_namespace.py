@@ -1,0 +1,122 @@
+"""The shipped parameter files apply under a namespace: values read back from running nodes.
+
+Found 1 of issue 11: the files' keys were plain node names (``controller_node:``), which rcl
+matches against the fully qualified name, so under ``/robot1`` every node silently ran on its
+code defaults (robot.yaml's ``v_max 0.3``, ``rate 50`` and a 10 x 10 m area instead of the
+robot's 0.15 m/s, 20 Hz and 4 x 3 m room).
+
+Each node of a file is started as its own process under ``/robot1`` and asked for every
+parameter the file gives it, over its ``get_parameters`` service; the answer must be the file's
+value (after the later files and overrides), and most of those values are not the defaults.
+"""
+
+from __future__ import annotations
+
+
+import pytest
+
+from chaos_patrol import config as cfg
+from chaos_patrol.bringup import NodeProcesses, free_domain_id
+
+NS = 'robot1'
+
+
+def node_classes():
+    from chaos_patrol.link.host import BridgeConfig
+    from chaos_patrol.nodes.controller_node import ControllerNodeConfig
+    from chaos_patrol.nodes.reference_node import ReferenceNodeConfig
+    from chaos_patrol.nodes.sim_base_node import SimBaseConfig
+    return {'reference_node': ReferenceNodeConfig, 'controller_node': ControllerNodeConfig,
+            'sim_base_node': SimBaseConfig, 'serial_bridge_node': BridgeConfig}
+
+
+def flat(mapping, prefix=''):
+    return cfg._flatten(mapping, prefix)
+
+
+def read_back(domain: int, nodes: list[str], names: dict[str, list[str]], timeout=60.0):
+    """Ask each running node for ``names[node]``; return {node: {name: value}}."""
+    import rclpy
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import parameter_value_to_python
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node('param_reader', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    out = {}
+    try:
+        for name in nodes:
+            client = node.create_client(GetParameters, f'/{NS}/{name}/get_parameters')
+            assert client.wait_for_service(timeout_sec=timeout), f'{name} did not come up'
+            future = client.call_async(GetParameters.Request(names=names[name]))
+            executor.spin_until_future_complete(future, timeout_sec=10.0)
+            assert future.done(), f'{name}: no answer'
+            out[name] = {n: parameter_value_to_python(v)
+                         for n, v in zip(names[name], future.result().values)}
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()
+    return out
+
+
+def defaults(cls) -> dict:
+    return flat(cfg.to_dict(cls()))
+
+
+@pytest.mark.parametrize('files,nodes,overrides', [
+    (['sim.yaml'], ['reference_node', 'controller_node', 'sim_base_node'],
+     {'controller_node': ['control.controller:=pure_pursuit']}),
+    (['robot.yaml'], ['reference_node', 'controller_node', 'serial_bridge_node'], {}),
+    (['sim.yaml', 'example1.yaml'], ['reference_node'], {}),
+])
+def test_shipped_files_apply_under_a_namespace(config_dir, tmp_path, files, nodes, overrides):
+    data = [cfg.load_yaml(config_dir / f) for f in files]
+    classes = node_classes()
+    expected = {}
+    for name in nodes:
+        merged = {}
+        for d in data:
+            merged.update(flat(cfg.declared_only(classes[name],
+                                                 cfg.ros_section(d, name, NS))))
+        for item in overrides.get(name, ()):
+            key, _, value = item.partition(':=')
+            merged[key] = value
+        expected[name] = merged
+    domain = (free_domain_id() + 71) % 100 + 1
+    procs = NodeProcesses(nodes, [config_dir / f for f in files], domain, namespace=NS,
+                          overrides=overrides, log_dir=tmp_path)
+    procs.start()
+    try:
+        got = read_back(domain, nodes, {n: sorted(v) for n, v in expected.items()})
+    finally:
+        procs.stop()
+    for name in nodes:
+        want = {k: list(v) if isinstance(v, tuple) else v for k, v in expected[name].items()}
+        assert got[name] == want, name
+        changed = {k for k, v in want.items() if defaults(classes[name]).get(k) != v and
+                   not (isinstance(v, list) and list(defaults(classes[name]).get(k, ())) == v)}
+        assert len(changed) >= 1, f'{name}: the file sets only default values'
+    if 'robot.yaml' in files:   # the values issue 11 found replaced by the defaults
+        assert got['controller_node']['control.limits.v_max_mps'] == 0.15
+        assert got['controller_node']['rate_hz'] == 20.0
+        assert got['reference_node']['reference.area_width_m'] == 4.0
+    if overrides:
+        assert got['controller_node']['control.controller'] == 'pure_pursuit'
+
+
+def test_every_key_of_the_shipped_files_is_declared_by_a_node(config_dir):
+    """rclpy ignores a parameter no node declares: a typo would be silently dropped."""
+    classes = node_classes()
+    for path in sorted(config_dir.glob('*.yaml')):
+        data = cfg.load_yaml(path)
+        for key, block in data.items():
+            params = block['ros__parameters']
+            matching = [cls for name, cls in classes.items()
+                        if cfg._node_key_regex(key).fullmatch(f'/{NS}/{name}')]
+            assert matching, f'{path.name}: {key} applies to no node under /{NS}'
+            unknown = set.intersection(*(set(cfg.undeclared(c, params)) for c in matching))
+            assert not unknown, f'{path.name}: {key}: {sorted(unknown)} declared by no node'
