@@ -213,6 +213,10 @@ class SecureReference:
         The 256-bit secret key (bytes). Initial conditions and, if configured, the switching
         table, the thresholds and the re-keying epochs derive from it; none of them is
         exposed by this class.
+    nonce
+        The start nonce (:func:`chaos_patrol.keys.new_start_nonce`); everything above then
+        derives from :func:`chaos_patrol.keys.start_key` of key and nonce, so every start
+        gives a new path. Empty (the default): from the key alone, reproducibly.
     start
         ``(x, y)`` or ``(x, y, yaw)`` the path starts from, normally the robot's current
         pose; default ``(start_x_m, start_y_m)`` of the configuration.
@@ -235,7 +239,7 @@ class SecureReference:
     are decorrelated.
     """
 
-    def __init__(self, config: ReferenceConfig, key: bytes, start=None,
+    def __init__(self, config: ReferenceConfig, key: bytes, nonce: bytes = b'', start=None,
                  grid: OccupancyMap | None = None, prepared: PlanningGrid | None = None):
         self.config = config
         c = config
@@ -248,7 +252,7 @@ class SecureReference:
         self._base_y = [parse_signal(s, n, dims) for s in c.mode_y_signals]
         self._cal = [calibrate(s.name) for s in systems]
         self._base_thresholds = np.asarray(c.mode_thresholds, dtype=float)
-        self._secret = bytes(key)
+        self._secret = keys.start_key(key, nonce)
         self._epoch = 0
         self._derive_table(self._secret)
 
