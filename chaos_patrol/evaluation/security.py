@@ -57,7 +57,6 @@ def secure_patrol_reference(**changes: Any) -> ReferenceConfig:
     return build(ReferenceConfig, merge(SECURE_PATROL, changes), 'reference')
 
 
-
 @dataclass(frozen=True)
 class SecurityConfig:
     """One security evaluation (section ``security`` of an evaluation file)."""
