@@ -37,6 +37,7 @@ setup(
             'chaos_patrol_keygen = chaos_patrol.keygen:main',
             'chaos_patrol_eval = chaos_patrol.evaluation.cli:main',
             'chaos_patrol_security_eval = chaos_patrol.evaluation.security_cli:main',
+            'chaos_patrol_patrol = chaos_patrol.evaluation.patrol_cli:main',
             'robot_emulator = chaos_patrol.link.emulator_cli:main',
         ],
     },

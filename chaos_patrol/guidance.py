@@ -18,8 +18,10 @@ switching signal. Each strategy has its own parameter section:
   constant speed along the curve, ramps up and down at ``accel_max_mps2``, never reverses
   and never stops at a corner. When the robot does not follow (the IR guard stopped it, or it
   made no progress for ``progress_timeout_s`` while the path ran away), the path holds
-  (state ``blocked``), then re-plans from the robot around the cells ahead of it, which stay
-  blocked for ``block_memory_s``, or picks another waypoint (state ``re-planned``).
+  (state ``blocked``) for ``hold_s``; then it re-plans from the robot around an obstacle of
+  ``block_radius_m`` assumed just ahead of it (the lattice nodes within that radius plus the
+  inflation stay blocked for ``block_memory_s``), or picks another waypoint when the old one
+  cannot be reached any more (state ``re-planned``).
 
 Pure numpy; no ROS.
 """
@@ -134,8 +136,9 @@ class MappedConfig:
                          'is blocked [m]', low=0.01, high=100.0, read_only=True)
     hold_s: float = param(2.0, 'how long the path holds for a blocked robot before it '
                           're-plans [s]', low=0.0, high=600.0, read_only=True)
-    block_radius_m: float = param(0.35, 'radius of the blocked area ahead of a stuck robot '
-                                  '[m]', low=0.01, high=10.0, read_only=True)
+    block_radius_m: float = param(0.35, 'radius of the obstacle assumed just ahead of a '
+                                  'stuck robot; the path keeps the inflation from it [m]',
+                                  low=0.01, high=10.0, read_only=True)
     block_memory_s: float = param(60.0, 'how long blocked cells stay out of the plans [s]',
                                   low=0.0, high=1e6, read_only=True)
 
@@ -367,6 +370,7 @@ class MappedGuidance(Guidance):
         # arcs stored at about one sample's travel, so the samples turn smoothly
         self.spacing = max(1e-3, min(0.005, speed_mps * sample_period_s))
         self.block_until = np.full(len(pg.node_xy), -np.inf)
+        self.blocks: list[tuple[float, float, float, float]] = []   # x, y, radius, until
         self.heading0 = heading
         # walker: dense committed points ahead, cumulative length, speed limits
         self.pts = start[None, :].copy()
@@ -386,6 +390,7 @@ class MappedGuidance(Guidance):
         self.sharp_corners = 0
         self.legs = 0
         self.failed_plans = 0
+        self.forgotten = 0
         self.history: deque = deque()
         self.hold = False
         self._replan_from: tuple | None = None
@@ -395,6 +400,19 @@ class MappedGuidance(Guidance):
     def _blocked_nodes(self) -> np.ndarray | None:
         blocked = self.block_until > self.t
         return blocked if blocked.any() else None
+
+    def _in_block(self, points) -> np.ndarray:
+        """True for points (n, 2) inside a blocked area that is still remembered."""
+        self.blocks = [b for b in self.blocks if b[3] > self.t]
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        hit = np.zeros(len(points), dtype=bool)
+        for x, y, r, _ in self.blocks:
+            hit |= np.hypot(points[:, 0] - x, points[:, 1] - y) < r
+        return hit
+
+    def _usable(self, points) -> bool:
+        """All points keep the inflation and stay out of the blocked areas."""
+        return bool(self.planner.is_free(points).all() and not self._in_block(points).any())
 
     def _plan_leg(self, view: ChaosView, origin, heading) -> np.ndarray | None:
         """Draw waypoints until one gives a leg that leaves ``origin`` gently; its vertices."""
@@ -416,7 +434,8 @@ class MappedGuidance(Guidance):
                         if exclude is None else exclude
                     exclude[cell] = True
                 continue
-            legs = planning.shortcut(self.planner, path, self.config.comfort_m)
+            legs = planning.shortcut(self.planner, path, self.config.comfort_m,
+                                     self._in_block if self.blocks else None)
             if len(legs) < 2:
                 continue
             if fallback is None:
@@ -445,6 +464,12 @@ class MappedGuidance(Guidance):
         elif self.heading0 is not None:
             heading = self.heading0
         legs = self._plan_leg(view, origin, heading)
+        if legs is None and self.blocks:
+            # walled in by remembered blocks: forget them rather than stand still for good
+            self.blocks.clear()
+            self.block_until[:] = -np.inf
+            self.forgotten += 1
+            legs = self._plan_leg(view, origin, heading)
         if legs is None:
             return False
         self.legs += 1
@@ -481,7 +506,7 @@ class MappedGuidance(Guidance):
                 done = (p_in, p_out, None, radius)
                 break
             arc = planning.arc_points(p_in, centre, turn, radius, self.spacing)
-            if self.planner.is_free(arc).all():
+            if self._usable(arc):
                 done = (p_in, p_out, arc, radius)
                 break
         if done is None:
@@ -530,7 +555,7 @@ class MappedGuidance(Guidance):
                     phi += side * 2 * math.pi
             else:
                 arc = planning.arc_points(v, centre, phi, radius, self.spacing)
-                if self.planner.is_free(arc).all() and \
+                if self._usable(arc) and \
                         self.planner.segment_clearance(arc[-1], b) >= self.planner.inflation_m:
                     return arc, radius
         return None
@@ -616,10 +641,12 @@ class MappedGuidance(Guidance):
         moved = math.hypot(pose[0] - x0, pose[1] - y0)
         stalled = window and moved < c.progress_m
         if self.state in ('patrolling', 're-planned'):
-            if self.state == 're-planned' and t - self.state_since > c.progress_timeout_s \
-                    and lag_m < c.lag_m:
+            # after a re-plan the robot first turns away: the guard may stop its forward
+            # motion meanwhile, so for progress_timeout_s only a lack of progress counts
+            grace = self.state == 're-planned' and t - self.state_since < c.progress_timeout_s
+            if self.state == 're-planned' and not grace and lag_m < c.lag_m:
                 self._set_state('patrolling', t)
-            if guard_stopped or (stalled and lag_m > c.lag_m):
+            if (guard_stopped and not grace) or (stalled and lag_m > c.lag_m):
                 self.hold = True
                 self._set_state('blocked', t)
         elif self.state == 'blocked':
@@ -628,10 +655,13 @@ class MappedGuidance(Guidance):
                 self._set_state('patrolling', t)
             elif t - self.state_since >= c.hold_s:
                 heading = float(pose[2]) if len(pose) > 2 else 0.0
-                ahead = pose[:2] + (self.planner.inflation_m + 0.5 * c.block_radius_m) * \
+                centre = pose[:2] + (self.planner.inflation_m + c.block_radius_m) * \
                     np.array([math.cos(heading), math.sin(heading)])
-                near = self.planner.nodes_near(ahead, c.block_radius_m)
+                reach = c.block_radius_m + self.planner.inflation_m
+                near = self.planner.nodes_near(centre, reach)
                 self.block_until[near] = t + c.block_memory_s
+                self.blocks.append((float(centre[0]), float(centre[1]), reach - 1e-6,
+                                    t + c.block_memory_s))
                 self._replan_from = (pose[:2].copy(), heading)
                 self.replans += 1
                 self.hold = False

@@ -153,9 +153,7 @@ class PlanningGrid:
     def segment_clearance(self, a, b) -> float:
         """Least clearance [m] along the straight segment from ``a`` to ``b``."""
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-        n = max(2, int(math.ceil(2.0 * float(np.hypot(*(b - a))) / self.grid.resolution)) + 1)
-        s = np.linspace(0.0, 1.0, n)[:, None]
-        return float(self.clearance_at(a + s * (b - a)).min())
+        return float(self.clearance_at(_samples(a, b, 0.5 * self.grid.resolution)).min())
 
     def plan(self, start, goal, blocked_nodes: np.ndarray | None = None,
              max_snap_m: float = 1.0) -> np.ndarray | None:
@@ -178,8 +176,12 @@ class PlanningGrid:
             keep[s] = keep[g] = True
             graph = _drop_nodes(graph, keep)
         straight = float(np.hypot(*(self.node_xy[g] - self.node_xy[s])))
-        # search a disc first (cost >= length); the whole graph only if that fails
-        for limit in (3.0 * (1.0 + self.cost_weight) * straight + 4.0, np.inf):
+        # search a disc first (cost >= length) when it is much smaller than the map; the
+        # whole graph if that fails
+        x0, y0, x1, y1 = self.grid.bounds()
+        disc = 3.0 * (1.0 + self.cost_weight) * straight + 4.0
+        limits = (disc, np.inf) if disc < 0.5 * math.hypot(x1 - x0, y1 - y0) else (np.inf,)
+        for limit in limits:
             dist, pred = dijkstra(graph, directed=True, indices=s, return_predecessors=True,
                                   limit=limit)
             if math.isfinite(dist[g]):
@@ -206,13 +208,15 @@ def _drop_nodes(graph: csr_matrix, keep: np.ndarray) -> csr_matrix:
     return csr_matrix((coo.data[ok], (coo.row[ok], coo.col[ok])), shape=graph.shape)
 
 
-def shortcut(grid: PlanningGrid, path: np.ndarray, comfort_m: float = 0.3) -> np.ndarray:
+def shortcut(grid: PlanningGrid, path: np.ndarray, comfort_m: float = 0.3,
+             avoid=None) -> np.ndarray:
     """Pull a path tight: drop vertices where a straight line keeps enough clearance.
 
     A straight line from vertex i to j replaces the vertices between them when its least
     clearance is at least ``min(inflation + comfort_m, least clearance of the path from i
     to j)``: the shortcut never runs closer to obstacles than the planned path did there,
-    nor below the inflation radius.
+    nor below the inflation radius. ``avoid(points) -> bool array`` marks further points a
+    shortcut must not touch (e.g. blocked areas the lattice path went around).
     """
     if len(path) <= 2:
         return path
@@ -238,10 +242,18 @@ def shortcut(grid: PlanningGrid, path: np.ndarray, comfort_m: float = 0.3) -> np
             need = max(min(goal, low_next), grid.inflation_m)
             if grid.segment_clearance(pts[i], pts[j + 1]) < need - 1e-6:
                 break
+            if avoid is not None and avoid(_samples(pts[i], pts[j + 1],
+                                                    grid.grid.resolution)).any():
+                break
             j, low = j + 1, low_next
         out.append(pts[j])
         i = j
     return _drop_duplicates(np.array(out))
+
+
+def _samples(a, b, spacing: float) -> np.ndarray:
+    n = max(2, int(math.ceil(float(np.hypot(*(b - a))) / spacing)) + 1)
+    return a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
 
 
 def _drop_duplicates(path: np.ndarray, tol: float = 1e-6) -> np.ndarray:

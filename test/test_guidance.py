@@ -145,10 +145,13 @@ def test_a_blocked_robot_makes_the_path_hold_then_replan_around_the_block():
     k = states.index('re-planned')
     assert np.hypot(*(points[k + 1] - pose[:2])) < 0.01
     assert gen.guidance.status()['replans'] >= 1
-    ahead = pose[:2] + (cfg.map.inflation_m + 0.5 * cfg.mapped.block_radius_m) * \
-        np.array([math.cos(pose[2]), math.sin(pose[2])])
+    reach = cfg.map.inflation_m + cfg.mapped.block_radius_m
+    centre = pose[:2] + reach * np.array([math.cos(pose[2]), math.sin(pose[2])])
     blocked_nodes = gen.guidance.planner.node_xy[gen.guidance.block_until > t]
-    assert np.hypot(*(blocked_nodes - ahead).T).max() <= cfg.mapped.block_radius_m + 1e-9
+    assert np.hypot(*(blocked_nodes - centre).T).max() <= reach + 1e-9
+    # the new route keeps the inflation from the obstacle assumed there
+    after = points[k + 1:]
+    assert np.hypot(*(after - centre).T).min() >= reach - 0.1
 
 
 def test_preparing_a_map_reuses_a_planning_grid():
