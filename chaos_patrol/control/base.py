@@ -42,7 +42,17 @@ class Limits:
 def limit_command(cmd, prev, limits: Limits, dt: float) -> np.ndarray:
     """Limit a command [v, w] in magnitude, wheel speed and rate of change.
 
-    Non-finite components become 0 (then the rate limit applies from ``prev``).
+    The result meets every limit at once: |v| <= ``v_max_mps``, |w| <= ``w_max_rps``,
+    |v| + |w| l <= ``wheel_speed_max_mps`` and, from ``prev``, |dv| <= ``a_max_mps2`` dt,
+    |dw| <= ``alpha_max_rps2`` dt. The desired command is first brought inside the magnitude
+    limits (scaling v and w together keeps its curvature), then clipped to the rate box around
+    ``prev``; if that leaves the wheel-speed diamond, the command is moved back along the line
+    from ``prev`` (which is inside both) to the last point inside. All three sets are convex,
+    so that point meets every limit.
+
+    Non-finite components become 0 (then the rate limit applies from ``prev``); a non-finite
+    or negative ``dt`` holds ``prev``. A ``prev`` outside the magnitude limits (limits lowered
+    at runtime) is first brought inside them: the magnitude limits win over the rate limits.
 
     Parameters
     ----------
@@ -51,20 +61,62 @@ def limit_command(cmd, prev, limits: Limits, dt: float) -> np.ndarray:
     dt
         Time since the previous command [s].
     """
-    v, w = float(cmd[0]), float(cmd[1])
-    v = v if math.isfinite(v) else 0.0
-    w = w if math.isfinite(w) else 0.0
+    pv, pw = _inside_magnitude(_finite_or_zero(prev[0]), _finite_or_zero(prev[1]), limits)
+    v, w = _inside_magnitude(_finite_or_zero(cmd[0]), _finite_or_zero(cmd[1]), limits)
+    dt = dt if isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0 else 0.0
+    dv = limits.a_max_mps2 * dt
+    dw = limits.alpha_max_rps2 * dt
+    v = min(max(v, pv - dv), pv + dv)
+    w = min(max(w, pw - dw), pw + dw)
+    l_track, rim_max = limits.half_track_m, limits.wheel_speed_max_mps
+    if abs(v) + abs(w) * l_track > rim_max:
+        lam = _last_inside(pv, pw, v - pv, w - pw, l_track, rim_max)
+        v, w = pv + lam * (v - pv), pw + lam * (w - pw)
+        v, w = _inside_magnitude(v, w, limits)      # rounding only
+    return np.array([v, w])
+
+
+def _finite_or_zero(x) -> float:
+    x = float(x)
+    return x if math.isfinite(x) else 0.0
+
+
+def _inside_magnitude(v: float, w: float, limits: Limits) -> tuple[float, float]:
+    """Clip to the v and w bounds, then scale both into the wheel-speed diamond."""
     v = min(max(v, -limits.v_max_mps), limits.v_max_mps)
     w = min(max(w, -limits.w_max_rps), limits.w_max_rps)
     rim = abs(v) + abs(w) * limits.half_track_m
     if rim > limits.wheel_speed_max_mps:
         scale = limits.wheel_speed_max_mps / rim
         v, w = v * scale, w * scale
-    dv = limits.a_max_mps2 * dt
-    dw = limits.alpha_max_rps2 * dt
-    v = min(max(v, prev[0] - dv), prev[0] + dv)
-    w = min(max(w, prev[1] - dw), prev[1] + dw)
-    return np.array([v, w])
+        # the product may round one ulp over the limit
+        while abs(v) + abs(w) * limits.half_track_m > limits.wheel_speed_max_mps:
+            v = math.nextafter(v, 0.0)
+            w = math.nextafter(w, 0.0)
+    return v, w
+
+
+def _last_inside(pv: float, pw: float, dv: float, dw: float, l_track: float,
+                 rim_max: float) -> float:
+    """Largest lam in [0, 1] with |pv + lam dv| + l |pw + lam dw| <= rim_max.
+
+    The left side is convex and piecewise linear in lam, with kinks where a term changes
+    sign, and it holds at lam = 0: walk its pieces to the crossing.
+    """
+    def rim(lam: float) -> float:
+        return abs(pv + lam * dv) + l_track * abs(pw + lam * dw)
+
+    kinks = [lam for lam in ((-pv / dv) if dv else -1.0, (-pw / dw) if dw else -1.0)
+             if 0.0 < lam < 1.0]
+    lo = 0.0
+    for hi in sorted(kinks) + [1.0]:
+        r_lo, r_hi = rim(lo), rim(hi)
+        if r_hi > rim_max:
+            if r_hi == r_lo:
+                return lo
+            return lo + (hi - lo) * max(0.0, (rim_max - r_lo) / (r_hi - r_lo))
+        lo = hi
+    return 1.0
 
 
 class TrackingController(Protocol):
