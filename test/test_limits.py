@@ -80,7 +80,32 @@ def test_the_rate_limit_cannot_push_a_wheel_over_its_limit():
     out = limit_command((0.3, -2.0), prev, lim, 0.02)
     assert abs(out[0]) + abs(out[1]) * lim.half_track_m <= lim.wheel_speed_max_mps
     assert abs(out[1] - prev[1]) <= lim.alpha_max_rps2 * 0.02 + TOL
-    assert out[0] >= prev[0] - TOL      # it still moves towards the command where it can
+    assert out[1] > prev[1] + 0.05      # it still moves towards the command: no lock-up
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data(), lim=limits(), cmd=st.tuples(FINITE, FINITE), dt=st.floats(1e-3, 0.5))
+def test_the_result_is_the_nearest_feasible_command(data, lim, cmd, dt):
+    # independent answer: a grid over the rate box, in rim-speed units (v, w l)
+    prev = data.draw(feasible_previous(lim))
+    out = limit_command(cmd, prev, lim, dt)
+    l_track = lim.half_track_m
+    v, w = float(np.clip(cmd[0], -lim.v_max_mps, lim.v_max_mps)), \
+        float(np.clip(cmd[1], -lim.w_max_rps, lim.w_max_rps))
+    rim = abs(v) + abs(w) * l_track
+    if rim > lim.wheel_speed_max_mps:
+        v, w = v * lim.wheel_speed_max_mps / rim, w * lim.wheel_speed_max_mps / rim
+    gv = np.linspace(prev[0] - lim.a_max_mps2 * dt, prev[0] + lim.a_max_mps2 * dt, 201)
+    gw = np.linspace(prev[1] - lim.alpha_max_rps2 * dt, prev[1] + lim.alpha_max_rps2 * dt, 201)
+    V, W = np.meshgrid(gv, gw)
+    ok = ((np.abs(V) <= lim.v_max_mps) & (np.abs(W) <= lim.w_max_rps)
+          & (np.abs(V) + np.abs(W) * l_track <= lim.wheel_speed_max_mps))
+    assume(ok.any())
+    d_grid = np.hypot(V[ok] - v, (W[ok] - w) * l_track).min()
+    d_out = math.hypot(out[0] - v, (out[1] - w) * l_track)
+    cell = math.hypot(gv[1] - gv[0], (gw[1] - gw[0]) * l_track)
+    assert d_out <= d_grid + 1e-9
+    assert d_out >= d_grid - cell
 
 
 def test_non_finite_inputs_hold_or_zero():

@@ -45,10 +45,10 @@ def limit_command(cmd, prev, limits: Limits, dt: float) -> np.ndarray:
     The result meets every limit at once: |v| <= ``v_max_mps``, |w| <= ``w_max_rps``,
     |v| + |w| l <= ``wheel_speed_max_mps`` and, from ``prev``, |dv| <= ``a_max_mps2`` dt,
     |dw| <= ``alpha_max_rps2`` dt. The desired command is first brought inside the magnitude
-    limits (scaling v and w together keeps its curvature), then clipped to the rate box around
-    ``prev``; if that leaves the wheel-speed diamond, the command is moved back along the line
-    from ``prev`` (which is inside both) to the last point inside. All three sets are convex,
-    so that point meets every limit.
+    limits (scaling v and w together keeps its curvature); that point is returned if the rate
+    limits allow it. Otherwise the result is the point of the feasible set (a convex polygon:
+    the rate box around ``prev`` cut by the magnitude limits) nearest to it in rim-speed
+    units (v, w l). Where the rate box alone is binding this is the plain rate clip.
 
     Non-finite components become 0 (then the rate limit applies from ``prev``); a non-finite
     or negative ``dt`` holds ``prev``. A ``prev`` outside the magnitude limits (limits lowered
@@ -66,14 +66,20 @@ def limit_command(cmd, prev, limits: Limits, dt: float) -> np.ndarray:
     dt = dt if isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0 else 0.0
     dv = limits.a_max_mps2 * dt
     dw = limits.alpha_max_rps2 * dt
-    v = min(max(v, pv - dv), pv + dv)
-    w = min(max(w, pw - dw), pw + dw)
+    v_lo, v_hi = max(pv - dv, -limits.v_max_mps), min(pv + dv, limits.v_max_mps)
+    w_lo, w_hi = max(pw - dw, -limits.w_max_rps), min(pw + dw, limits.w_max_rps)
+    if v_lo <= v <= v_hi and w_lo <= w <= w_hi:
+        return np.array([v, w])
     l_track, rim_max = limits.half_track_m, limits.wheel_speed_max_mps
-    if abs(v) + abs(w) * l_track > rim_max:
-        lam = _last_inside(pv, pw, v - pv, w - pw, l_track, rim_max)
-        v, w = pv + lam * (v - pv), pw + lam * (w - pw)
-        v, w = _inside_magnitude(v, w, limits)      # rounding only
-    return np.array([v, w])
+    cv, cw = min(max(v, v_lo), v_hi), min(max(w, w_lo), w_hi)
+    if abs(cv) + abs(cw) * l_track <= rim_max:
+        return np.array([cv, cw])
+    # nearest point of the rate box cut by the wheel-speed diamond, in (v, w l)
+    box = [(v_lo, w_lo * l_track), (v_hi, w_lo * l_track), (v_hi, w_hi * l_track),
+           (v_lo, w_hi * l_track)]
+    polygon = _cut_by_diamond(box, rim_max)
+    a, b = _nearest_on_boundary(polygon, v, w * l_track)
+    return np.array(_inside_magnitude(a, b / l_track, limits))     # rounding only
 
 
 def _finite_or_zero(x) -> float:
@@ -96,27 +102,38 @@ def _inside_magnitude(v: float, w: float, limits: Limits) -> tuple[float, float]
     return v, w
 
 
-def _last_inside(pv: float, pw: float, dv: float, dw: float, l_track: float,
-                 rim_max: float) -> float:
-    """Largest lam in [0, 1] with |pv + lam dv| + l |pw + lam dw| <= rim_max.
+def _cut_by_diamond(polygon: list, rim_max: float) -> list:
+    """Clip a convex polygon [(a, b), ...] to |a| + |b| <= rim_max (Sutherland-Hodgman)."""
+    for sa, sb in ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)):
+        out = []
+        n = len(polygon)
+        for k in range(n):
+            p, q = polygon[k], polygon[(k + 1) % n]
+            fp = sa * p[0] + sb * p[1] - rim_max
+            fq = sa * q[0] + sb * q[1] - rim_max
+            if fp <= 0.0:
+                out.append(p)
+            if (fp < 0.0 < fq) or (fq < 0.0 < fp):
+                s = fp / (fp - fq)
+                out.append((p[0] + s * (q[0] - p[0]), p[1] + s * (q[1] - p[1])))
+        polygon = out
+    return polygon
 
-    The left side is convex and piecewise linear in lam, with kinks where a term changes
-    sign, and it holds at lam = 0: walk its pieces to the crossing.
-    """
-    def rim(lam: float) -> float:
-        return abs(pv + lam * dv) + l_track * abs(pw + lam * dw)
 
-    kinks = [lam for lam in ((-pv / dv) if dv else -1.0, (-pw / dw) if dw else -1.0)
-             if 0.0 < lam < 1.0]
-    lo = 0.0
-    for hi in sorted(kinks) + [1.0]:
-        r_lo, r_hi = rim(lo), rim(hi)
-        if r_hi > rim_max:
-            if r_hi == r_lo:
-                return lo
-            return lo + (hi - lo) * max(0.0, (rim_max - r_lo) / (r_hi - r_lo))
-        lo = hi
-    return 1.0
+def _nearest_on_boundary(polygon: list, a: float, b: float) -> tuple[float, float]:
+    """The point of the polygon's boundary nearest to (a, b)."""
+    best, best_d = polygon[0], math.inf
+    n = len(polygon)
+    for k in range(n):
+        p, q = polygon[k], polygon[(k + 1) % n]
+        ea, eb = q[0] - p[0], q[1] - p[1]
+        ee = ea * ea + eb * eb
+        s = 0.0 if ee == 0.0 else min(1.0, max(0.0, ((a - p[0]) * ea + (b - p[1]) * eb) / ee))
+        ca, cb = p[0] + s * ea, p[1] + s * eb
+        d = (ca - a) ** 2 + (cb - b) ** 2
+        if d < best_d:
+            best, best_d = (ca, cb), d
+    return best
 
 
 class TrackingController(Protocol):
