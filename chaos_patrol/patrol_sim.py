@@ -130,7 +130,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--duration', type=float, default=60.0,
                    help='seconds to record (0 = run until Ctrl-C, no report); default 60')
     p.add_argument('--params', action='append', default=None,
-                   help='ROS parameter file(s); default: config/sim.yaml of the package')
+                   help='ROS parameter file(s); default: config/sim.yaml and '
+                        'config/sim_office.yaml of the package (the office map)')
     p.add_argument('--out', default='report', help='report folder (default: report)')
     p.add_argument('--namespace', default='', help='run the graph under this namespace')
     p.add_argument('--domain-id', type=int, default=None,
@@ -149,7 +150,8 @@ def parse_args(argv=None) -> argparse.Namespace:
 def main(argv=None) -> int:
     """Run the simulated patrol and write its report."""
     args = parse_args(argv)
-    params = args.params or [str(config_dir() / 'sim.yaml')]
+    params = args.params or [str(config_dir() / 'sim.yaml'),
+                             str(config_dir() / 'sim_office.yaml')]
     for path in params:
         if not Path(path).is_file():
             print(f'patrol_sim: parameter file {path} not found', file=sys.stderr)
@@ -210,12 +212,19 @@ def write_report(out: Path, recorder: Recorder, t_start: float, t_end: float,
 
     data = report.resample(recorder.series(), t_start, t_end, 0.02)
     report.write_csv(out / 'run.csv', data)
-    ref_params = {}
+    from chaos_patrol.config import merge
+    ref_params: dict = {}
     for path in params:
         section = ros_section(load_yaml(path), 'reference_node', namespace or '/')
-        ref_params.update(section.get('reference', {}))
+        ref_params = merge(ref_params, section.get('reference', {}))
     area = (ref_params.get('area_width_m', 10.0), ref_params.get('area_height_m', 10.0))
-    plots = report.write_plots(out, data, area, settle_s)
+    grid = None
+    map_file = ref_params.get('map', {}).get('yaml_file', '') \
+        if ref_params.get('guidance') == 'mapped' else ''
+    if map_file:
+        from chaos_patrol.maps import load_map
+        grid = load_map(map_file)
+    plots = report.write_plots(out, data, area, settle_s, grid=grid)
     steady = data['t'] >= settle_s
     summary = {
         'duration_s': float(t_end - t_start),

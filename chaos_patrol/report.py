@@ -69,8 +69,12 @@ def write_csv(path: Path, data: Mapping[str, np.ndarray]) -> None:
 
 
 def write_plots(out_dir: Path, data: Mapping[str, np.ndarray], area: tuple[float, float],
-                settle_s: float, title: str = '') -> list[Path]:
-    """Write the four report figures; return their paths."""
+                settle_s: float, title: str = '', grid=None) -> list[Path]:
+    """Write the four report figures; return their paths.
+
+    With ``grid`` (a :class:`~chaos_patrol.maps.OccupancyMap`) the path figure draws the map
+    and its targets instead of the area rectangle.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -78,14 +82,30 @@ def write_plots(out_dir: Path, data: Mapping[str, np.ndarray], area: tuple[float
     t = data['t']
     paths = []
 
-    fig, ax = plt.subplots(figsize=(6, 6))
+    if grid is None:
+        fig, ax = plt.subplots(figsize=(6, 6))
+        ax.add_patch(plt.Rectangle((0, 0), area[0], area[1], fill=False, ec='0.5'))
+        lim = dict(xlim=(-0.2, area[0] + 0.2), ylim=(-0.2, area[1] + 0.2))
+    else:
+        x0, y0, x1, y1 = grid.bounds()
+        fig, ax = plt.subplots(figsize=(9, max(3.0, 9 * (y1 - y0) / max(x1 - x0, 1e-9))))
+        ax.imshow(grid.occupied, origin='lower', extent=(x0, x1, y0, y1), cmap='Greys',
+                  interpolation='nearest', alpha=0.8)
+        for target in grid.targets:
+            ax.plot(target.x, target.y, '*' if target.kind == 'asset' else 's',
+                    color='C3', ms=9)
+            ax.annotate(target.name, (target.x, target.y), fontsize=7, xytext=(3, 3),
+                        textcoords='offset points')
+        lim = dict(xlim=(x0, x1), ylim=(y0, y1))
     ax.plot(data['ref_x'], data['ref_y'], 'k--', lw=1, label='reference')
     ax.plot(data['x'], data['y'], 'C0', lw=1.2, label='robot (ground truth)')
     ax.plot(data['x'][:1], data['y'][:1], 'go', label='start')
-    ax.add_patch(plt.Rectangle((0, 0), area[0], area[1], fill=False, ec='0.5'))
     ax.set(xlabel='x [m]', ylabel='y [m]', title=f'path vs reference {title}'.strip(),
-           aspect='equal', xlim=(-0.2, area[0] + 0.2), ylim=(-0.2, area[1] + 0.2))
-    ax.legend(loc='upper right', fontsize=8)
+           aspect='equal', **lim)
+    if grid is None:
+        ax.legend(loc='upper right', fontsize=8)
+    else:  # above the map, off the targets
+        ax.legend(loc='lower right', bbox_to_anchor=(1.0, 1.0), ncol=3, fontsize=8)
     paths.append(_save(fig, out_dir / 'path.png'))
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)

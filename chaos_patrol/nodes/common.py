@@ -13,7 +13,7 @@ from typing import Any, Callable, Type, TypeVar
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Quaternion, Twist, TwistStamped
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
@@ -315,6 +315,20 @@ def pose_from_odometry(msg: Odometry) -> tuple[np.ndarray, float]:
     p = msg.pose.pose
     return (np.array([p.position.x, p.position.y, quaternion_to_yaw(p.orientation)]),
             stamp_to_s(msg.header.stamp))
+
+
+def occupancy_grid_msg(stamp, frame_id: str, grid) -> OccupancyGrid:
+    """An :class:`~chaos_patrol.maps.OccupancyMap` as nav_msgs/OccupancyGrid (0 / 100)."""
+    msg = OccupancyGrid()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.info.map_load_time = stamp
+    msg.info.resolution = float(grid.resolution)
+    msg.info.height, msg.info.width = (int(v) for v in grid.shape)
+    msg.info.origin.position.x, msg.info.origin.position.y = (float(v) for v in grid.origin[:2])
+    msg.info.origin.orientation = yaw_to_quaternion(grid.origin[2])
+    msg.data = grid.to_grid_data().tolist()
+    return msg
 
 
 def path_msg(stamp, frame_id: str, times, points) -> Path:

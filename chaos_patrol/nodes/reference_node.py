@@ -12,7 +12,13 @@ Publishes (all names relative, so the graph runs under a namespace):
 It subscribes ``odom`` (nav_msgs/Odometry, in ``frame_id``): the path starts where the robot
 is, so a restarted reference_node continues from the robot's position instead of snapping
 back to the dock. Every start draws a fresh start nonce (``os.urandom``) into the key
-derivation, so no two starts with one key share a path.
+derivation, so no two starts with one key share a path. With mapped guidance every later pose
+tells the path whether the robot follows or is blocked (docs/maps.md).
+
+The patrol map of mapped guidance is ``reference.map.yaml_file`` or, with
+``reference.map.use_map_topic``, the ``map`` topic (nav_msgs/OccupancyGrid, transient local,
+as map_server and SLAM nodes publish it); the path starts once map and pose are known, and a
+new map applies from the next start.
 
 The secret key is read from the file named by ``key_file``; neither the key nor anything derived
 from it (initial conditions, table, chaotic states) is logged, published or declared.
@@ -25,16 +31,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import Float64, Int32
 
 from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, StartupError, path_msg,
-                                       pose_from_odometry, run_node)
-from chaos_patrol.reference import ReferenceBuffer, ReferenceConfig, SecureReference
+                                       pose_from_odometry, quaternion_to_yaw, run_node)
+from chaos_patrol.maps import OccupancyMap
+from chaos_patrol.planning import PlanningGrid
+from chaos_patrol.reference import (ReferenceBuffer, ReferenceConfig, SecureReference,
+                                    calibrate, load_patrol_map)
 
 #: Longest preview the node publishes: a controller needs a horizon, not the future path.
 MAX_PREVIEW_S = 2.0
@@ -73,8 +82,18 @@ class ReferenceNode(Node):
         c = self.params.config
         self._key = self._load_key(c)
         t0 = time.monotonic()
-        try:  # checks the configuration and warms the calibration cache
-            SecureReference(c.reference, self._key)
+        self.grid: OccupancyMap | None = None
+        self.prepared: PlanningGrid | None = None
+        self.pending_pose = None
+        r = c.reference
+        try:  # checks the configuration and the map, and warms the calibration cache
+            if r.guidance != 'mapped':
+                SecureReference(r, self._key)
+            else:
+                for name in r.systems:
+                    calibrate(name)
+                if not r.map.use_map_topic:
+                    self.set_map(load_patrol_map(r))
         except ConfigError as exc:
             raise StartupError(f'reference: {exc}') from None
         self.get_logger().info(f'reference generator ready in {time.monotonic() - t0:.2f} s '
@@ -96,12 +115,19 @@ class ReferenceNode(Node):
         self.diag = Diagnostics(self)
         self.published = 0
         self.last_mode = -1
+        self.last_state = None
         # the first pose starts the path (start_at_robot_pose); every pose tells mapped
         # guidance whether the robot follows or is blocked
         self.sub_odom = self.create_subscription(Odometry, 'odom', self.on_odom,
                                                  qos_profile_sensor_data)
+        if r.guidance == 'mapped' and r.map.use_map_topic:
+            # as Nav2's map_server publishes it: latched (transient local), reliable
+            latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                                 reliability=ReliabilityPolicy.RELIABLE)
+            self.sub_map = self.create_subscription(OccupancyGrid, 'map', self.on_map, latched)
         if not c.start_at_robot_pose:
-            self.begin((c.reference.start_x_m, c.reference.start_y_m))
+            self.pending_pose = (r.start_x_m, r.start_y_m)
+            self._try_begin()
         self.timer = self.create_timer(1.0 / c.publish_rate_hz, self.on_timer)
         self.diag_timer = self.create_timer(1.0, self.on_diagnostics)
 
@@ -116,12 +142,48 @@ class ReferenceNode(Node):
         except keys.KeyFileError as exc:
             raise StartupError(str(exc)) from None
 
+    def set_map(self, grid: OccupancyMap) -> None:
+        """Use ``grid`` (zones and keep-out applied) as the patrol map from the next start."""
+        r = self.params.config.reference
+        self.grid = grid
+        self.prepared = PlanningGrid(grid, r.map.inflation_m, r.mapped.lattice_m)
+        self.get_logger().info(f'patrol map {grid.name!r}: {grid.shape[1]} x {grid.shape[0]} '
+                               f'cells of {grid.resolution} m, {len(grid.targets)} targets')
+
+    def on_map(self, msg: OccupancyGrid) -> None:
+        """A map from the ``map`` topic (map_server, SLAM): the patrol area from now on."""
+        c = self.params.config
+        if msg.header.frame_id and msg.header.frame_id != c.frame_id:
+            self.get_logger().warning(f'map is in frame {msg.header.frame_id!r}, the path in '
+                                      f'{c.frame_id!r}: ignored', throttle_duration_sec=5.0)
+            return
+        info = msg.info
+        o = info.origin
+        try:
+            grid = OccupancyMap.from_grid(info.width, info.height, info.resolution,
+                                          (o.position.x, o.position.y,
+                                           quaternion_to_yaw(o.orientation)), msg.data,
+                                          name='map topic')
+            grid = load_patrol_map(c.reference, grid)
+            self.set_map(grid)
+        except ConfigError as exc:
+            self.get_logger().error(f'map topic: {exc}', throttle_duration_sec=5.0)
+            return
+        self._try_begin()
+
+    def _try_begin(self) -> None:
+        needs_map = self.params.config.reference.guidance == 'mapped'
+        if self.buffer is None and self.pending_pose is not None and \
+                (self.grid is not None or not needs_map):
+            self.begin(self.pending_pose)
+
     def begin(self, pose) -> None:
         """Start a new path at ``pose`` (x, y[, yaw]) now, from a fresh start nonce."""
         c = self.params.config
         try:
             generator = SecureReference(c.reference, self._key, keys.new_start_nonce(),
-                                        tuple(float(v) for v in pose))
+                                        tuple(float(v) for v in pose), grid=self.grid,
+                                        prepared=self.prepared)
         except ConfigError as exc:
             self.get_logger().error(f'cannot start the path: {exc}',
                                     throttle_duration_sec=5.0)
@@ -145,7 +207,8 @@ class ReferenceNode(Node):
             return
         if self.buffer is None:
             if c.start_at_robot_pose:
-                self.begin(pose)
+                self.pending_pose = pose
+                self._try_begin()
             return
         t = self.get_clock().now().nanoseconds * 1e-9 - self.start
         _, pts = self.buffer.window(t, 0.0, 1.0)
@@ -176,6 +239,12 @@ class ReferenceNode(Node):
             self.last_mode = mode
         self.pub_mode.publish(Int32(data=mode))
         self.published += 1
+        state = self.buffer.generator.guidance.status().get('guidance_state')
+        if state != self.last_state:   # say blocked / re-planned at once, not within 1 s
+            self.last_state = state
+            if state is not None:
+                self.get_logger().info(f'patrol {state} at t = {t:.1f} s')
+                self.on_diagnostics()
 
     def on_diagnostics(self) -> None:
         """Report the generator state (never anything secret)."""
@@ -189,6 +258,9 @@ class ReferenceNode(Node):
             message = 're-planned: a new route from the robot around the blocked cells'
         if self.buffer is None:
             level, message = Diagnostics.WARN, "waiting for the robot's pose on odom"
+            if self.pending_pose is not None:
+                message = 'waiting for the map on map' if self.grid is None else \
+                    'cannot start the path here (see the log)'
         self.diag.publish(level, message, {'mode': self.last_mode,
                                            'messages_published': self.published, **status})
 

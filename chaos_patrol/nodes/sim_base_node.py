@@ -15,14 +15,15 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, Range
 
 from chaos_patrol.config import param
 from chaos_patrol.guard import GuardConfig, SafetyGuard
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, cmd_vel_type,
+                                       occupancy_grid_msg,
                                        imu_msg, odometry_msg, range_msgs, run_node,
                                        twist_from_msg)
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS, IRArray, RangingConfig
@@ -51,6 +52,11 @@ class SimBaseConfig:
     base_frame_id: str = param('base_link', 'frame of the robot body', read_only=True)
     publish_tf: bool = param(True, 'broadcast odom -> base_link on /tf (when tf2_ros is '
                              'installed)', read_only=True)
+    publish_map: bool = param(False, 'publish the simulated world (ranging.map_yaml) on "map" '
+                              'as map_server does (latched); off when a real map_server runs',
+                              read_only=True)
+    map_frame_id: str = param('odom', 'frame of the published map (the simulated pose is '
+                              'already localised: map and odom coincide)', read_only=True)
     robot: RobotParams = field(default_factory=RobotParams)
     ranging: RangingConfig = field(default_factory=RangingConfig)
     guard: GuardConfig = field(default_factory=GuardConfig)
@@ -84,6 +90,12 @@ class SimBaseNode(Node):
         self.pub_ir = [self.create_publisher(Range, f'ir/{name}', 10) for name in SENSOR_NAMES]
         self.diag = Diagnostics(self)
         self.tf = OdomTf(self, c.publish_tf)
+        if c.publish_map and self.ir.grid is not None:
+            latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                                 reliability=ReliabilityPolicy.RELIABLE)
+            self.pub_map = self.create_publisher(OccupancyGrid, 'map', latched)
+            self.pub_map.publish(occupancy_grid_msg(self.get_clock().now().to_msg(),
+                                                    c.map_frame_id, self.ir.grid))
         self.last_tick = self.now_s()
         self.create_timer(1.0 / c.rate_hz, self.on_sim)
         self.create_timer(1.0 / c.odom_rate_hz, self.on_odom)
