@@ -12,7 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 EXECUTABLES = ('reference_node', 'controller_node', 'sim_base_node', 'serial_bridge_node',
                'patrol_sim', 'chaos_patrol_keygen', 'chaos_patrol_eval',
-               'chaos_patrol_security_eval', 'robot_emulator')
+               'chaos_patrol_security_eval', 'chaos_patrol_patrol', 'robot_emulator')
 
 
 @pytest.fixture(scope='module')
@@ -37,7 +37,8 @@ def test_colcon_puts_the_executables_in_lib(colcon_install):
 
 def test_colcon_installs_config_and_launch_files(colcon_install):
     share = colcon_install / 'share' / 'chaos_patrol'
-    for name in ('sim.yaml', 'robot.yaml', 'example1.yaml', 'example2.yaml'):
+    for name in ('sim.yaml', 'robot.yaml', 'example1.yaml', 'example2.yaml',
+                 'sim_office.yaml', 'maps/office.yaml', 'maps/office.pgm', 'maps/room.pgm'):
         assert (share / 'config' / name).is_file(), name
     assert (share / 'launch' / 'patrol_sim.launch.py').is_file()
     assert (share / 'package.xml').is_file()
