@@ -233,3 +233,30 @@ def test_a_noisy_slam_map_loads_and_plans_where_it_should(tmp_path):
     # it went through the corridor and the door, not through a wall
     crossing = inner[np.argmin(np.abs(inner[:, 1] - (11.0 + shift[1])))]
     assert 15.2 + shift[0] < crossing[0] < 16.0 + shift[0]     # the door: x in [15.2, 16.0]
+
+
+def test_a_public_slam_map_we_did_not_draw_loads_and_is_patrolled():
+    """The TurtleBot3 world as Nav2's map_saver wrote it (test/data, Apache-2.0)."""
+    from chaos_patrol.config import build
+    from chaos_patrol.reference import ReferenceConfig, SecureReference
+    m = load_map(ROOT / 'test' / 'data' / 'turtlebot3_world' / 'map.yaml')
+    assert m.shape == (384, 384) and m.resolution == 0.05 and m.origin == (-10.0, -10.0, 0.0)
+    # the comment line of the PGM header is skipped; grey (205) unknown is occupied
+    assert m.occupied_at(np.array([-8.0, -8.0])) and not m.occupied_at(np.array([-2.0, -0.5]))
+    assert m.occupied_at(np.array([0.0, 0.0])) or m.occupied_at(np.array([0.05, 0.05]))
+    cfg = build(ReferenceConfig, {
+        'systems': ['hyper_lorenz', 'hyper_chen'], 'mode_thresholds': [-10.0, 0.0, 10.0],
+        'mode_x_signals': ['1.4', '2.3', '2.2', '2.1'],
+        'mode_y_signals': ['2.1', '1.3', '2.3', '2.2'], 'mapping': 'quantile',
+        'guidance': 'mapped', 'max_speed_mps': 0.2, 'chaos_step': 0.025,
+        'waypoint': {'min_distance_m': 1.0, 'max_distance_m': 3.0, 'long_min_distance_m': 3.0,
+                     'long_max_distance_m': 5.0},
+        'mapped': {'lattice_m': 0.05, 'corner_radius_m': 0.4},
+        'map': {'robot_radius_m': 0.105, 'clearance_m': 0.05}}, 'reference')
+    gen = SecureReference(cfg, bytes(range(32)), start=(-2.0, -0.5, 0.0), grid=m)
+    _, xy, _ = gen.trajectory(600.0)
+    assert gen.guidance.planner.clearance_at(xy).min() >= 0.155 - 1e-6
+    assert not any(m.footprint_hits(p, 0.105) for p in xy[::25])
+    # it gets round the arena, between the pillars
+    assert np.ptp(xy[:, 0]) > 3.5 and np.ptp(xy[:, 1]) > 3.0
+    assert gen.guidance.status()['sharp_corners'] == 0
