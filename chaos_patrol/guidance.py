@@ -331,6 +331,15 @@ class MappedGuidance(Guidance):
         leg turns more than ``max_corner_rad`` from the heading. None: any first leg.
     speed_mps, sample_period_s, switching_period_s
         Path speed, sample spacing, chaos switching period.
+    prepared
+        The map's :class:`~chaos_patrol.planning.PlanningGrid`, if already prepared.
+
+    Attributes
+    ----------
+    goal : (2,) or None
+        The waypoint of the last planned leg.
+    state : str
+        One of :data:`GUIDANCE_STATES`.
     """
 
     name = 'mapped'
@@ -365,8 +374,7 @@ class MappedGuidance(Guidance):
         radii.append(self.r_min)
         # tighter than r_min is driven slower, down to a crawl
         radii += [self.r_min / 2.0, self.r_min / 4.0, self.r_min / 8.0]
-        self.radii = sorted(set(r for r in radii if r <= config.corner_radius_m or
-                                r <= self.r_min), reverse=True)
+        self.radii = sorted(set(radii), reverse=True)
         # arcs stored at about one sample's travel, so the samples turn smoothly
         self.spacing = max(1e-3, min(0.005, speed_mps * sample_period_s))
         self.block_until = np.full(len(pg.node_xy), -np.inf)
@@ -376,8 +384,7 @@ class MappedGuidance(Guidance):
         self.pts = start[None, :].copy()
         self.cum = np.zeros(1)
         self.limits: deque = deque()   # (s_from, s_to, v_max) along the committed curve
-        self.s = 0.0
-        self.s_base = 0.0               # arc length of pts[0] since the start
+        self.s = 0.0                    # arc length walked since the (re)start [m]
         self.v = 0.0
         self.route: list[np.ndarray] = [start.copy()]
         self.goal: np.ndarray | None = None
@@ -394,7 +401,6 @@ class MappedGuidance(Guidance):
         self.history: deque = deque()
         self.hold = False
         self._replan_from: tuple | None = None
-        self._view: ChaosView | None = None
 
     # ------------------------------------------------------------------ planning
     def _blocked_nodes(self) -> np.ndarray | None:
@@ -576,7 +582,6 @@ class MappedGuidance(Guidance):
 
     def step(self, view: ChaosView, t: float, jumped: bool) -> np.ndarray:
         self.t = t
-        self._view = view
         if self._replan_from is not None:
             self._restart(view, *self._replan_from)
             self._replan_from = None

@@ -47,8 +47,6 @@ class PlanningGrid:
         Node spacing of the planning lattice [m] (rounded to whole cells).
     cost_weight, cost_decay_m
         Extra cost near obstacles (see the module docstring).
-    blocked_cells
-        Optional (rows, cols) bool mask of cells to treat as occupied for planning only.
     """
 
     def __init__(self, grid: OccupancyMap, inflation_m: float, lattice_m: float = 0.1,
