@@ -7,8 +7,9 @@
    prepare (clearance field, lattice graph, components) and the mapped guidance's start-up.
    Target: <= 2 s in all.
 2. One leg on every shipped map (plan on the lattice + pull tight + round the corners, as
-   mapped guidance does it), between random reachable points. Target: <= 50 ms on the
-   biggest shipped map.
+   mapped guidance does it), between random reachable points, with the lattice of the map's
+   shipped parameter file (0.1 m; 0.15 m for the warehouse, which has no narrow passage), and
+   the warehouse at 0.1 m too. Target: <= 50 ms on the biggest shipped map.
 """
 
 from __future__ import annotations
@@ -99,14 +100,15 @@ def main() -> None:
         legs = time_leg(big, np.random.default_rng(1), 30)
         print(f'  one leg there: median {1e3 * statistics.median(legs):.0f} ms, max '
               f'{1e3 * max(legs):.0f} ms (lattice {pg.node_shape[1]} x {pg.node_shape[0]})')
-    for name in ('room', 'office', 'warehouse'):
+    for name, lattice in (('room', 0.1), ('office', 0.1), ('warehouse', 0.15),
+                          ('warehouse', 0.1)):
         m = load_map(f'{name}.yaml')
-        guide = MappedGuidance(MappedConfig(), WaypointConfig(), m, INFLATION, START[name],
-                               0.0, 0.2, 0.02, 5.0)
+        guide = MappedGuidance(MappedConfig(lattice_m=lattice), WaypointConfig(), m, INFLATION,
+                               START[name], 0.0, 0.2, 0.02, 5.0)
         legs = np.array(time_leg(guide, np.random.default_rng(2), 200))
-        print(f'{name:9s} one leg (plan + tighten + round): median {1e3 * np.median(legs):.1f} '
-              f'ms, p95 {1e3 * np.quantile(legs, 0.95):.1f} ms, max {1e3 * legs.max():.1f} ms '
-              f'(target <= 50 ms on the biggest)')
+        print(f'{name:9s} lattice {lattice} m, one leg (plan + tighten + round): median '
+              f'{1e3 * np.median(legs):.1f} ms, p95 {1e3 * np.quantile(legs, 0.95):.1f} ms, max '
+              f'{1e3 * legs.max():.1f} ms (target <= 50 ms on the biggest)')
 
 
 if __name__ == '__main__':

@@ -7,6 +7,8 @@
     reference:
       map:
         yaml_file: warehouse.yaml
+      mapped:
+        lattice_m: 0.15          # no passage here is narrower than 2 m: a coarser lattice
       waypoint:                  # legs of 3-10 m (20 % of 10-30 m): the floor is larger
         min_distance_m: 3.0
         max_distance_m: 10.0
