@@ -37,8 +37,10 @@ def load_key(path: str | os.PathLike, allow_insecure_permissions: bool = False) 
     KeyFileError
         If the file cannot be read, is readable by group or others (unless
         ``allow_insecure_permissions``), or does not hold exactly 256 bits.
+
+    A leading ``~`` is expanded to the user's home, as a shell would.
     """
-    path = Path(path)
+    path = Path(path).expanduser()
     try:
         st = path.stat()
     except OSError as exc:
@@ -72,13 +74,19 @@ def write_new_key(path: str | os.PathLike, overwrite: bool = False) -> Path:
     The file is created with ``O_EXCL`` and mode 0600 from the start, so the key is never
     readable by others, not even briefly; a symbolic link is never followed. With
     ``overwrite`` an existing file is truncated and set to mode 0600 before the key is written.
+    A leading ``~`` is expanded, and missing folders are created with mode 0700.
 
     Raises
     ------
     KeyFileError
         If the file exists (without ``overwrite``) or cannot be created.
     """
-    path = Path(path)
+    path = Path(path).expanduser()
+    try:
+        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    except OSError as exc:
+        raise KeyFileError(f'key file {path}: cannot create its folder ({exc.strerror})') \
+            from None
     flags = (os.O_WRONLY | os.O_CREAT | getattr(os, 'O_NOFOLLOW', 0)
              | (os.O_TRUNC if overwrite else os.O_EXCL))
     try:

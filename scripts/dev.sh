@@ -14,9 +14,14 @@ python=${PYTHON:-python3}
 stamp="$venv/.chaos_patrol-requirements"
 want=$(cat requirements.txt constraints.txt | sha256sum | cut -d' ' -f1)
 if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  echo "[dev] creating $venv (ROS 2 Jazzy wheels, pinned; about a minute)" >&2
-  rm -rf "$venv"
-  "$python" -m venv "$venv"
+  if [ -x "$venv/bin/python" ] && [ -n "${CHAOS_PATROL_VENV:-}" ]; then
+    # the user's own venv: never delete it, bring its packages to the pins in place
+    echo "[dev] updating $venv to the pinned packages" >&2
+  else
+    echo "[dev] creating $venv (ROS 2 Jazzy wheels, pinned; about a minute)" >&2
+    rm -rf "$venv"
+    "$python" -m venv "$venv"
+  fi
   log="$venv/.install.log"
   if ! "$venv/bin/python" -m pip install -q --disable-pip-version-check \
       -r requirements.txt -c constraints.txt > "$log" 2>&1; then

@@ -97,6 +97,17 @@ def test_keygen_creates_a_private_key_file_and_never_prints_it(tmp_path, capsys)
     assert keys.load_key(path) != key
 
 
+def test_readme_keygen_command_works_on_a_fresh_home(tmp_path, monkeypatch, capsys):
+    """Found 9: ``chaos_patrol_keygen ~/.config/chaos_patrol/patrol.key`` (the README's command)
+    failed when the folder did not exist, and ``~`` was not expanded in ``key_file``."""
+    monkeypatch.setenv('HOME', str(tmp_path))
+    assert keygen.main(['~/.config/chaos_patrol/patrol.key']) == 0
+    path = tmp_path / '.config' / 'chaos_patrol' / 'patrol.key'
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert stat.S_IMODE(path.parent.stat().st_mode) == 0o700
+    assert keys.load_key('~/.config/chaos_patrol/patrol.key') == keys.load_key(path)
+
+
 def test_keygen_does_not_follow_a_symbolic_link(tmp_path, capsys):
     target = _write(tmp_path / 'target', b'keep me', 0o644)
     link = tmp_path / 'link'
