@@ -8,8 +8,10 @@
 /**:
   ros__parameters:
     use_stamped_cmd_vel: true    # controller_node publishes, the base subscribes
-    base_frame_id: base_link
+    frame_prefix: ''             # e.g. robot1/ for several robots on one /tf
+    map_frame_id: map            # the patrol area; shared by all robots, never prefixed
     odom_frame_id: odom
+    base_frame_id: base_link
 
 /**/reference_node:
   ros__parameters:
@@ -17,7 +19,7 @@
     publish_rate_hz: 20.0
     preview_horizon_s: 1.0
     preview_step_s: 0.02
-    frame_id: odom
+    frame_id: map                # the patrol area (odom works without localisation)
     reference:
       # The secure patrol design of docs/security.md: two hyperchaotic systems, chaotically
       # switched every 5 s; the active mode's signals pick the next waypoint among the least

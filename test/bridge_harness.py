@@ -163,7 +163,7 @@ class BridgeHarness:
         self.cmd = None
         self.executor.shutdown(timeout_sec=2.0)
         self._thread.join(timeout=2.0)
-        self.node.on_shutdown()
+        self.node.on_exit()
         self.node.destroy_node()
         self.probe.destroy_node()
         self.emu.stop()

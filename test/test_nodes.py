@@ -60,8 +60,9 @@ def controller(rclpy_context):
     h.close()
 
 
-def _feed(h, pose, ref_offset=(0.5, 0.0), seconds=0.6):
+def _feed(h, pose, ref_offset=(0.5, 0.0), seconds=0.6, frame='odom', ref_origin=None):
     """Publish odometry at pose and a moving reference ahead of it for ``seconds``."""
+    origin = pose[:2] if ref_origin is None else ref_origin
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         now = h.node.get_clock().now()
@@ -70,9 +71,9 @@ def _feed(h, pose, ref_offset=(0.5, 0.0), seconds=0.6):
         h.odom.publish(odometry_msg(stamp, pose, (0.0, 0.0), 'odom', 'base_link',
                                     1e-4, 1e-4, 1e-4, 1e-4))
         times = t + 0.02 * np.arange(60)
-        pts = np.column_stack([pose[0] + ref_offset[0] + 0.1 * (times - t),
-                               np.full(60, pose[1] + ref_offset[1])])
-        h.path.publish(path_msg(stamp, 'odom', times, pts))
+        pts = np.column_stack([origin[0] + ref_offset[0] + 0.1 * (times - t),
+                               np.full(60, origin[1] + ref_offset[1])])
+        h.path.publish(path_msg(stamp, frame, times, pts))
         h.spin(0.02)
 
 
@@ -118,6 +119,88 @@ def test_runtime_parameter_change_is_checked_and_applied(controller):
     assert node.params.config.control.controller == 'pure_pursuit'
     ro = node.set_parameters([Parameter('rate_hz', value=10.0)])[0]
     assert not ro.successful  # read-only
+
+
+def test_an_outage_gives_one_warning_and_one_reset_not_one_per_step(controller):
+    """Found 5: a 1 s outage gave 39 warnings and 39 controller resets (the reason carried the
+    data's age)."""
+    h = controller
+    h.spin_until(lambda: h.peer.count_subscribers('odom') >= 1)
+    _feed(h, (0.0, 0.0, 0.0))
+    resets = []
+    original = h.node.controller.reset
+    h.node.controller.reset = lambda: (resets.append(1), original())[1]
+    stops = h.node.stops
+    h.spin(1.0)                        # a 1 s outage of both inputs
+    _feed(h, (0.0, 0.0, 0.0), seconds=0.3)
+    assert h.node.stop_reason is None
+    assert h.node.stops - stops == 1
+    assert len(resets) == 1
+
+
+def test_a_limits_change_keeps_what_the_controller_learned(controller):
+    """Found 5: any accepted runtime change rebuilt the controller and dropped what t3fpc
+    had learned."""
+    node = controller.node
+    learner = node.controller
+    assert learner.name == 't3fpc'
+    ok = node.set_parameters([Parameter('control.limits.v_max_mps', value=0.25),
+                              Parameter('odom_timeout_s', value=0.3)])
+    assert all(r.successful for r in ok)
+    assert node.controller is learner and node.rebuilds == 0
+    assert node.safe.limits.v_max_mps == 0.25 and learner.limits.v_max_mps == 0.25
+    ok = node.set_parameters([Parameter('control.fpc.population', value=12)])[0]
+    assert ok.successful, ok.reason
+    assert node.controller is not learner and node.rebuilds == 1
+
+
+def test_a_best_effort_odometry_source_connects(controller):
+    """Found 9: reliable depth-1 subscriptions never matched a best-effort odometry."""
+    from rclpy.qos import qos_profile_sensor_data
+    h = controller
+    h.odom = h.peer.create_publisher(Odometry, 'odom', qos_profile_sensor_data)
+    assert h.spin_until(lambda: h.odom.get_subscription_count() >= 1)
+    _feed(h, (0.0, 0.0, 0.0))
+    assert h.node.stop_reason is None and h.cmds[-1][0] > 0.05
+
+
+def test_the_controller_checks_the_frames(controller):
+    """Found 7: the controller never checked that the reference and odometry frames agree."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    h = controller
+    h.spin_until(lambda: h.peer.count_subscribers('odom') >= 1)
+    _feed(h, (0.0, 0.0, 0.0), frame='map')          # the path in map, no localisation yet
+    assert 'localisation' in h.node.stop_reason and h.cmds[-1] == (0.0, 0.0)
+    _feed(h, (0.0, 0.0, 0.0), frame='elsewhere')
+    assert "'elsewhere'" in h.node.stop_reason and h.cmds[-1] == (0.0, 0.0)
+    loc = h.peer.create_publisher(PoseWithCovarianceStamped, 'pose', 10)
+    h.spin_until(lambda: loc.get_subscription_count() >= 1)
+    msg = PoseWithCovarianceStamped()
+    msg.header.frame_id = 'map'
+    msg.header.stamp = h.node.get_clock().now().to_msg()
+    msg.pose.pose.position.x = 3.0                   # map -> odom is a 3 m shift in x
+    msg.pose.pose.orientation.w = 1.0
+    loc.publish(msg)
+    h.spin(0.1)
+    _feed(h, (0.0, 0.0, 0.0), frame='map', ref_origin=(3.0, 0.0))
+    assert h.node.stop_reason is None and h.cmds[-1][0] > 0.05
+    pose, _ = h.node.robot.in_frame('map')
+    np.testing.assert_allclose(pose, (3.0, 0.0, 0.0), atol=1e-9)
+
+
+def test_a_robot_that_does_not_move_is_reported_blocked_not_tracking(controller):
+    """Found 4: the robot stood stopped by the IR guard 4.8 m off the reference while the
+    controller reported "tracking"."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    h = controller
+    diags = []
+    h.peer.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diags.extend(
+        s.message for s in m.status if s.name.endswith('controller_node')), 10)
+    h.spin_until(lambda: h.peer.count_subscribers('odom') >= 1)
+    _feed(h, (1.0, 1.0, 0.0), seconds=3.5)           # commanded forward, never moves
+    h.node.on_diagnostics()
+    h.spin(0.1)
+    assert diags and diags[-1].startswith('blocked'), diags
 
 
 def test_bad_startup_override_names_the_parameter(rclpy_context):
@@ -180,7 +263,10 @@ def test_sim_base_publishes_odometry_imu_and_ranges(rclpy_context):
         assert (odom.header.frame_id, odom.child_frame_id) == ('odom', 'base_link')
         cov = np.array(odom.pose.covariance).reshape(6, 6)
         assert np.all(np.diag(cov) > 0.0)
-        assert odom.pose.pose.position.x == pytest.approx(9.5, abs=0.05)
+        assert odom.pose.pose.position.x == 0.0           # odom starts where the robot does
+        truth = got['truth'][-1]
+        assert truth.header.frame_id == 'map'
+        assert truth.pose.pose.position.x == pytest.approx(9.5, abs=1e-6)
         imu = got['imu'][-1]
         assert imu.orientation_covariance[0] == -1.0
         front = got['ir']['front_left']
@@ -192,11 +278,55 @@ def test_sim_base_publishes_odometry_imu_and_ranges(rclpy_context):
         h.close()
 
 
+def test_sim_odometry_drifts_continuously_and_the_localised_pose_is_in_map(rclpy_context):
+    """Found 7: the simulated odom carried white noise (REP 105 wants it continuous), the
+    patrol area lived in the drifting odom, and two robots' frames collided on /tf."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
+
+    from chaos_patrol.frames import compose
+    from chaos_patrol.nodes.common import pose_from_odometry, quaternion_to_yaw
+    from chaos_patrol.nodes.sim_base_node import SimBaseNode
+    h = Harness(rclpy_context, SimBaseNode(context=rclpy_context, parameter_overrides=[
+        Parameter('initial_x_m', value=2.0), Parameter('initial_y_m', value=3.0),
+        Parameter('frame_prefix', value='robot7/'), Parameter('guard.enabled', value=False)]))
+    odom, truth, located = [], [], []
+    h.peer.create_subscription(Odometry, 'odom', odom.append, 100)
+    h.peer.create_subscription(Odometry, 'ground_truth', truth.append, 100)
+    h.peer.create_subscription(PoseWithCovarianceStamped, 'pose', located.append, 100)
+    cmd = h.peer.create_publisher(TwistStamped, 'cmd_vel', 10)
+    try:
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
+            m = TwistStamped()
+            m.header.stamp = h.node.get_clock().now().to_msg()
+            m.twist.linear.x, m.twist.angular.z = 0.3, 0.4
+            cmd.publish(m)
+            h.spin(0.02)
+        assert len(odom) > 100 and len(located) > 20
+        assert (odom[-1].header.frame_id, odom[-1].child_frame_id) == ('robot7/odom',
+                                                                      'robot7/base_link')
+        assert located[-1].header.frame_id == 'map'
+        xy = np.array([pose_from_odometry(m)[0][:2] for m in odom])
+        step = np.hypot(*np.diff(xy, axis=0).T)
+        assert step.max() < 0.3 * 0.05                    # continuous: no jumps
+        start = np.array([2.0, 3.0, 0.0])
+        odom_in_map = compose(start, pose_from_odometry(odom[-1])[0])
+        true = pose_from_odometry(truth[-1])[0]
+        drift = np.hypot(*(odom_in_map[:2] - true[:2]))
+        assert 1e-4 < drift < 0.1                        # it drifts, slowly
+        p = located[-1].pose.pose
+        loc = np.array([p.position.x, p.position.y, quaternion_to_yaw(p.orientation)])
+        assert np.hypot(*(loc[:2] - true[:2])) < 0.1     # within the sampling lag + noise
+    finally:
+        h.close()
+
+
 def _reference_node_at(context, pose, **overrides):
     """A reference_node that has received the robot's pose; returns (harness, paths, modes)."""
     from std_msgs.msg import Int32
 
     from chaos_patrol.nodes.reference_node import ReferenceNode
+    overrides.setdefault('frame_id', 'odom')       # no localisation in these tests
     params = [Parameter(k, value=v) for k, v in overrides.items()]
     h = Harness(context, ReferenceNode(context=context, parameter_overrides=params))
     paths, modes = [], []
@@ -259,3 +389,48 @@ def test_a_restarted_reference_node_continues_from_the_robot_with_a_new_path(rcl
     finally:
         h.close()
     assert np.max(np.hypot(*(again - paths_of_starts[1]).T)) > 2.0
+
+
+def test_reference_lifecycle_and_operator_start_pause_stop(rclpy_context):
+    """Found 8: the path's clock started with the process; there was no start, pause or stop,
+    and no patrol state on /diagnostics."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_srvs.srv import Trigger
+
+    from chaos_patrol.nodes.common import lifecycle_state, path_arrays
+    h, paths, _ = _reference_node_at(rclpy_context, (2.0, 2.0, 0.0))
+    diags = []
+    h.peer.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diags.extend(
+        (s.message, {kv.key: kv.value for kv in s.values}) for s in m.status), 10)
+
+    def call(name):
+        client = h.peer.create_client(Trigger, f'patrol/{name}')
+        assert client.wait_for_service(timeout_sec=5.0)
+        future = client.call_async(Trigger.Request())
+        assert h.spin_until(future.done, 5.0)
+        return future.result()
+    try:
+        assert lifecycle_state(h.node) == 'active'
+        assert h.node.patrol.state == 'patrolling'
+        assert call('pause').success
+        h.spin(0.3)
+        n = len(paths)
+        h.spin(0.5)
+        held = np.array([path_arrays(m)[1] for m in paths[n:]]).reshape(-1, 2)
+        assert len(held) and np.ptp(held, axis=0).max() == 0.0      # holding one point
+        assert diags[-1][1]['patrol_state'] == 'paused'
+        assert not call('pause').success                            # not twice
+        assert call('resume').success
+        assert call('stop').success
+        h.spin(0.3)
+        n = len(paths)
+        h.spin(0.5)
+        assert len(paths) == n                                      # no reference when stopped
+        assert 'stopped' in diags[-1][0]
+        h.node.trigger_deactivate()
+        assert lifecycle_state(h.node) == 'inactive'
+        assert not call('start').success                            # only while active
+        h.node.trigger_activate()                                   # t = 0 again, from the pose
+        assert h.node.patrol.state == 'patrolling'
+    finally:
+        h.close()

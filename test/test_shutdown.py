@@ -1,7 +1,7 @@
 """Ctrl-C and SIGTERM on a driving robot: every node through its real entry point.
 
 Found 3 of issue 11: in 3 of 4 SIGINTs to a driving controller_node no zero command reached a
-subscriber (rclpy's handler shut the context down before ``on_shutdown`` published), and a
+subscriber (rclpy's handler shut the context down before the node's zero was published), and a
 SIGINT during message conversion killed it with ``RuntimeError: Unable to convert call
 argument '0' to Python object`` from ``take_message`` (7 of 10 with a heavy Path stream).
 
@@ -162,13 +162,20 @@ def test_reference_node_stops_cleanly(probe, domain, config_dir):
 
     from chaos_patrol.nodes.common import odometry_msg
 
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    from chaos_patrol.nodes.common import pose_msg
+
     paths = []
     probe.node.create_subscription(Path, 'reference/path', paths.append, 10)
     odom = probe.node.create_publisher(Odometry, 'odom', 10)
+    located = probe.node.create_publisher(PoseWithCovarianceStamped, 'pose', 10)
 
-    def feed():
-        odom.publish(odometry_msg(probe.node.get_clock().now().to_msg(), (2.0, 3.0, 0.0),
-                                  (0.0, 0.0), 'odom', 'base_link', 1e-4, 1e-4, 1e-4, 1e-4))
+    def feed():   # the robot at (2, 3) in map: odometry and a localised pose
+        stamp = probe.node.get_clock().now().to_msg()
+        odom.publish(odometry_msg(stamp, (0.0, 0.0, 0.0), (0.0, 0.0), 'odom', 'base_link',
+                                  1e-4, 1e-4, 1e-4, 1e-4))
+        located.publish(pose_msg(stamp, 'map', (2.0, 3.0, 0.0), 1e-4, 1e-4))
     proc = start('reference_node', config_dir / 'sim.yaml', domain)
     try:
         assert probe.spin_until(lambda: len(paths) > 3, 30.0, feed)

@@ -273,6 +273,19 @@ def odometry_msg(stamp, pose, twist, frame_id: str, child_frame_id: str,
     return msg
 
 
+def pose_msg(stamp, frame_id: str, pose, position_var: float, heading_var: float):
+    """geometry_msgs/PoseWithCovarianceStamped of a planar pose (a localisation's output)."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    msg = PoseWithCovarianceStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.pose.pose.position.x = float(pose[0])
+    msg.pose.pose.position.y = float(pose[1])
+    msg.pose.pose.orientation = yaw_to_quaternion(float(pose[2]))
+    msg.pose.covariance = _diag6(position_var, position_var, 1e6, 1e6, 1e6, heading_var)
+    return msg
+
+
 def imu_msg(stamp, frame_id: str, yaw_rate: float, yaw_rate_var: float):
     """sensor_msgs/Imu with the yaw rate only (orientation and acceleration marked unknown)."""
     msg = Imu()
@@ -287,13 +300,15 @@ def imu_msg(stamp, frame_id: str, yaw_rate: float, yaw_rate_var: float):
 
 
 def range_msgs(stamp, names, values, field_of_view: float, min_range: float,
-               max_range: float) -> list:
-    """One sensor_msgs/Range (INFRARED, frame ``ir_<name>``) per IR sensor reading [m]."""
+               max_range: float, frame_prefix: str = '') -> list:
+    """One sensor_msgs/Range (INFRARED, frame ``[prefix]ir_<name>``, as in the URDF) per IR
+    sensor reading [m]."""
+    from chaos_patrol.frames import prefixed
     out = []
     for name, value in zip(names, values):
         msg = Range()
         msg.header.stamp = stamp
-        msg.header.frame_id = f'ir_{name}'
+        msg.header.frame_id = prefixed(frame_prefix, f'ir_{name}')
         msg.radiation_type = Range.INFRARED
         msg.field_of_view = float(field_of_view)
         msg.min_range = float(min_range)
@@ -429,7 +444,7 @@ def run_node(factory: Callable[[], Node], args=None) -> int:
     """Run a node the ROS way: init, spin, orderly shutdown; report start-up errors clearly.
 
     SIGINT (Ctrl-C) and SIGTERM (``ros2 launch``, systemd) stop the spin loop; then, with the
-    context still alive, the node's ``on_shutdown()`` runs (the controller publishes its zero
+    context still alive, the node's ``on_exit()`` runs (the controller publishes its zero
     command and waits for it to be acknowledged), the node is destroyed and the context shut
     down. Returns the process exit code: 0 after a signal, 2 for a start-up error such as a bad
     parameter, 1 if the node raised.
@@ -458,9 +473,9 @@ def run_node(factory: Callable[[], Node], args=None) -> int:
     finally:
         try:
             if node is not None:
-                shutdown = getattr(node, 'on_shutdown', None)
-                if shutdown is not None and rclpy.ok():
-                    shutdown()
+                leave = getattr(node, 'on_exit', None)
+                if leave is not None and rclpy.ok():
+                    leave()
                 node.destroy_node()
         finally:
             if rclpy.ok():
@@ -470,7 +485,8 @@ def run_node(factory: Callable[[], Node], args=None) -> int:
 
 
 class OdomTf:
-    """Broadcast odom -> base_link on /tf when tf2_ros is installed (no-op otherwise).
+    """Broadcast planar transforms (map -> odom, odom -> base_link) on /tf when tf2_ros is
+    installed; without it (the PyPI wheels) say so once and do nothing.
 
     The PyPI ROS wheels have no tf2_ros; a robot laptop with ROS from apt has it, and RViz
     needs the transform there.
@@ -484,6 +500,8 @@ class OdomTf:
             from geometry_msgs.msg import TransformStamped
             from tf2_ros import TransformBroadcaster
         except ImportError:
+            node.get_logger().info('tf2_ros is not installed: no transforms on /tf (install '
+                                   'ros-jazzy-tf2-ros; the nodes themselves do not need it)')
             return
         self._msg_type = TransformStamped
         self._broadcaster = TransformBroadcaster(node)
@@ -505,3 +523,109 @@ class OdomTf:
         t.transform.translation.y = float(pose[1])
         t.transform.rotation = yaw_to_quaternion(float(pose[2]))
         self._broadcaster.sendTransform(t)
+
+
+class RobotPose:
+    """The robot's pose in the patrol frame, from ``odom`` and (for ``map``) a localised pose.
+
+    Subscribes ``odom`` (nav_msgs/Odometry, best-effort QoS so a sensor-data publisher
+    connects too) and ``pose`` (geometry_msgs/PoseWithCovarianceStamped in ``map``: AMCL's
+    ``amcl_pose``, a SLAM system's, or the simulated base's; remap it). A path in the odometry
+    frame uses the odometry directly; a path in ``map`` uses the odometry carried through the
+    ``map -> odom`` correction of :class:`chaos_patrol.frames.MapOdomTracker`. Messages in any
+    other frame are dropped and counted, with a throttled warning naming both frames.
+    """
+
+    def __init__(self, node: Node, odom_frame_id: str, map_frame_id: str,
+                 on_update: Callable[[], None] | None = None):
+        from geometry_msgs.msg import PoseWithCovarianceStamped
+        from rclpy.qos import qos_profile_sensor_data
+
+        from chaos_patrol.frames import MapOdomTracker
+        self.node = node
+        self.odom_frame_id = odom_frame_id
+        self.map_frame_id = map_frame_id
+        self.on_update = on_update
+        self.tracker = MapOdomTracker()
+        self.odom_pose: np.ndarray | None = None
+        self.odom_time = -math.inf         # node clock when the last odometry arrived
+        self.frame_errors = 0
+        self.last_frame_error = ''
+        node.create_subscription(Odometry, 'odom', self._on_odom, qos_profile_sensor_data)
+        node.create_subscription(PoseWithCovarianceStamped, 'pose', self._on_pose,
+                                 qos_profile_sensor_data)
+
+    def _frame_error(self, what: str, got: str, want: str) -> None:
+        self.frame_errors += 1
+        self.last_frame_error = f'{what} in frame {got!r}, expected {want!r}'
+        self.node.get_logger().warning(f'dropping {self.last_frame_error}',
+                                       throttle_duration_sec=5.0)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        if msg.header.frame_id != self.odom_frame_id:
+            self._frame_error('odom', msg.header.frame_id, self.odom_frame_id)
+            return
+        pose, stamp = pose_from_odometry(msg)
+        if not np.all(np.isfinite(pose)):
+            self.odom_pose = pose         # the controller stops on it
+        else:
+            self.odom_pose = pose
+            self.tracker.add_odometry(stamp, pose)
+        self.odom_time = self.node.get_clock().now().nanoseconds * 1e-9
+        if self.on_update is not None:
+            self.on_update()
+
+    def _on_pose(self, msg) -> None:
+        if msg.header.frame_id != self.map_frame_id:
+            self._frame_error('pose', msg.header.frame_id, self.map_frame_id)
+            return
+        p = msg.pose.pose
+        pose = np.array([p.position.x, p.position.y, quaternion_to_yaw(p.orientation)])
+        if np.all(np.isfinite(pose)):
+            self.tracker.add_localized(stamp_to_s(msg.header.stamp), pose)
+
+    def in_frame(self, frame_id: str) -> tuple[np.ndarray | None, str | None]:
+        """(pose, None) in ``frame_id``, or (None, why not)."""
+        if self.odom_pose is None:
+            return None, 'waiting for odometry'
+        if frame_id == self.odom_frame_id:
+            return self.odom_pose, None
+        if frame_id == self.map_frame_id:
+            if not np.all(np.isfinite(self.odom_pose)):
+                return self.odom_pose, None
+            pose = self.tracker.pose_in_map()
+            if pose is None:
+                return None, f'waiting for localisation (a pose in {self.map_frame_id!r})'
+            return pose, None
+        return None, (f'the path is in frame {frame_id!r}, the robot in '
+                      f'{self.odom_frame_id!r} and {self.map_frame_id!r}')
+
+
+def lifecycle_state(node) -> str:
+    """Label of a lifecycle node's current state (``unconfigured``, ``inactive``, ...)."""
+    return node._state_machine.current_state[1]
+
+
+def autostart(node, default: bool = True) -> None:
+    """Declare ``autostart`` and, if true, configure and activate the lifecycle node now.
+
+    With ``autostart: false`` the node waits, unconfigured, for a lifecycle manager
+    (``ros2 lifecycle set <node> configure``, Nav2's lifecycle_manager, a launch event).
+
+    Raises
+    ------
+    StartupError
+        If configuring or activating fails; the node's ``startup_error`` says why.
+    """
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    value = node.declare_parameter('autostart', default, ParameterDescriptor(
+        name='autostart', read_only=True,
+        description='configure and activate at start-up (false: wait for a lifecycle '
+                    'manager)')).value
+    if not value:
+        return
+    for step in (node.trigger_configure, node.trigger_activate):
+        if step() != TransitionCallbackReturn.SUCCESS:
+            raise StartupError(getattr(node, 'startup_error', None) or
+                               f'{step.__name__[8:]} failed')

@@ -1,18 +1,29 @@
 """reference_node: publishes the secure chaotic reference path with a short preview.
 
-Publishes (all names relative, so the graph runs under a namespace):
+A managed (lifecycle) node. Publishes (all names relative, so the graph runs under a
+namespace):
 
 * ``reference/path`` (nav_msgs/Path): the preview, poses stamped with their future times;
 * ``reference/point`` (geometry_msgs/PointStamped): the reference point now;
 * ``reference/mode`` (std_msgs/Int32): the active switching mode;
 * ``reference/switching_signal`` (std_msgs/Float64): only with the public demo key and
   ``publish_switching_signal``, for plots;
-* ``/diagnostics``.
+* ``/diagnostics``: the patrol state (``patrolling``, ``paused``, ``stopped``, ``waiting for the
+  robot's pose``) and the lifecycle state.
 
-It subscribes ``odom`` (nav_msgs/Odometry, in ``frame_id``): the path starts where the robot
-is, so a restarted reference_node continues from the robot's position instead of snapping
-back to the dock. Every start draws a fresh start nonce (``os.urandom``) into the key
-derivation, so no two starts with one key share a path.
+Lifecycle: *configure* reads the key file and checks the generator; *activate* starts a patrol
+(t = 0 when the robot's pose in ``frame_id`` is known, from that pose); *deactivate* stops
+publishing, so the controller brings the robot to a stop. With ``autostart`` (default) the
+node configures and activates itself. The operator's services (std_srvs/Trigger) while active:
+``patrol/start`` (a new path from the robot's pose, or continue a paused one), ``patrol/pause``
+(the reference holds where it is; the path's clock stops), ``patrol/resume`` and
+``patrol/stop`` (no reference: the controller commands zero).
+
+It subscribes ``odom`` and, for a path in ``map``, the localised ``pose``
+(:class:`chaos_patrol.nodes.common.RobotPose`): the path starts where the robot is, so a
+restarted reference_node continues from the robot's position instead of snapping back to the
+dock. Every start draws a fresh start nonce (``os.urandom``) into the key derivation, so no two
+starts with one key share a path.
 
 The secret key is read from the file named by ``key_file``; neither the key nor anything derived
 from it (initial conditions, table, chaotic states) is logged, published or declared.
@@ -25,15 +36,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
-from nav_msgs.msg import Odometry, Path
-from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from nav_msgs.msg import Path
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from std_msgs.msg import Float64, Int32
+from std_srvs.srv import Trigger
 
 from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, param
-from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, StartupError, path_msg,
-                                       pose_from_odometry, run_node)
+from chaos_patrol.frames import prefixed
+from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, RobotPose, StartupError,
+                                       autostart, lifecycle_state, path_msg, run_node)
+from chaos_patrol.patrol import PatrolState
 from chaos_patrol.reference import ReferenceBuffer, ReferenceConfig, SecureReference
 
 #: Longest preview the node publishes: a controller needs a horizon, not the future path.
@@ -44,8 +57,8 @@ MAX_PREVIEW_S = 2.0
 class ReferenceNodeConfig:
     """Parameters of reference_node (the generator's own are in the ``reference`` section)."""
 
-    key_file: str = param('', 'path of the 256-bit secret key file; empty = public demo key',
-                          read_only=True)
+    key_file: str = param('', 'path of the 256-bit secret key file (~ expands); empty = '
+                          'public demo key', read_only=True)
     allow_insecure_key_permissions: bool = param(False, 'accept a key file readable by group '
                                                  'or others', read_only=True)
     publish_rate_hz: float = param(20.0, 'rate of the preview and point messages [Hz]',
@@ -54,66 +67,148 @@ class ReferenceNodeConfig:
                                      low=0.0, high=MAX_PREVIEW_S)
     preview_step_s: float = param(0.02, 'spacing of the preview poses [s]',
                                   low=0.005, high=1.0)
-    frame_id: str = param('odom', 'frame of the published path', read_only=True)
-    start_at_robot_pose: bool = param(True, 'start the path where the robot is (the first '
-                                      'pose on odom, in frame_id); false: at '
-                                      'reference.start_x_m/start_y_m at once', read_only=True)
+    frame_id: str = param('map', 'frame of the patrol area and the published path: map '
+                          '(needs a localised pose on "pose") or the odometry frame',
+                          read_only=True)
+    frame_prefix: str = param('', "prefix of this robot's frames (e.g. robot1/); map is "
+                              'shared', read_only=True)
+    odom_frame_id: str = param('odom', 'frame of the odometry (prefixed)', read_only=True)
+    map_frame_id: str = param('map', 'frame of the localised pose (not prefixed)',
+                              read_only=True)
+    start_at_robot_pose: bool = param(True, 'start the path where the robot is (its pose in '
+                                      'frame_id); false: at reference.start_x_m/start_y_m',
+                                      read_only=True)
     publish_switching_signal: bool = param(False, 'publish reference/switching_signal for '
                                            'plots; honoured only with the public demo key',
                                            read_only=True)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
 
-class ReferenceNode(Node):
+class ReferenceNode(LifecycleNode):
     """Thin adapter around :class:`chaos_patrol.reference.SecureReference`."""
 
     def __init__(self, **kwargs):
         super().__init__('reference_node', **kwargs)
         self.params = ConfigParameters(self, ReferenceNodeConfig)
         c = self.params.config
-        self._key = self._load_key(c)
-        t0 = time.monotonic()
-        try:  # checks the configuration and warms the calibration cache
-            SecureReference(c.reference, self._key)
-        except ConfigError as exc:
-            raise StartupError(f'reference: {exc}') from None
-        self.get_logger().info(f'reference generator ready in {time.monotonic() - t0:.2f} s '
-                               f'({len(c.reference.systems)} systems, '
-                               f'{c.reference.n_modes} modes, {c.reference.switching} '
-                               'switching)')
+        # map is shared by the robots; any other frame is this robot's own
+        self.frame_id = c.frame_id if c.frame_id == c.map_frame_id else \
+            prefixed(c.frame_prefix, c.frame_id)
+        self._key: bytes | None = None
+        self.demo_key = not c.key_file
+        self.startup_error: str | None = None
         self.buffer: ReferenceBuffer | None = None
         self.start = 0.0
-        self.frame_warnings = 0
+        self.patrol = PatrolState()
+        self.paused_at: float | None = None
+        self.active = False
         self.pub_path = self.create_publisher(Path, 'reference/path', 10)
         self.pub_point = self.create_publisher(PointStamped, 'reference/point', 10)
         self.pub_mode = self.create_publisher(Int32, 'reference/mode', 10)
         self.pub_switch = None
+        self.diag = Diagnostics(self)
+        self.published = 0
+        self.last_mode = -1
+        self.robot = RobotPose(self, prefixed(c.frame_prefix, c.odom_frame_id),
+                               c.map_frame_id, self.on_robot_pose)
+        for name in ('start', 'pause', 'resume', 'stop'):
+            self.create_service(Trigger, f'patrol/{name}',
+                                lambda req, resp, n=name: self.on_operator(n, resp))
+        self.timer = self.create_timer(1.0 / c.publish_rate_hz, self.on_timer)
+        self.diag_timer = self.create_timer(1.0, self.on_diagnostics)
+        autostart(self)
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        """Read the key and check the generator configuration."""
+        c = self.params.config
+        try:
+            self._key = self._load_key(c)
+            t0 = time.monotonic()
+            SecureReference(c.reference, self._key)   # checks; warms the calibration cache
+        except (StartupError, ConfigError) as exc:
+            self.startup_error = str(exc) if isinstance(exc, StartupError) else \
+                f'reference: {exc}'
+            self.get_logger().error(f'cannot configure: {self.startup_error}')
+            self._key = None
+            return TransitionCallbackReturn.FAILURE
+        self.get_logger().info(f'reference generator ready in {time.monotonic() - t0:.2f} s '
+                               f'({len(c.reference.systems)} systems, '
+                               f'{c.reference.n_modes} modes)')
         if c.publish_switching_signal and self.demo_key:
             self.pub_switch = self.create_publisher(Float64, 'reference/switching_signal', 10)
         elif c.publish_switching_signal:
             self.get_logger().warning('publish_switching_signal ignored: with a secret key the '
                                       'chaotic state is never published')
-        self.diag = Diagnostics(self)
-        self.published = 0
-        self.last_mode = -1
-        if c.start_at_robot_pose:
-            self.sub_odom = self.create_subscription(Odometry, 'odom', self.on_odom,
-                                                     qos_profile_sensor_data)
-        else:
-            self.begin((c.reference.start_x_m, c.reference.start_y_m))
-        self.timer = self.create_timer(1.0 / c.publish_rate_hz, self.on_timer)
-        self.diag_timer = self.create_timer(1.0, self.on_diagnostics)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        """Start a patrol: t = 0 when the robot's pose is known, from that pose."""
+        self.active = True
+        self.patrol = PatrolState()
+        self.operator('start')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        """Stop publishing: the controller stops the robot on the stale reference."""
+        self.operator('stop')
+        self.active = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        """Forget the key."""
+        self._key = None
+        self.buffer = None
+        return TransitionCallbackReturn.SUCCESS
 
     def _load_key(self, c: ReferenceNodeConfig) -> bytes:
         if not c.key_file:
             self.get_logger().warning(keys.DEMO_KEY_WARNING)
-            self.demo_key = True
             return keys.DEMO_KEY
-        self.demo_key = False
         try:
             return keys.load_key(c.key_file, c.allow_insecure_key_permissions)
         except keys.KeyFileError as exc:
             raise StartupError(str(exc)) from None
+
+    # ------------------------------------------------------------------ operator
+    def on_operator(self, name: str, response):
+        """patrol/<name> service: apply the operator's command."""
+        if not self.active:
+            response.success = False
+            response.message = f'not active (lifecycle state {lifecycle_state(self)})'
+            return response
+        response.success, response.message = self.operator(name)
+        return response
+
+    def operator(self, name: str) -> tuple[bool, str]:
+        """Apply start / pause / resume / stop to the patrol; return (accepted, message)."""
+        before = self.patrol.state
+        ok, message = self.patrol.command(name)
+        if not ok:
+            return ok, message
+        now = self.now_s()
+        if before == 'paused' and self.patrol.state == 'patrolling':
+            self.start += now - self.paused_at      # the path's clock stood still
+            self.paused_at = None
+        elif self.patrol.state == 'paused':
+            self.paused_at = now
+        elif self.patrol.state == 'patrolling':
+            self.buffer = None                       # a new path from the robot's pose
+            if not self.params.config.start_at_robot_pose:
+                r = self.params.config.reference
+                self.begin((r.start_x_m, r.start_y_m))
+            else:
+                self.on_robot_pose()
+        elif self.patrol.state == 'stopped':
+            self.buffer = None
+        self.get_logger().info(f'patrol {message}')
+        self.on_diagnostics()
+        return ok, message
+
+    # ------------------------------------------------------------------ path
+    def now_s(self) -> float:
+        """Node clock [s]."""
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def begin(self, position) -> None:
         """Start a new path at ``position`` (x, y) now, from a fresh start nonce."""
@@ -121,40 +216,41 @@ class ReferenceNode(Node):
         self.buffer = ReferenceBuffer(SecureReference(c.reference, self._key,
                                                       keys.new_start_nonce(),
                                                       (float(position[0]), float(position[1]))))
-        self.start = self.get_clock().now().nanoseconds * 1e-9
+        self.start = self.now_s()
         self.get_logger().info(f'patrol path starts at ({position[0]:.2f}, {position[1]:.2f}) '
-                               f'in {c.frame_id}')
+                               f'in {self.frame_id}')
 
-    def on_odom(self, msg: Odometry) -> None:
-        """The first pose in frame_id starts the path there."""
-        if self.buffer is not None:
+    def on_robot_pose(self) -> None:
+        """A new robot pose: it starts a path that waits for it."""
+        if self.buffer is not None or self.patrol.state != 'patrolling' or \
+                not self.params.config.start_at_robot_pose:
             return
-        c = self.params.config
-        if msg.header.frame_id != c.frame_id:
-            self.frame_warnings += 1
-            self.get_logger().warning(f'odom is in frame {msg.header.frame_id!r}, the path in '
-                                      f'{c.frame_id!r}: not starting', throttle_duration_sec=5.0)
-            return
-        pose, _ = pose_from_odometry(msg)
-        if not np.all(np.isfinite(pose)):
-            return
-        self.begin(pose[:2])
-        self.destroy_subscription(self.sub_odom)
+        pose, _ = self.robot.in_frame(self.frame_id)
+        if pose is not None and np.all(np.isfinite(pose)):
+            self.begin(pose[:2])
 
     def on_timer(self) -> None:
         """Publish the preview, the current point and the mode."""
-        if self.buffer is None:
+        if self.buffer is None or self.patrol.state not in ('patrolling', 'paused'):
             return
         c = self.params.config
         now = self.get_clock().now()
         t_abs = now.nanoseconds * 1e-9
-        t = t_abs - self.start
-        times, pts = self.buffer.window(t, c.preview_horizon_s, c.preview_step_s)
+        if self.paused_at is not None:               # hold the point where it paused
+            t = self.paused_at - self.start
+            _, held = self.buffer.window(t, 0.0, c.preview_step_s)
+            times = t_abs + c.preview_step_s * np.arange(
+                int(round(c.preview_horizon_s / c.preview_step_s)) + 1)
+            pts = np.repeat(held[:1], len(times), axis=0)
+        else:
+            t = t_abs - self.start
+            times, pts = self.buffer.window(t, c.preview_horizon_s, c.preview_step_s)
+            times = times + self.start
         stamp = now.to_msg()
-        self.pub_path.publish(path_msg(stamp, c.frame_id, times + self.start, pts))
+        self.pub_path.publish(path_msg(stamp, self.frame_id, times, pts))
         point = PointStamped()
         point.header.stamp = stamp
-        point.header.frame_id = c.frame_id
+        point.header.frame_id = self.frame_id
         point.point.x, point.point.y = float(pts[0, 0]), float(pts[0, 1])
         self.pub_point.publish(point)
         mode, value = self.buffer.mode_at(t)
@@ -167,15 +263,27 @@ class ReferenceNode(Node):
         self.published += 1
 
     def on_diagnostics(self) -> None:
-        """Report the generator state (never anything secret)."""
-        level = Diagnostics.WARN if self.demo_key else Diagnostics.OK
-        message = 'public demo key in use' if self.demo_key else 'publishing'
-        if self.buffer is None:
-            level, message = Diagnostics.WARN, "waiting for the robot's pose on odom"
-        self.diag.publish(level, message, {'mode': self.last_mode,
-                                           'messages_published': self.published})
+        """Report the patrol and lifecycle state (never anything secret)."""
+        state = self.patrol.state if self.active else lifecycle_state(self)
+        level = Diagnostics.OK
+        message = state
+        if self.active and state == 'patrolling' and self.buffer is None:
+            _, why = self.robot.in_frame(self.frame_id)
+            level, message = Diagnostics.WARN, f"waiting for the robot's pose: {why}"
+        elif state != 'patrolling':
+            level = Diagnostics.WARN
+            message = {'paused': 'paused by the operator: holding',
+                       'stopped': 'stopped by the operator: no reference',
+                       'idle': 'idle'}.get(state, f'not patrolling ({state})')
+        if self.demo_key:
+            level = max(level, Diagnostics.WARN)
+            message += '; public demo key in use'
+        self.diag.publish(level, message, {'patrol_state': state, 'mode': self.last_mode,
+                                           'lifecycle_state': lifecycle_state(self),
+                                           'messages_published': self.published,
+                                           'frame_id': self.frame_id})
 
-    def on_shutdown(self) -> None:
+    def on_exit(self) -> None:
         """Say that the reference ends: the controller stops when its preview goes stale."""
         self.timer.cancel()
         self.diag.publish_final('shut down: no reference', {'messages_published': self.published})

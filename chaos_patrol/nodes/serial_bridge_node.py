@@ -140,7 +140,7 @@ class SerialBridgeNode(Node):
         values['internal_errors'] = self.internal_errors
         self.diag.publish(_LEVELS[level], message, values)
 
-    def on_shutdown(self) -> None:
+    def on_exit(self) -> None:
         """Disable the motors (best effort) and close the port."""
         frame = p.encode(p.Command(0, 0, 0), self.core.tx_seq)
         self.link.stop(final=frame)

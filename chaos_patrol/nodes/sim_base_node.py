@@ -1,12 +1,19 @@
 """sim_base_node: the simulated patrol robot, a drop-in for serial_bridge_node.
 
-Subscribes ``cmd_vel`` (TwistStamped, or Twist); publishes ``odom`` (nav_msgs/Odometry, frames
-odom -> base_link), ``imu`` (sensor_msgs/Imu, yaw rate only), ``ir/<sensor>`` (sensor_msgs/Range,
-INFRARED), ``ground_truth`` (nav_msgs/Odometry, noise-free) and ``/diagnostics``. Velocity
-commands older than ``cmd_timeout_s`` stop the wheels.
+Subscribes ``cmd_vel`` (TwistStamped, or Twist); publishes
 
-The odometry pose is the true pose plus Gaussian noise (a localised pose, as the paper's
-Example 3 assumes); the serial bridge integrates step counters and the gyro instead.
+* ``odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``): wheel odometry, continuous and
+  drifting as a real one (REP 105), starting at (0, 0, 0) where the robot starts;
+* ``pose`` (geometry_msgs/PoseWithCovarianceStamped in ``map``): the localised pose, the true
+  pose plus Gaussian noise (what AMCL or a SLAM system gives on the robot), at
+  ``localization_rate_hz``;
+* ``imu`` (sensor_msgs/Imu, yaw rate only), ``ir/<sensor>`` (sensor_msgs/Range, INFRARED),
+  ``ground_truth`` (nav_msgs/Odometry in ``map``, noise-free) and ``/diagnostics``;
+* on ``/tf`` (when tf2_ros is installed) ``map -> odom`` from the localisation and
+  ``odom -> base_link``.
+
+The robot starts at ``initial_*`` in ``map``. Frame ids other than ``map`` get
+``frame_prefix``. Velocity commands older than ``cmd_timeout_s`` stop the wheels.
 """
 
 from __future__ import annotations
@@ -15,15 +22,17 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Imu, Range
 
 from chaos_patrol.config import param
+from chaos_patrol.frames import DeadReckoning, compose, inverse, prefixed
 from chaos_patrol.guard import GuardConfig, SafetyGuard
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, cmd_vel_type,
-                                       imu_msg, odometry_msg, range_msgs, run_node,
+                                       imu_msg, odometry_msg, pose_msg, range_msgs, run_node,
                                        twist_from_msg)
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS, IRArray, RangingConfig
 from chaos_patrol.robot import DiffDriveSim, RobotParams
@@ -47,10 +56,24 @@ class SimBaseConfig:
     initial_yaw_rad: float = param(0.0, 'initial heading [rad]', low=-math.pi, high=math.pi,
                                    read_only=True)
     seed: int = param(1, 'seed of the sensor noise', low=0, high=2**31 - 1, read_only=True)
-    odom_frame_id: str = param('odom', 'frame of the odometry', read_only=True)
-    base_frame_id: str = param('base_link', 'frame of the robot body', read_only=True)
-    publish_tf: bool = param(True, 'broadcast odom -> base_link on /tf (when tf2_ros is '
-                             'installed)', read_only=True)
+    localization_rate_hz: float = param(10.0, 'rate of the localised pose on "pose" [Hz]',
+                                        low=0.1, high=100.0, read_only=True)
+    odometry_speed_noise: float = param(0.02, 'relative noise of the wheel odometry speed',
+                                        low=0.0, high=1.0, read_only=True)
+    odometry_yaw_rate_noise_rps: float = param(0.01, 'noise of the wheel odometry yaw rate '
+                                               '[rad/s]', low=0.0, high=1.0, read_only=True)
+    odometry_scale_error: float = param(0.01, 'scale error of the wheel odometry '
+                                        '(wheel radius), a slow drift', low=-0.2, high=0.2,
+                                        read_only=True)
+    frame_prefix: str = param('', "prefix of this robot's frames (e.g. robot1/); map is "
+                              'shared', read_only=True)
+    map_frame_id: str = param('map', 'frame of the localised pose and the ground truth',
+                              read_only=True)
+    odom_frame_id: str = param('odom', 'frame of the odometry (prefixed)', read_only=True)
+    base_frame_id: str = param('base_link', 'frame of the robot body (prefixed)',
+                               read_only=True)
+    publish_tf: bool = param(True, 'broadcast map -> odom and odom -> base_link on /tf (when '
+                             'tf2_ros is installed)', read_only=True)
     robot: RobotParams = field(default_factory=RobotParams)
     ranging: RangingConfig = field(default_factory=RangingConfig)
     guard: GuardConfig = field(default_factory=GuardConfig)
@@ -66,6 +89,11 @@ class SimBaseNode(Node):
         rng = np.random.default_rng(c.seed)
         self.sim = DiffDriveSim(c.robot, rng, (c.initial_x_m, c.initial_y_m, c.initial_yaw_rad))
         self.ir = IRArray(c.ranging, rng)
+        self.odometry = DeadReckoning(rng, c.odometry_speed_noise,
+                                      c.odometry_yaw_rate_noise_rps, c.odometry_scale_error)
+        self.start_pose = self.sim.pose           # the odom frame's origin in map
+        self.odom_frame = prefixed(c.frame_prefix, c.odom_frame_id)
+        self.base_frame = prefixed(c.frame_prefix, c.base_frame_id)
         self.guard = SafetyGuard(c.guard, SENSOR_YAWS)
         self.ranges = np.full(len(SENSOR_NAMES), np.inf)
         self.cmd = (0.0, 0.0)
@@ -79,6 +107,7 @@ class SimBaseNode(Node):
         self.pub_odom = self.create_publisher(Odometry, 'odom', 10)
         self.pub_truth = self.create_publisher(Odometry, 'ground_truth', 10)
         self.pub_imu = self.create_publisher(Imu, 'imu', 10)
+        self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, 'pose', 10)
         self.pub_ir = [self.create_publisher(Range, f'ir/{name}', 10) for name in SENSOR_NAMES]
         self.diag = Diagnostics(self)
         self.tf = OdomTf(self, c.publish_tf)
@@ -86,6 +115,7 @@ class SimBaseNode(Node):
         self.create_timer(1.0 / c.rate_hz, self.on_sim)
         self.create_timer(1.0 / c.odom_rate_hz, self.on_odom)
         self.create_timer(1.0 / c.ir_rate_hz, self.on_ir)
+        self.create_timer(1.0 / c.localization_rate_hz, self.on_localization)
         self.create_timer(1.0, self.on_diagnostics)
 
     def now_s(self) -> float:
@@ -121,6 +151,8 @@ class SimBaseNode(Node):
         self.sim.set_twist(v, w)
         if dt > 0.0:
             self.sim.step(dt)
+            twist = self.sim.twist
+            self.odometry.step(float(twist[0]), float(twist[1]), dt)
 
     def on_odom(self) -> None:
         """Publish odometry, IMU and ground truth."""
@@ -128,15 +160,27 @@ class SimBaseNode(Node):
         c = self.params.config
         stamp = self.get_clock().now().to_msg()
         twist = self.sim.twist
-        measured = self.sim.measured_pose()
+        odom = self.odometry.pose
+        # odometry variance grows with the distance driven; a nominal figure is reported
         self.pub_odom.publish(odometry_msg(
-            stamp, measured, twist, c.odom_frame_id, c.base_frame_id,
-            p.position_noise_m ** 2, p.heading_noise_rad ** 2, 1e-4, p.gyro_noise_rps ** 2))
-        self.tf.send(stamp, measured, c.odom_frame_id, c.base_frame_id)
-        self.pub_truth.publish(odometry_msg(stamp, self.sim.pose, twist, c.odom_frame_id,
-                                            c.base_frame_id, 0.0, 0.0, 0.0, 0.0))
-        self.pub_imu.publish(imu_msg(stamp, c.base_frame_id, self.sim.gyro_rate(),
+            stamp, odom, twist, self.odom_frame, self.base_frame, 1e-4, 1e-3, 1e-4,
+            p.gyro_noise_rps ** 2))
+        self.tf.send(stamp, odom, self.odom_frame, self.base_frame)
+        self.pub_truth.publish(odometry_msg(stamp, self.sim.pose, twist, c.map_frame_id,
+                                            self.base_frame, 0.0, 0.0, 0.0, 0.0))
+        self.pub_imu.publish(imu_msg(stamp, self.base_frame, self.sim.gyro_rate(),
                                      p.gyro_noise_rps ** 2))
+
+    def on_localization(self) -> None:
+        """Publish the localised pose in map and the map -> odom transform it implies."""
+        p = self.params.config.robot
+        c = self.params.config
+        stamp = self.get_clock().now().to_msg()
+        located = self.sim.measured_pose()
+        self.pub_pose.publish(pose_msg(stamp, c.map_frame_id, located, p.position_noise_m ** 2,
+                                       p.heading_noise_rad ** 2))
+        self.tf.send(stamp, compose(located, inverse(self.odometry.pose)), c.map_frame_id,
+                     self.odom_frame)
 
     def on_ir(self) -> None:
         """Ray-cast and publish the eight IR ranges."""
@@ -145,7 +189,8 @@ class SimBaseNode(Node):
         stamp = self.get_clock().now().to_msg()
         for pub, msg in zip(self.pub_ir, range_msgs(stamp, SENSOR_NAMES, self.ranges,
                                                     cfg.field_of_view_rad, cfg.min_range_m,
-                                                    cfg.max_range_m)):
+                                                    cfg.max_range_m,
+                                                    self.params.config.frame_prefix)):
             pub.publish(msg)
 
     def on_diagnostics(self) -> None:
@@ -159,7 +204,7 @@ class SimBaseNode(Node):
         else:
             self.diag.publish(Diagnostics.OK, 'driving', values)
 
-    def on_shutdown(self) -> None:
+    def on_exit(self) -> None:
         """Stop the simulated wheels and say so."""
         self.sim.stop()
         self.diag.publish_final('shut down: wheels stopped', {'sim_time_s': self.sim.t})
