@@ -303,8 +303,8 @@ def test_sim_odometry_drifts_continuously_and_the_localised_pose_is_in_map(rclpy
             cmd.publish(m)
             h.spin(0.02)
         assert len(odom) > 100 and len(located) > 20
-        assert (odom[-1].header.frame_id, odom[-1].child_frame_id) == ('robot7/odom',
-                                                                      'robot7/base_link')
+        frames = (odom[-1].header.frame_id, odom[-1].child_frame_id)
+        assert frames == ('robot7/odom', 'robot7/base_link')
         assert located[-1].header.frame_id == 'map'
         xy = np.array([pose_from_odometry(m)[0][:2] for m in odom])
         step = np.hypot(*np.diff(xy, axis=0).T)
