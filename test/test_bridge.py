@@ -183,9 +183,10 @@ def test_runtime_parameter_changes_are_checked(harness_factory):
 
 
 def test_robot_yaml_bridge_block_is_valid_and_matches_the_controller(config_dir):
-    from chaos_patrol.config import load_yaml, ros_section
+    from chaos_patrol.config import declared_only, load_yaml, ros_section
     data = load_yaml(config_dir / 'robot.yaml')
-    c = build(BridgeConfig, ros_section(data, 'serial_bridge_node'), 'serial_bridge_node')
+    c = build(BridgeConfig, declared_only(BridgeConfig, ros_section(data, 'serial_bridge_node')),
+              'serial_bridge_node')
     ctrl = ros_section(data, 'controller_node')
     assert c.command_rate_hz == ctrl['rate_hz']          # one command per control step
     rim = c.drive.wheel_rate_max_rps * c.drive.wheel_radius_m

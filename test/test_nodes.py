@@ -434,3 +434,35 @@ def test_reference_lifecycle_and_operator_start_pause_stop(rclpy_context):
         assert h.node.patrol.state == 'patrolling'
     finally:
         h.close()
+
+
+def test_markers_show_the_preview_the_patrol_area_and_the_obstacles(rclpy_context):
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from chaos_patrol.nodes.common import path_arrays
+    from chaos_patrol.nodes.sim_base_node import SimBaseNode
+    h, paths, _ = _reference_node_at(rclpy_context, (2.0, 2.0, 0.0))
+    got = []
+    h.peer.create_subscription(MarkerArray, 'reference/markers', got.append, 10)
+    try:
+        assert h.spin_until(lambda: any(len(m.markers) == 3 for m in got), 5.0)
+        by_ns = {(m.ns, m.id): m for m in got[-1].markers}
+        area = by_ns['patrol_area', 0]
+        assert area.type == Marker.LINE_STRIP and area.header.frame_id == 'odom'
+        xs = [p.x for p in area.points]
+        assert (min(xs), max(xs)) == (0.0, 10.0)
+        preview = np.array([(p.x, p.y) for p in by_ns['reference_preview', 0].points])
+        assert np.hypot(*(preview[0] - path_arrays(paths[-1])[1][0])) < 0.2
+    finally:
+        h.close()
+    sim = Harness(rclpy_context, SimBaseNode(context=rclpy_context, parameter_overrides=[
+        Parameter('ranging.circle_obstacles', value=[6.0, 4.0, 0.3])]))
+    obstacles = []
+    sim.peer.create_subscription(MarkerArray, 'obstacles/markers', obstacles.append, 10)
+    try:
+        assert sim.spin_until(lambda: obstacles, 5.0)
+        m = obstacles[-1].markers[0]
+        assert (m.type, m.header.frame_id) == (Marker.CYLINDER, 'map')
+        assert (m.pose.position.x, m.pose.position.y, m.scale.x) == (6.0, 4.0, 0.6)
+    finally:
+        sim.close()

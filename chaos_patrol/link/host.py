@@ -548,6 +548,14 @@ class BridgeCore:
         self._cmd_time = now
         return ok
 
+    def disable_motors(self) -> None:
+        """Command zero with the motors disabled until a velocity command newer than now.
+
+        The bridge node calls it when it is deactivated (and then forwards no commands).
+        """
+        self._cmd = (0.0, 0.0)
+        self._fresh_after = self.clock()
+
     # ------------------------------------------------------------------ outputs
     def _send(self, msg: p.Message) -> bool:
         frame = p.encode(msg, self.tx_seq)

@@ -629,3 +629,47 @@ def autostart(node, default: bool = True) -> None:
         if step() != TransitionCallbackReturn.SUCCESS:
             raise StartupError(getattr(node, 'startup_error', None) or
                                f'{step.__name__[8:]} failed')
+
+
+# ---------------------------------------------------------------------- markers (RViz, Foxglove)
+def _marker(stamp, frame_id: str, ns: str, ident: int, kind: int, rgba, width: float = 0.03):
+    from visualization_msgs.msg import Marker
+    m = Marker()
+    m.header.stamp = stamp
+    m.header.frame_id = frame_id
+    m.ns, m.id, m.type, m.action = ns, ident, kind, Marker.ADD
+    m.pose.orientation.w = 1.0
+    m.scale.x = m.scale.y = m.scale.z = float(width)
+    m.color.r, m.color.g, m.color.b, m.color.a = (float(c) for c in rgba)
+    return m
+
+
+def line_marker(stamp, frame_id: str, ns: str, points, rgba, closed: bool = False,
+                ident: int = 0, width: float = 0.03):
+    """A LINE_STRIP marker through ``points`` (n, 2) at z = 0."""
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker
+    m = _marker(stamp, frame_id, ns, ident, Marker.LINE_STRIP, rgba, width)
+    pts = [Point(x=float(x), y=float(y), z=0.0) for x, y in points]
+    m.points = pts + pts[:1] if closed else pts
+    return m
+
+
+def obstacle_markers(stamp, frame_id: str, circles, boxes, height: float = 0.3) -> list:
+    """CYLINDER markers for circles (cx, cy, r) and CUBE markers for boxes (x0, y0, x1, y1)."""
+    from visualization_msgs.msg import Marker
+    out = []
+    for i, (cx, cy, r) in enumerate(circles):
+        m = _marker(stamp, frame_id, 'obstacles', i, Marker.CYLINDER, (0.8, 0.3, 0.1, 0.8))
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = float(cx), float(cy), height / 2
+        m.scale.x = m.scale.y = 2.0 * float(r)
+        m.scale.z = height
+        out.append(m)
+    for j, (x0, y0, x1, y1) in enumerate(boxes):
+        m = _marker(stamp, frame_id, 'obstacles', len(out) + j, Marker.CUBE,
+                    (0.8, 0.3, 0.1, 0.8))
+        m.pose.position.x, m.pose.position.y = (x0 + x1) / 2.0, (y0 + y1) / 2.0
+        m.pose.position.z = height / 2
+        m.scale.x, m.scale.y, m.scale.z = float(x1 - x0), float(y1 - y0), height
+        out.append(m)
+    return out

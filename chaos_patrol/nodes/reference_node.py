@@ -8,6 +8,8 @@ namespace):
 * ``reference/mode`` (std_msgs/Int32): the active switching mode;
 * ``reference/switching_signal`` (std_msgs/Float64): only with the public demo key and
   ``publish_switching_signal``, for plots;
+* ``reference/markers`` (visualization_msgs/MarkerArray, 2 Hz): the preview and the patrol
+  area, for RViz and Foxglove;
 * ``/diagnostics``: the patrol state (``patrolling``, ``paused``, ``stopped``, ``waiting for the
   robot's pose``) and the lifecycle state.
 
@@ -40,12 +42,14 @@ from nav_msgs.msg import Path
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from std_msgs.msg import Float64, Int32
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.frames import prefixed
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, RobotPose, StartupError,
-                                       autostart, lifecycle_state, path_msg, run_node)
+                                       autostart, lifecycle_state, line_marker, path_msg,
+                                       run_node)
 from chaos_patrol.patrol import PatrolState
 from chaos_patrol.reference import ReferenceBuffer, ReferenceConfig, SecureReference
 
@@ -105,6 +109,8 @@ class ReferenceNode(LifecycleNode):
         self.pub_path = self.create_publisher(Path, 'reference/path', 10)
         self.pub_point = self.create_publisher(PointStamped, 'reference/point', 10)
         self.pub_mode = self.create_publisher(Int32, 'reference/mode', 10)
+        self.pub_markers = self.create_publisher(MarkerArray, 'reference/markers', 10)
+        self.preview = np.empty((0, 2))
         self.pub_switch = None
         self.diag = Diagnostics(self)
         self.published = 0
@@ -116,6 +122,7 @@ class ReferenceNode(LifecycleNode):
                                 lambda req, resp, n=name: self.on_operator(n, resp))
         self.timer = self.create_timer(1.0 / c.publish_rate_hz, self.on_timer)
         self.diag_timer = self.create_timer(1.0, self.on_diagnostics)
+        self.marker_timer = self.create_timer(0.5, self.on_markers)
         autostart(self)
 
     # ------------------------------------------------------------------ lifecycle
@@ -248,6 +255,7 @@ class ReferenceNode(LifecycleNode):
             times = times + self.start
         stamp = now.to_msg()
         self.pub_path.publish(path_msg(stamp, self.frame_id, times, pts))
+        self.preview = pts
         point = PointStamped()
         point.header.stamp = stamp
         point.header.frame_id = self.frame_id
@@ -261,6 +269,23 @@ class ReferenceNode(LifecycleNode):
             self.last_mode = mode
         self.pub_mode.publish(Int32(data=mode))
         self.published += 1
+
+    def on_markers(self) -> None:
+        """The patrol area and the current preview as markers."""
+        r = self.params.config.reference
+        stamp = self.get_clock().now().to_msg()
+        lo, hi = r.margin_m, (r.area_width_m - r.margin_m, r.area_height_m - r.margin_m)
+        area = [(0.0, 0.0), (r.area_width_m, 0.0), (r.area_width_m, r.area_height_m),
+                (0.0, r.area_height_m)]
+        inner = [(lo, lo), (hi[0], lo), hi, (lo, hi[1])]
+        markers = [line_marker(stamp, self.frame_id, 'patrol_area', area, (0.2, 0.4, 1.0, 1.0),
+                               closed=True),
+                   line_marker(stamp, self.frame_id, 'patrol_area', inner,
+                               (0.2, 0.4, 1.0, 0.4), closed=True, ident=1, width=0.01)]
+        if len(self.preview) >= 2 and self.patrol.state in ('patrolling', 'paused'):
+            markers.append(line_marker(stamp, self.frame_id, 'reference_preview', self.preview,
+                                       (0.1, 0.9, 0.2, 1.0), width=0.05))
+        self.pub_markers.publish(MarkerArray(markers=markers))
 
     def on_diagnostics(self) -> None:
         """Report the patrol and lifecycle state (never anything secret)."""

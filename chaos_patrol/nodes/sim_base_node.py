@@ -9,6 +9,8 @@ Subscribes ``cmd_vel`` (TwistStamped, or Twist); publishes
   ``localization_rate_hz``;
 * ``imu`` (sensor_msgs/Imu, yaw rate only), ``ir/<sensor>`` (sensor_msgs/Range, INFRARED),
   ``ground_truth`` (nav_msgs/Odometry in ``map``, noise-free) and ``/diagnostics``;
+* ``obstacles/markers`` (visualization_msgs/MarkerArray, 1 Hz): the simulated world's
+  obstacles in ``map``;
 * on ``/tf`` (when tf2_ros is installed) ``map -> odom`` from the localisation and
   ``odom -> base_link``.
 
@@ -27,13 +29,14 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Imu, Range
+from visualization_msgs.msg import MarkerArray
 
 from chaos_patrol.config import param
 from chaos_patrol.frames import DeadReckoning, compose, inverse, prefixed
 from chaos_patrol.guard import GuardConfig, SafetyGuard
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, cmd_vel_type,
-                                       imu_msg, odometry_msg, pose_msg, range_msgs, run_node,
-                                       twist_from_msg)
+                                       imu_msg, obstacle_markers, odometry_msg, pose_msg,
+                                       range_msgs, run_node, twist_from_msg)
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS, IRArray, RangingConfig
 from chaos_patrol.robot import DiffDriveSim, RobotParams
 
@@ -108,6 +111,7 @@ class SimBaseNode(Node):
         self.pub_truth = self.create_publisher(Odometry, 'ground_truth', 10)
         self.pub_imu = self.create_publisher(Imu, 'imu', 10)
         self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, 'pose', 10)
+        self.pub_markers = self.create_publisher(MarkerArray, 'obstacles/markers', 10)
         self.pub_ir = [self.create_publisher(Range, f'ir/{name}', 10) for name in SENSOR_NAMES]
         self.diag = Diagnostics(self)
         self.tf = OdomTf(self, c.publish_tf)
@@ -117,6 +121,7 @@ class SimBaseNode(Node):
         self.create_timer(1.0 / c.ir_rate_hz, self.on_ir)
         self.create_timer(1.0 / c.localization_rate_hz, self.on_localization)
         self.create_timer(1.0, self.on_diagnostics)
+        self.create_timer(1.0, self.on_markers)
 
     def now_s(self) -> float:
         """Node clock in seconds."""
@@ -192,6 +197,13 @@ class SimBaseNode(Node):
                                                     cfg.max_range_m,
                                                     self.params.config.frame_prefix)):
             pub.publish(msg)
+
+    def on_markers(self) -> None:
+        """Publish the obstacles the IR sensors see."""
+        cfg = self.params.config.ranging
+        self.pub_markers.publish(MarkerArray(markers=obstacle_markers(
+            self.get_clock().now().to_msg(), self.params.config.map_frame_id, cfg.circles(),
+            cfg.boxes())))
 
     def on_diagnostics(self) -> None:
         """Report command health and the guard state."""
