@@ -18,6 +18,7 @@ setup(
         ('share/' + package_name + '/config/maps', glob('config/maps/*.yaml') +
          glob('config/maps/*.pgm')),
         ('share/' + package_name + '/launch', glob('launch/*.py')),
+        ('share/' + package_name + '/urdf', glob('urdf/*.urdf')),
     ],
     install_requires=['setuptools', 'numpy', 'scipy', 'pyserial', 'PyYAML', 'matplotlib',
                       'Pillow'],

@@ -72,6 +72,7 @@ def test_diagnostics_say_blocked_then_replanned_for_a_robot_that_does_not_move(r
     from chaos_patrol.nodes.reference_node import ReferenceNode
     ex = SingleThreadedExecutor(context=rclpy_context)
     ref = ReferenceNode(context=rclpy_context, parameter_overrides=mapped(**{
+        'frame_id': 'odom',   # no localisation here: the fake robot's odometry is the pose
         'reference.map.yaml_file': 'room', 'reference.mapped.progress_timeout_s': 1.0,
         'reference.mapped.hold_s': 1.0, 'reference.mapped.lag_m': 0.2}))
     peer = rclpy.create_node('peer', context=rclpy_context)

@@ -1,24 +1,38 @@
 """reference_node: publishes the secure chaotic reference path with a short preview.
 
-Publishes (all names relative, so the graph runs under a namespace):
+A managed (lifecycle) node. Publishes (all names relative, so the graph runs under a
+namespace):
 
 * ``reference/path`` (nav_msgs/Path): the preview, poses stamped with their future times;
 * ``reference/point`` (geometry_msgs/PointStamped): the reference point now;
 * ``reference/mode`` (std_msgs/Int32): the active switching mode;
 * ``reference/switching_signal`` (std_msgs/Float64): only with the public demo key and
   ``publish_switching_signal``, for plots;
-* ``/diagnostics``.
+* ``reference/markers`` (visualization_msgs/MarkerArray, 2 Hz): the preview and the patrol
+  area, for RViz and Foxglove;
+* ``/diagnostics``: the patrol state (``patrolling``, ``paused``, ``stopped``, ``waiting for the
+  robot's pose``) and the lifecycle state.
 
-It subscribes ``odom`` (nav_msgs/Odometry, in ``frame_id``): the path starts where the robot
-is, so a restarted reference_node continues from the robot's position instead of snapping
-back to the dock. Every start draws a fresh start nonce (``os.urandom``) into the key
-derivation, so no two starts with one key share a path. With mapped guidance every later pose
-tells the path whether the robot follows or is blocked (docs/maps.md).
+Lifecycle: *configure* reads the key file and checks the generator; *activate* starts a patrol
+(t = 0 when the robot's pose in ``frame_id`` is known, from that pose); *deactivate* stops
+publishing, so the controller brings the robot to a stop. With ``autostart`` (default) the
+node configures and activates itself. The operator's services (std_srvs/Trigger) while active:
+``patrol/start`` (a new path from the robot's pose, or continue a paused one), ``patrol/pause``
+(the reference holds where it is; the path's clock stops), ``patrol/resume`` and
+``patrol/stop`` (no reference: the controller commands zero).
+
+It subscribes ``odom`` and, for a path in ``map``, the localised ``pose``
+(:class:`chaos_patrol.nodes.common.RobotPose`): the path starts where the robot is, so a
+restarted reference_node continues from the robot's position instead of snapping back to the
+dock. Every start draws a fresh start nonce (``os.urandom``) into the key derivation, so no two
+starts with one key share a path. With mapped guidance every later pose tells the path whether
+the robot follows or is blocked; ``/diagnostics`` then says ``blocked`` and ``re-planned``
+(docs/maps.md).
 
 The patrol map of mapped guidance is ``reference.map.yaml_file`` or, with
-``reference.map.use_map_topic``, the ``map`` topic (nav_msgs/OccupancyGrid, transient local,
-as map_server and SLAM nodes publish it); the path starts once map and pose are known, and a
-new map applies from the next start.
+``reference.map.use_map_topic``, the ``map`` topic (nav_msgs/OccupancyGrid, transient local, as
+map_server and SLAM nodes publish it); the path starts once map and pose are known, and a new
+map applies from the next start.
 
 The secret key is read from the file named by ``key_file``; neither the key nor anything derived
 from it (initial conditions, table, chaotic states) is logged, published or declared.
@@ -31,16 +45,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
-from nav_msgs.msg import OccupancyGrid, Odometry, Path
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from nav_msgs.msg import OccupancyGrid, Path
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64, Int32
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, param
-from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, StartupError, path_msg,
-                                       pose_from_odometry, quaternion_to_yaw, run_node)
+from chaos_patrol.frames import prefixed
 from chaos_patrol.maps import OccupancyMap
+from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, RobotPose, StartupError,
+                                       autostart, lifecycle_state, line_marker, path_msg,
+                                       quaternion_to_yaw, run_node)
+from chaos_patrol.patrol import PatrolState
 from chaos_patrol.planning import PlanningGrid
 from chaos_patrol.reference import (ReferenceBuffer, ReferenceConfig, SecureReference,
                                     calibrate, load_patrol_map)
@@ -53,8 +72,8 @@ MAX_PREVIEW_S = 2.0
 class ReferenceNodeConfig:
     """Parameters of reference_node (the generator's own are in the ``reference`` section)."""
 
-    key_file: str = param('', 'path of the 256-bit secret key file; empty = public demo key',
-                          read_only=True)
+    key_file: str = param('', 'path of the 256-bit secret key file (~ expands); empty = '
+                          'public demo key', read_only=True)
     allow_insecure_key_permissions: bool = param(False, 'accept a key file readable by group '
                                                  'or others', read_only=True)
     publish_rate_hz: float = param(20.0, 'rate of the preview and point messages [Hz]',
@@ -63,84 +82,168 @@ class ReferenceNodeConfig:
                                      low=0.0, high=MAX_PREVIEW_S)
     preview_step_s: float = param(0.02, 'spacing of the preview poses [s]',
                                   low=0.005, high=1.0)
-    frame_id: str = param('odom', 'frame of the published path', read_only=True)
-    start_at_robot_pose: bool = param(True, 'start the path where the robot is (the first '
-                                      'pose on odom, in frame_id); false: at '
-                                      'reference.start_x_m/start_y_m at once', read_only=True)
+    frame_id: str = param('map', 'frame of the patrol area and the published path: map '
+                          '(needs a localised pose on "pose") or the odometry frame',
+                          read_only=True)
+    frame_prefix: str = param('', "prefix of this robot's frames (e.g. robot1/); map is "
+                              'shared', read_only=True)
+    odom_frame_id: str = param('odom', 'frame of the odometry (prefixed)', read_only=True)
+    map_frame_id: str = param('map', 'frame of the localised pose (not prefixed)',
+                              read_only=True)
+    start_at_robot_pose: bool = param(True, 'start the path where the robot is (its pose in '
+                                      'frame_id); false: at reference.start_x_m/start_y_m',
+                                      read_only=True)
     publish_switching_signal: bool = param(False, 'publish reference/switching_signal for '
                                            'plots; honoured only with the public demo key',
                                            read_only=True)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
 
-class ReferenceNode(Node):
+class ReferenceNode(LifecycleNode):
     """Thin adapter around :class:`chaos_patrol.reference.SecureReference`."""
 
     def __init__(self, **kwargs):
         super().__init__('reference_node', **kwargs)
         self.params = ConfigParameters(self, ReferenceNodeConfig)
         c = self.params.config
-        self._key = self._load_key(c)
-        t0 = time.monotonic()
-        self.grid: OccupancyMap | None = None
-        self.prepared: PlanningGrid | None = None
-        self.pending_pose = None
-        r = c.reference
-        try:  # checks the configuration and the map, and warms the calibration cache
-            if r.guidance != 'mapped':
-                SecureReference(r, self._key)
-            else:
-                for name in r.systems:
-                    calibrate(name)
-                if not r.map.use_map_topic:
-                    self.set_map(load_patrol_map(r))
-        except ConfigError as exc:
-            raise StartupError(f'reference: {exc}') from None
-        self.get_logger().info(f'reference generator ready in {time.monotonic() - t0:.2f} s '
-                               f'({len(c.reference.systems)} systems, '
-                               f'{c.reference.n_modes} modes, {c.reference.guidance} '
-                               'guidance)')
+        # map is shared by the robots; any other frame is this robot's own
+        self.frame_id = c.frame_id if c.frame_id == c.map_frame_id else \
+            prefixed(c.frame_prefix, c.frame_id)
+        self._key: bytes | None = None
+        self.demo_key = not c.key_file
+        self.startup_error: str | None = None
         self.buffer: ReferenceBuffer | None = None
         self.start = 0.0
-        self.frame_warnings = 0
+        self.patrol = PatrolState()
+        self.paused_at: float | None = None
+        self.active = False
         self.pub_path = self.create_publisher(Path, 'reference/path', 10)
         self.pub_point = self.create_publisher(PointStamped, 'reference/point', 10)
         self.pub_mode = self.create_publisher(Int32, 'reference/mode', 10)
+        self.pub_markers = self.create_publisher(MarkerArray, 'reference/markers', 10)
+        self.preview = np.empty((0, 2))
         self.pub_switch = None
-        if c.publish_switching_signal and self.demo_key:
-            self.pub_switch = self.create_publisher(Float64, 'reference/switching_signal', 10)
-        elif c.publish_switching_signal:
-            self.get_logger().warning('publish_switching_signal ignored: with a secret key the '
-                                      'chaotic state is never published')
         self.diag = Diagnostics(self)
         self.published = 0
         self.last_mode = -1
-        self.last_state = None
-        # the first pose starts the path (start_at_robot_pose); every pose tells mapped
-        # guidance whether the robot follows or is blocked
-        self.sub_odom = self.create_subscription(Odometry, 'odom', self.on_odom,
-                                                 qos_profile_sensor_data)
+        self.last_state: str | None = None
+        self.grid: OccupancyMap | None = None
+        self.prepared: PlanningGrid | None = None
+        r = c.reference
         if r.guidance == 'mapped' and r.map.use_map_topic:
             # as Nav2's map_server publishes it: latched (transient local), reliable
             latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                                  reliability=ReliabilityPolicy.RELIABLE)
             self.sub_map = self.create_subscription(OccupancyGrid, 'map', self.on_map, latched)
-        if not c.start_at_robot_pose:
-            self.pending_pose = (r.start_x_m, r.start_y_m)
-            self._try_begin()
+        self.robot = RobotPose(self, prefixed(c.frame_prefix, c.odom_frame_id),
+                               c.map_frame_id, self.on_robot_pose)
+        for name in ('start', 'pause', 'resume', 'stop'):
+            self.create_service(Trigger, f'patrol/{name}',
+                                lambda req, resp, n=name: self.on_operator(n, resp))
         self.timer = self.create_timer(1.0 / c.publish_rate_hz, self.on_timer)
         self.diag_timer = self.create_timer(1.0, self.on_diagnostics)
+        self.marker_timer = self.create_timer(0.5, self.on_markers)
+        autostart(self)
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        """Read the key and check the generator configuration."""
+        c = self.params.config
+        try:
+            self._key = self._load_key(c)
+            t0 = time.monotonic()
+            r = c.reference
+            if r.guidance != 'mapped':
+                SecureReference(r, self._key)   # checks; warms the calibration cache
+            else:
+                for name in r.systems:
+                    calibrate(name)
+                if not r.map.use_map_topic:
+                    self.set_map(load_patrol_map(r))
+        except (StartupError, ConfigError) as exc:
+            self.startup_error = str(exc) if isinstance(exc, StartupError) else \
+                f'reference: {exc}'
+            self.get_logger().error(f'cannot configure: {self.startup_error}')
+            self._key = None
+            return TransitionCallbackReturn.FAILURE
+        self.get_logger().info(f'reference generator ready in {time.monotonic() - t0:.2f} s '
+                               f'({len(c.reference.systems)} systems, '
+                               f'{c.reference.n_modes} modes, {c.reference.guidance} '
+                               'guidance)')
+        if c.publish_switching_signal and self.demo_key:
+            self.pub_switch = self.create_publisher(Float64, 'reference/switching_signal', 10)
+        elif c.publish_switching_signal:
+            self.get_logger().warning('publish_switching_signal ignored: with a secret key the '
+                                      'chaotic state is never published')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        """Start a patrol: t = 0 when the robot's pose is known, from that pose."""
+        self.active = True
+        self.patrol = PatrolState()
+        self.operator('start')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        """Stop publishing: the controller stops the robot on the stale reference."""
+        self.operator('stop')
+        self.active = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        """Forget the key."""
+        self._key = None
+        self.buffer = None
+        return TransitionCallbackReturn.SUCCESS
 
     def _load_key(self, c: ReferenceNodeConfig) -> bytes:
         if not c.key_file:
             self.get_logger().warning(keys.DEMO_KEY_WARNING)
-            self.demo_key = True
             return keys.DEMO_KEY
-        self.demo_key = False
         try:
             return keys.load_key(c.key_file, c.allow_insecure_key_permissions)
         except keys.KeyFileError as exc:
             raise StartupError(str(exc)) from None
+
+    # ------------------------------------------------------------------ operator
+    def on_operator(self, name: str, response):
+        """patrol/<name> service: apply the operator's command."""
+        if not self.active:
+            response.success = False
+            response.message = f'not active (lifecycle state {lifecycle_state(self)})'
+            return response
+        response.success, response.message = self.operator(name)
+        return response
+
+    def operator(self, name: str) -> tuple[bool, str]:
+        """Apply start / pause / resume / stop to the patrol; return (accepted, message)."""
+        before = self.patrol.state
+        ok, message = self.patrol.command(name)
+        if not ok:
+            return ok, message
+        now = self.now_s()
+        if before == 'paused' and self.patrol.state == 'patrolling':
+            self.start += now - self.paused_at      # the path's clock stood still
+            self.paused_at = None
+        elif self.patrol.state == 'paused':
+            self.paused_at = now
+        elif self.patrol.state == 'patrolling':
+            self.buffer = None                       # a new path from the robot's pose
+            if not self.params.config.start_at_robot_pose:
+                r = self.params.config.reference
+                self.begin((r.start_x_m, r.start_y_m))
+            else:
+                self.on_robot_pose()
+        elif self.patrol.state == 'stopped':
+            self.buffer = None
+        self.get_logger().info(f'patrol {message}')
+        self.on_diagnostics()
+        return ok, message
+
+    # ------------------------------------------------------------------ path
+    def now_s(self) -> float:
+        """Node clock [s]."""
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def set_map(self, grid: OccupancyMap) -> None:
         """Use ``grid`` (zones and keep-out applied) as the patrol map from the next start."""
@@ -152,83 +255,85 @@ class ReferenceNode(Node):
 
     def on_map(self, msg: OccupancyGrid) -> None:
         """A map from the ``map`` topic (map_server, SLAM): the patrol area from now on."""
-        c = self.params.config
-        if msg.header.frame_id and msg.header.frame_id != c.frame_id:
+        if msg.header.frame_id and msg.header.frame_id != self.frame_id:
             self.get_logger().warning(f'map is in frame {msg.header.frame_id!r}, the path in '
-                                      f'{c.frame_id!r}: ignored', throttle_duration_sec=5.0)
+                                      f'{self.frame_id!r}: ignored', throttle_duration_sec=5.0)
             return
-        info = msg.info
-        o = info.origin
+        info, o = msg.info, msg.info.origin
         try:
             grid = OccupancyMap.from_grid(info.width, info.height, info.resolution,
                                           (o.position.x, o.position.y,
                                            quaternion_to_yaw(o.orientation)), msg.data,
                                           name='map topic')
-            grid = load_patrol_map(c.reference, grid)
-            self.set_map(grid)
+            self.set_map(load_patrol_map(self.params.config.reference, grid))
         except ConfigError as exc:
             self.get_logger().error(f'map topic: {exc}', throttle_duration_sec=5.0)
             return
-        self._try_begin()
-
-    def _try_begin(self) -> None:
-        needs_map = self.params.config.reference.guidance == 'mapped'
-        if self.buffer is None and self.pending_pose is not None and \
-                (self.grid is not None or not needs_map):
-            self.begin(self.pending_pose)
+        if self.buffer is None and self.patrol.state == 'patrolling':
+            if self.params.config.start_at_robot_pose:
+                self.on_robot_pose()
+            else:
+                r = self.params.config.reference
+                self.begin((r.start_x_m, r.start_y_m))
 
     def begin(self, pose) -> None:
         """Start a new path at ``pose`` (x, y[, yaw]) now, from a fresh start nonce."""
         c = self.params.config
+        if c.reference.guidance == 'mapped' and self.grid is None:
+            return   # the map has not come yet: on_map starts the path
         try:
             generator = SecureReference(c.reference, self._key, keys.new_start_nonce(),
                                         tuple(float(v) for v in pose), grid=self.grid,
                                         prepared=self.prepared)
         except ConfigError as exc:
-            self.get_logger().error(f'cannot start the path: {exc}',
-                                    throttle_duration_sec=5.0)
+            self.get_logger().error(f'cannot start the path: {exc}', throttle_duration_sec=5.0)
             return
         self.buffer = ReferenceBuffer(generator)
-        position = pose[:2]
-        self.start = self.get_clock().now().nanoseconds * 1e-9
+        position = pose
+        self.start = self.now_s()
         self.get_logger().info(f'patrol path starts at ({position[0]:.2f}, {position[1]:.2f}) '
-                               f'in {c.frame_id}')
+                               f'in {self.frame_id}')
 
-    def on_odom(self, msg: Odometry) -> None:
-        """The first pose in frame_id starts the path there; later ones are feedback."""
-        c = self.params.config
-        if msg.header.frame_id != c.frame_id:
-            self.frame_warnings += 1
-            self.get_logger().warning(f'odom is in frame {msg.header.frame_id!r}, the path in '
-                                      f'{c.frame_id!r}: ignored', throttle_duration_sec=5.0)
+    def on_robot_pose(self) -> None:
+        """A new robot pose: it starts a path that waits for it, then tells the path how
+        the robot follows (mapped guidance holds and re-plans for a blocked robot)."""
+        if self.patrol.state != 'patrolling':
             return
-        pose, _ = pose_from_odometry(msg)
-        if not np.all(np.isfinite(pose)):
+        pose, _ = self.robot.in_frame(self.frame_id)
+        if pose is None or not np.all(np.isfinite(pose)):
             return
         if self.buffer is None:
-            if c.start_at_robot_pose:
-                self.pending_pose = pose
-                self._try_begin()
+            if self.params.config.start_at_robot_pose:
+                self.begin(pose)
             return
-        t = self.get_clock().now().nanoseconds * 1e-9 - self.start
+        t = self.now_s() - self.start
         _, pts = self.buffer.window(t, 0.0, 1.0)
         lag = float(np.hypot(pts[0, 0] - pose[0], pts[0, 1] - pose[1]))
         self.buffer.generator.observe(t, pose, lag)
 
     def on_timer(self) -> None:
         """Publish the preview, the current point and the mode."""
-        if self.buffer is None:
+        if self.buffer is None or self.patrol.state not in ('patrolling', 'paused'):
             return
         c = self.params.config
         now = self.get_clock().now()
         t_abs = now.nanoseconds * 1e-9
-        t = t_abs - self.start
-        times, pts = self.buffer.window(t, c.preview_horizon_s, c.preview_step_s)
+        if self.paused_at is not None:               # hold the point where it paused
+            t = self.paused_at - self.start
+            _, held = self.buffer.window(t, 0.0, c.preview_step_s)
+            times = t_abs + c.preview_step_s * np.arange(
+                int(round(c.preview_horizon_s / c.preview_step_s)) + 1)
+            pts = np.repeat(held[:1], len(times), axis=0)
+        else:
+            t = t_abs - self.start
+            times, pts = self.buffer.window(t, c.preview_horizon_s, c.preview_step_s)
+            times = times + self.start
         stamp = now.to_msg()
-        self.pub_path.publish(path_msg(stamp, c.frame_id, times + self.start, pts))
+        self.pub_path.publish(path_msg(stamp, self.frame_id, times, pts))
+        self.preview = pts
         point = PointStamped()
         point.header.stamp = stamp
-        point.header.frame_id = c.frame_id
+        point.header.frame_id = self.frame_id
         point.point.x, point.point.y = float(pts[0, 0]), float(pts[0, 1])
         self.pub_point.publish(point)
         mode, value = self.buffer.mode_at(t)
@@ -243,28 +348,57 @@ class ReferenceNode(Node):
         if state != self.last_state:   # say blocked / re-planned at once, not within 1 s
             self.last_state = state
             if state is not None:
-                self.get_logger().info(f'patrol {state} at t = {t:.1f} s')
+                self.get_logger().info(f'path {state} at t = {t:.1f} s')
                 self.on_diagnostics()
 
-    def on_diagnostics(self) -> None:
-        """Report the generator state (never anything secret)."""
-        status = {} if self.buffer is None else self.buffer.generator.guidance.status()
-        state = status.get('guidance_state', 'patrolling')
-        level = Diagnostics.WARN if self.demo_key or state != 'patrolling' else Diagnostics.OK
-        message = 'public demo key in use' if self.demo_key else 'publishing'
-        if state == 'blocked':
-            message = 'blocked: the path holds for the robot'
-        elif state == 're-planned':
-            message = 're-planned: a new route from the robot around the blocked cells'
-        if self.buffer is None:
-            level, message = Diagnostics.WARN, "waiting for the robot's pose on odom"
-            if self.pending_pose is not None:
-                message = 'waiting for the map on map' if self.grid is None else \
-                    'cannot start the path here (see the log)'
-        self.diag.publish(level, message, {'mode': self.last_mode,
-                                           'messages_published': self.published, **status})
+    def on_markers(self) -> None:
+        """The patrol area and the current preview as markers."""
+        r = self.params.config.reference
+        stamp = self.get_clock().now().to_msg()
+        lo, hi = r.margin_m, (r.area_width_m - r.margin_m, r.area_height_m - r.margin_m)
+        area = [(0.0, 0.0), (r.area_width_m, 0.0), (r.area_width_m, r.area_height_m),
+                (0.0, r.area_height_m)]
+        inner = [(lo, lo), (hi[0], lo), hi, (lo, hi[1])]
+        markers = [line_marker(stamp, self.frame_id, 'patrol_area', area, (0.2, 0.4, 1.0, 1.0),
+                               closed=True),
+                   line_marker(stamp, self.frame_id, 'patrol_area', inner,
+                               (0.2, 0.4, 1.0, 0.4), closed=True, ident=1, width=0.01)]
+        if len(self.preview) >= 2 and self.patrol.state in ('patrolling', 'paused'):
+            markers.append(line_marker(stamp, self.frame_id, 'reference_preview', self.preview,
+                                       (0.1, 0.9, 0.2, 1.0), width=0.05))
+        self.pub_markers.publish(MarkerArray(markers=markers))
 
-    def on_shutdown(self) -> None:
+    def on_diagnostics(self) -> None:
+        """Report the patrol and lifecycle state (never anything secret)."""
+        state = self.patrol.state if self.active else lifecycle_state(self)
+        level = Diagnostics.OK
+        message = state
+        guidance = {} if self.buffer is None else self.buffer.generator.guidance.status()
+        path_state = guidance.get('guidance_state', 'patrolling')
+        if self.active and state == 'patrolling' and self.buffer is None:
+            _, why = self.robot.in_frame(self.frame_id)
+            level, message = Diagnostics.WARN, f"waiting for the robot's pose: {why}"
+            if self.params.config.reference.guidance == 'mapped' and self.grid is None:
+                message = 'waiting for the map on map'
+        elif state == 'patrolling' and path_state == 'blocked':
+            level, message = Diagnostics.WARN, 'blocked: the path holds for the robot'
+        elif state == 'patrolling' and path_state == 're-planned':
+            level, message = (Diagnostics.WARN, 're-planned: a new route from the robot '
+                              'around the blocked cells')
+        elif state != 'patrolling':
+            level = Diagnostics.WARN
+            message = {'paused': 'paused by the operator: holding',
+                       'stopped': 'stopped by the operator: no reference',
+                       'idle': 'idle'}.get(state, f'not patrolling ({state})')
+        if self.demo_key:
+            level = max(level, Diagnostics.WARN)
+            message += '; public demo key in use'
+        self.diag.publish(level, message, {'patrol_state': state, 'mode': self.last_mode,
+                                           'lifecycle_state': lifecycle_state(self),
+                                           'messages_published': self.published,
+                                           'frame_id': self.frame_id, **guidance})
+
+    def on_exit(self) -> None:
         """Say that the reference ends: the controller stops when its preview goes stale."""
         self.timer.cancel()
         self.diag.publish_final('shut down: no reference', {'messages_published': self.published})
