@@ -47,8 +47,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from chaos_patrol.control import reference_impl as ref  # noqa: E402
 from chaos_patrol.control.base import Limits, limit_command  # noqa: E402
 from chaos_patrol.control.bbo import BBO  # noqa: E402
-from chaos_patrol.control.fpc import (FPCConfig, FuzzyPredictiveController,  # noqa: E402
-                                      bbo_step)
+from chaos_patrol.control.fpc import FPCConfig, FuzzyPredictiveController  # noqa: E402
+from chaos_patrol.control.horizon import tune_population  # noqa: E402
 
 RATE_HZ = 50.0
 DT = 1.0 / RATE_HZ
@@ -161,8 +161,8 @@ def bench_ratio(fuzzy_type: str, ref_steps: int, fast_steps: int) -> None:
     inp = predictive_inputs(ctrl, loop)
     cfg = inp['cfg']
     ell = ctrl.length_unit
-    centre = np.asarray(cfg.position_center_m) / ell
-    scale = cfg.position_halfspan_m / ell
+    centre = ctrl.position_center_m / ell
+    scale = ctrl.position_halfspan_m / ell
     horizon = ctrl.horizon
     nu_c, target, xi_hat, f0 = inp['nu_c'], inp['target'], inp['xi_hat'], inp['f0']
 
@@ -178,7 +178,7 @@ def bench_ratio(fuzzy_type: str, ref_steps: int, fast_steps: int) -> None:
             err = Y[1:] - target[:, :, None]
             return (err * err).sum(axis=0)
 
-        pop, _ = bbo_step(bbo, inp['pop'], inp['xi_g'], cost, cfg.generations)
+        pop, _ = tune_population(bbo, inp['pop'], inp['xi_g'], cost, cfg.generations)
         return time.perf_counter() - t0, pop
 
     def slow_once(seed):

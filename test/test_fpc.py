@@ -10,9 +10,10 @@ from chaos_patrol.config import ConfigError, build
 from chaos_patrol.control import reference_impl as ref
 from chaos_patrol.control.base import Limits, lead_reference, limit_command
 from chaos_patrol.control.bbo import BBO, sort_population
-from chaos_patrol.control.fpc import (FPCConfig, FractionalEstimator,
-                                      FuzzyPredictiveController, HorizonModel, bbo_step,
-                                      regressor_from_memberships)
+from chaos_patrol.control.estimator import FractionalEstimator, regressor_from_memberships
+from chaos_patrol.control.fpc import (FPCConfig, FuzzyPredictiveController,
+                                      lead_reference_centred)
+from chaos_patrol.control.horizon import HorizonPredictor, tune_population
 from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import IntervalType2FLS, IntervalType3FLS
 
@@ -83,7 +84,7 @@ def test_horizon_prediction_matches_loop_oracle(kind, delay, near_edge):
     rng = np.random.default_rng(31)
     fls = IntervalType3FLS() if kind == 't3' else IntervalType2FLS(0.4)
     q, h, n = 0.8, 0.05, 10
-    model = HorizonModel(fls, q, n, delay)
+    model = HorizonPredictor(fls, q, n, delay)
     model.set_step(h)
     centre, scale = np.array([1.0, -2.0]), 1.5
     model.set_inputs(centre, scale)
@@ -115,7 +116,7 @@ def test_bbo_step_matches_loop_oracle():
 
     fast_bbo = BBO(N, -1.0, 1.0, 0.5, 0.3, 0.3, seed=7)
     twin = BBO(N, -1.0, 1.0, 0.5, 0.3, 0.3, seed=7)
-    fast_pop, fast_cost = bbo_step(fast_bbo, pop, xi_g, cost, 3)
+    fast_pop, fast_cost = tune_population(fast_bbo, pop, xi_g, cost, 3)
     draws = [twin.draws(pop.shape) for _ in range(3)]
     slow_pop, slow_cost = ref.bbo_step(
         pop, xi_g, lambda c, g: (min(max(g + nu_c[c], -1), 1) - target[c]) ** 2, draws,
@@ -128,7 +129,7 @@ def test_bbo_step_matches_loop_oracle():
 def test_controller_step_matches_oracle_for_the_predictive_part():
     """A real controller step: the tuned population equals the loop oracle's."""
     cfg = FPCConfig(population=4, generations=1, horizon_steps=6, delay_samples=2,
-                    fractional_order=0.9)
+                    fractional_order=0.9, corner_lookahead_s=0.0)
     ctrl = FuzzyPredictiveController(cfg, Limits(), 't2')
     twin = BBO(cfg.population, -1.0, 1.0, cfg.migration_eta, cfg.mutation_rate,
                cfg.mutation_scale, seed=cfg.seed)
@@ -139,6 +140,7 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
     d_op, i_op = GLOperator(q, cfg.memory_window, (2,)), GLOperator(-q, cfg.memory_window, (2,))
     preview = circle(DT * np.arange(cfg.horizon_steps + 1))
     lead = lead_reference(preview, cfg.offset_m, 0.0)        # what P tracks (path moves)
+    nu_ff = (lead[1] - lead[0]) / DT / ctrl.u_bound          # its velocity, fed forward
     poses = [np.array([6.5, 4.95, 1.6]), np.array([6.501, 4.952, 1.61])]  # near the path
     for k, pose in enumerate(poses):
         xi = (pose[:2] + cfg.offset_m * np.array([np.cos(pose[2]), np.sin(pose[2])])) / ell
@@ -159,12 +161,12 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
     nu_c = (ctrl._comp_gain + cfg.approx_error_bound * np.abs(e_hat) / ae) * e / ae
     z = (np.stack([xi, e, de, ie], axis=1) - ctrl._g_center) * ctrl._g_inv_scale
     xi_g = ctrl.fls.regressor(z)
-    centre = np.asarray(cfg.position_center_m) / ell
-    scale = cfg.position_halfspan_m / ell
+    centre = ctrl.position_center_m / ell
+    scale = ctrl.position_halfspan_m / ell
     target = lead[1:] / ell
 
     def cost_of_value(c, g):
-        nu = min(max(g + nu_c[c], -1.0), 1.0)
+        nu = min(max(g + nu_c[c] + nu_ff[c], -1.0), 1.0)
         Y = ref.predict_horizon(ctrl.fls.levels, ctrl.fls.weights, ctrl.fls.mf_half_width,
                                 theta[c:c + 1], hist[c:c + 1], centre[c:c + 1], scale,
                                 [[nu]], q, DT, cfg.horizon_steps, cfg.delay_samples)
@@ -182,12 +184,12 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
 def test_estimator_converges_on_a_known_plant(q):
     """Plant D^q xi = b + nu (unknown bias b); xi_hat -> xi and f -> b."""
     fls = IntervalType3FLS()
-    model = HorizonModel(fls, q, 10, 5)
+    model = HorizonPredictor(fls, q, 10, 5)
     model.set_inputs(np.array([16.0, 16.0]), 20.0)
     bias = np.array([0.2, -0.15])
 
     def run(mu):
-        est = FractionalEstimator(fls, model, q, 50, 5, mu, 4.0, 1.0)
+        est = FractionalEstimator(fls, model.memberships, 2, q, 50, 5, mu, 4.0, 1.0)
         plant = GLOperator(q, 50, (2,))
         x = np.array([14.0, 17.0])
         plant.push(x)
@@ -203,7 +205,7 @@ def test_estimator_converges_on_a_known_plant(q):
             f = est.f0
         return np.array(errs), f
 
-    errs, f = run(20.0)
+    errs, f = run(2.5)
     errs0, _ = run(0.0)
     assert errs[-250:].max() < 0.1 * errs[:100].max()
     assert errs[-250:].max() < 0.1 * errs0[-250:].max()      # the adaptation does the work
@@ -264,3 +266,78 @@ def test_closed_loop_follows_a_line_from_behind_and_respects_limits():
     ctrl2 = FuzzyPredictiveController(cfg2, limits)
     errors2, _ = simulate(ctrl2, line, np.array([1.5, 3.5, 0.0]), 1000, limits)
     assert np.sqrt(np.mean(errors2[-200:] ** 2)) < 0.01
+
+
+# --------------------------------------------------------------------------- type-3 vs type-2
+def _bias_run(fls, steps=600, q=0.95):
+    """The estimator on the plant D^q xi = b + nu; returns f (steps, 2)."""
+    model = HorizonPredictor(fls, q, 10, 5)
+    model.set_inputs(np.array([16.0, 16.0]), 20.0)
+    est = FractionalEstimator(fls, model.memberships, 2, q, 50, 5, 2.5, 4.0, 1.0)
+    plant = GLOperator(q, 50, (2,))
+    x = np.array([14.0, 17.0])
+    plant.push(x)
+    est.start(x)
+    f = []
+    for n in range(steps):
+        nu = 0.5 * np.array([np.sin(0.5 * n * DT), np.cos(0.3 * n * DT)])
+        e_hat = est.correct(x, DT)
+        f.append(est.f0.copy())
+        est.advance(nu, e_hat, DT)
+        x = plant.solve(np.array([0.2, -0.15]) + nu, DT)
+    return np.array(f)
+
+
+def test_a_type3_system_collapsed_onto_one_level_adapts_exactly_as_type2():
+    f3 = _bias_run(IntervalType3FLS(((0.5, 0.5), (0.5, 0.5))))
+    f2 = _bias_run(IntervalType2FLS(0.5))
+    np.testing.assert_allclose(f3, f2, rtol=1e-9, atol=1e-12)
+
+
+def test_the_type3_estimator_learns_a_bias_no_slower_than_its_type2_counterpart():
+    cfg = FPCConfig()
+
+    def settle_steps(f):
+        off = np.abs(f - np.array([0.2, -0.15])).max(axis=1)
+        return int(np.nonzero(off > 0.02)[0][-1]) + 1
+
+    t3 = settle_steps(_bias_run(IntervalType3FLS(cfg.alpha_slices), 1500))
+    t2 = settle_steps(_bias_run(IntervalType2FLS(cfg.t2_alpha), 1500))
+    assert t3 <= 1.05 * t2, (t3, t2)
+
+
+# --------------------------------------------------------------------------- lead and area
+def test_the_centred_lead_is_the_tangent_on_a_circle_and_continuous_at_a_corner():
+    m, n, d = 20, 11, 0.2
+    t = DT * np.arange(-m, n + m)
+    path = circle(t, radius=1.5, omega=0.1)
+    lead = lead_reference_centred(path, m, n, d, 0.0)
+    tangent = np.stack([-np.sin(0.1 * t[m:m + n]), np.cos(0.1 * t[m:m + n])], axis=1)
+    np.testing.assert_allclose(lead, path[m:m + n] + d * tangent, atol=1e-12)
+    # a 90 degree corner at 0.2 m/s: the forward-difference lead jumps by 2 d sin 45 deg
+    s = 0.2 * DT * np.arange(-40, 80)
+    corner = np.where(s[:, None] < 0, np.stack([s, 0 * s], 1), np.stack([0 * s, s], 1))
+    jumps_fwd, jumps_centred = [], []
+    for k in range(0, 120 - 2 * m - n):
+        window = corner[k:k + m + n + m]
+        jumps_fwd.append(lead_reference_centred(window[m:], 0, 2, d, 0.0))
+        jumps_centred.append(lead_reference_centred(window, m, 2, d, 0.0))
+    step_fwd = max(np.hypot(*(b[0] - a[0])) for a, b in zip(jumps_fwd, jumps_fwd[1:]))
+    step_c = max(np.hypot(*(b[0] - a[0])) for a, b in zip(jumps_centred, jumps_centred[1:]))
+    assert step_fwd > 2 * d * math.sin(math.pi / 4) - 0.01
+    assert step_c < 0.3 * step_fwd
+
+
+def test_the_position_inputs_span_the_patrol_area():
+    small = FuzzyPredictiveController(FPCConfig(), Limits(), 't3', area=(0.0, 0.0, 4.0, 3.0))
+    np.testing.assert_allclose(small.position_center_m, [2.0, 1.5])
+    assert small.position_halfspan_m == pytest.approx(3.0)
+    big = FuzzyPredictiveController(FPCConfig(), Limits(), 't3', area=(-10, 0, 20.0, 20.0))
+    np.testing.assert_allclose(big.position_center_m, [5.0, 10.0])
+    assert big.position_halfspan_m == pytest.approx(16.0)
+    fixed = FuzzyPredictiveController(FPCConfig(position_center_m=(1.0, 2.0),
+                                                position_halfspan_m=5.0), Limits(), 't3',
+                                      area=(0, 0, 4, 3))
+    np.testing.assert_allclose(fixed.position_center_m, [1.0, 2.0])
+    with pytest.raises(ConfigError, match='patrol_area_m'):
+        FuzzyPredictiveController(FPCConfig(), Limits(), 't3', area=(0, 0, -1, 3))

@@ -103,9 +103,8 @@ def test_the_result_is_the_nearest_feasible_command(data, lim, cmd, dt):
     assume(ok.any())
     d_grid = np.hypot(V[ok] - v, (W[ok] - w) * l_track).min()
     d_out = math.hypot(out[0] - v, (out[1] - w) * l_track)
-    cell = math.hypot(gv[1] - gv[0], (gw[1] - gw[0]) * l_track)
+    # no feasible grid point is nearer (and it is feasible: test_every_limit_holds_at_once)
     assert d_out <= d_grid + 1e-9
-    assert d_out >= d_grid - cell
 
 
 def test_non_finite_inputs_hold_or_zero():

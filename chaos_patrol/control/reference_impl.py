@@ -209,9 +209,9 @@ def bbo_step(pop, xi_g, cost_of_value: Callable[[int, float], float], draw_list,
              mutation_rate, mutation_sigma, low, high) -> tuple[np.ndarray, np.ndarray]:
     """The warm-started BBO of one control step, with precomputed draws per generation.
 
-    Mirrors :func:`chaos_patrol.control.fpc.bbo_step` (whose first generation scores the rows
-    and their migrants together; here the rows are scored first, which gives the same
-    result). ``cost_of_value(c, g)`` scores the g value of a row of channel c.
+    Mirrors :func:`chaos_patrol.control.horizon.tune_population` (whose first generation
+    scores the rows and their migrants together; here the rows are scored first, which gives
+    the same result). ``cost_of_value(c, g)`` scores the g value of a row of channel c.
     """
     pop = np.array(pop, dtype=float)
     C, N, _ = pop.shape

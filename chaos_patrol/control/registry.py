@@ -22,11 +22,21 @@ class ControllerSuiteConfig:
                             'predictive), t2fpc (its type-2 peer), npc (nonlinear MPC), '
                             'kanayama, pure_pursuit',
                             choices=CONTROLLER_NAMES)
+    patrol_area_m: tuple = param([0.0, 0.0, 10.0, 10.0], 'the patrol area [x_min, y_min, '
+                                 'x_max, y_max] in the reference frame: the fuzzy '
+                                 'controllers scale their position inputs to it (keep it '
+                                 'equal to the reference area) [m]', low=-1e4, high=1e4)
     limits: Limits = field(default_factory=Limits)
     fpc: FPCConfig = field(default_factory=FPCConfig)
     npc: NPCConfig = field(default_factory=NPCConfig)
     kanayama: KanayamaConfig = field(default_factory=KanayamaConfig)
     pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
+
+    def __post_init__(self):
+        a = self.patrol_area_m
+        if len(a) != 4 or not (a[2] > a[0] and a[3] > a[1]):
+            raise ConfigError(f'patrol_area_m: expected [x_min, y_min, x_max, y_max] with '
+                              f'x_max > x_min and y_max > y_min, got {list(a)}')
 
 
 def make_controller(config: ControllerSuiteConfig, name: str | None = None
@@ -34,7 +44,8 @@ def make_controller(config: ControllerSuiteConfig, name: str | None = None
     """Build the controller ``name`` (default: ``config.controller``)."""
     name = name or config.controller
     if name in ('t3fpc', 't2fpc'):
-        return FuzzyPredictiveController(config.fpc, config.limits, fuzzy_type=name[:2])
+        return FuzzyPredictiveController(config.fpc, config.limits, fuzzy_type=name[:2],
+                                         area=config.patrol_area_m)
     if name == 'npc':
         return NonlinearMPC(config.npc, config.limits)
     if name == 'kanayama':
