@@ -37,9 +37,9 @@ class HorizonPredictor:
     ``_level_matrices``), v the number of varying inputs. Then the level outputs of f for
     all rows are ``G_i @ x`` (x the product of the varying inputs' memberships) followed by
     one division. The level outputs are kept unsummed because the ABM sums are linear in F:
-    the level weights are folded into G_i, the sum over levels into the ABM tables, and the held nu enters the ABM sums through
-    the row sums of the tables. Rows (population members) are the last axis everywhere, so
-    every operation runs over contiguous rows.
+    the level weights are folded into G_i, the sum over levels into the ABM tables, and the
+    held nu enters the ABM sums through the row sums of the tables. Rows (population members)
+    are the last axis everywhere, so every operation runs over contiguous rows.
 
     Parameters
     ----------
