@@ -353,9 +353,9 @@ def test_cli_runs_the_smoke_scenario_end_to_end(tmp_path, capsys):
     assert doc['scenario']['references'][0]['name'] == 'example1'
     pngs = sorted(p.name for p in out.glob('*.png'))
     assert (out / 'metrics.json').exists() and (out / 'noise_table.md').exists()
-    assert pngs == sorted(['noise_table.png'] + [f'{kind}_{r.name}.png' for r in sc.references
-                                                 for kind in ('trajectories', 'controls',
-                                                              'estimation')])
+    assert pngs == sorted(['noise_table.png', 'error_base.png']
+                          + [f'{kind}_{r.name}.png' for r in sc.references
+                             for kind in ('trajectories', 'controls', 'estimation')])
     for name in pngs:
         assert (out / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     table = (out / 'noise_table.md').read_text()

@@ -220,6 +220,7 @@ class FuzzyPredictiveController:
             self.fls, self.horizon.memberships, 2, q, cfg.memory_window, cfg.delay_samples,
             cfg.adaptation_rate, cfg.observer_gain, cfg.theta_f_bound)
         self._preview_rows = cfg.horizon_steps + 1
+        self.output_spread = output_spread(self.fls, cfg.t2_alpha, cfg.mf_half_width)
         self.reset()
 
     def reset(self) -> None:
@@ -228,9 +229,10 @@ class FuzzyPredictiveController:
         q = cfg.fractional_order
         P = self.fls.n_params
         rng = np.random.default_rng(cfg.seed)
+        k = self.output_spread
         self.bbo = BBO(cfg.population, -cfg.theta_g_bound, cfg.theta_g_bound,
-                       cfg.migration_eta, cfg.mutation_rate, cfg.mutation_scale, rng)
-        spread = cfg.init_spread * cfg.theta_g_bound
+                       cfg.migration_eta, cfg.mutation_rate, cfg.mutation_scale * k, rng)
+        spread = min(1.0, cfg.init_spread * k) * cfg.theta_g_bound
         self.population = rng.uniform(-spread, spread, (2, cfg.population, P))
         self.estimator.reset()
         self._de_op = GLOperator(q, cfg.memory_window, (2,))
@@ -381,6 +383,23 @@ class FuzzyPredictiveController:
         cmd = limit_command(raw, self._prev_cmd, self.limits, h)
         self._prev_cmd = cmd
         return cmd
+
+
+def output_spread(fls, t2_alpha: float, mf_half_width: float) -> float:
+    """Factor of the BBO's consequent spreads that gives g outputs the type-2 spread.
+
+    Independent consequents of spread sigma give outputs g = theta . xi of spread sigma |xi|.
+    The type-3 regressor spreads over more levels than the type-2 one (mean |xi|^2 0.034
+    against 0.128 with the default levels), so with equal consequent spreads the type-3
+    population would try g values half as far apart and explore less. The factor is
+    sqrt(mean |xi_t2|^2 / mean |xi|^2) over a grid of the input cube (1 for the type-2
+    system itself), so both populations try the same range of outputs.
+    """
+    grid = np.stack(np.meshgrid(*[np.linspace(-1.0, 1.0, 5)] * N_INPUTS), -1).reshape(-1, 4)
+    own = np.mean(np.sum(fls.regressor(grid) ** 2, axis=-1))
+    type2 = np.mean(np.sum(make_fls('t2', (), t2_alpha, mf_half_width).regressor(grid) ** 2,
+                           axis=-1))
+    return float(np.sqrt(type2 / own))
 
 
 def position_inputs(config: FPCConfig, area=None) -> tuple[np.ndarray, float]:

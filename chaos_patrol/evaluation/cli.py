@@ -37,11 +37,12 @@ import numpy as np  # noqa: E402
 from chaos_patrol.config import ConfigError  # noqa: E402
 from chaos_patrol.evaluation.closed_loop import (RunRecord, record_reference,  # noqa: E402
                                                  run_closed_loop)
-from chaos_patrol.evaluation.metrics import aggregate, noise_table, run_metrics  # noqa: E402
+from chaos_patrol.evaluation.metrics import (aggregate, matrix_table, noise_table,  # noqa: E402
+                                             ratio_to_best, run_metrics)
 from chaos_patrol.evaluation.scenario import (Scenario, load_scenario,  # noqa: E402
                                               noise_draws, scenario_to_dict)
 
-Task = tuple[int, int, str]
+Task = tuple[int, int, int, str]
 
 
 class ProgressBar:
@@ -97,6 +98,7 @@ class ProgressBar:
 def trace_of(record: RunRecord) -> dict[str, Any]:
     """The arrays of a run that the plots need (picklable, compact)."""
     return {'controller': record.controller, 'reference': record.reference,
+            'condition': record.condition,
             'seed': record.seed, 'sigma_m': record.sigma_m, 't': record.t, 'ref': record.ref,
             'mode': record.mode, 'pose': record.pose, 'measured': record.measured,
             'command': record.command, 'estimate': record.estimate,
@@ -112,20 +114,26 @@ def _init_worker(scenario: Scenario) -> None:
 
 
 def run_task(scenario: Scenario, task: Task) -> tuple[list[dict], list[dict]]:
-    """Run one controller on one (reference, seed) at every noise level.
+    """Run one controller on one (condition, reference, seed) at every noise level.
 
-    Returns the runs' metrics and the traces to plot (the first seed at the plot sigma).
+    Returns the runs' metrics and the traces to plot (the first seed at the plot sigma, or
+    the condition's median sigma when the plot sigma is not one of its levels).
     """
-    ref_index, seed, name = task
+    cond_index, ref_index, seed, name = task
+    scenario = scenario.at(scenario.condition_list[cond_index])
     reference = scenario.references[ref_index]
     recorded = record_reference(scenario, reference, seed)
     noise = noise_draws(scenario, seed)
+    sigmas = list(scenario.noise.position_sigmas_m)
+    plot_sigma = scenario.plot_sigma if scenario.plot_sigma in sigmas else \
+        sorted(sigmas)[(len(sigmas) - 1) // 2]
     metrics, traces = [], []
-    for sigma in scenario.noise.position_sigmas_m:
+    for sigma in sigmas:
         record = run_closed_loop(scenario, reference, seed, sigma, name, recorded=recorded,
                                  noise=noise)
-        metrics.append(run_metrics(record, scenario.settle_s, scenario.divergence_error_m))
-        if seed == scenario.first_seed and sigma == scenario.plot_sigma:
+        metrics.append(run_metrics(record, scenario.settle_s, scenario.divergence_error_m,
+                                   scenario.jump_recovery_s))
+        if seed == scenario.first_seed and sigma == plot_sigma:
             traces.append(trace_of(record))
     return metrics, traces
 
@@ -137,12 +145,13 @@ def _worker(task: Task) -> tuple[list[dict], list[dict]]:
 
 
 def tasks_of(scenario: Scenario) -> list[Task]:
-    """All (reference index, seed, controller) tasks, seed-major.
+    """All (condition index, reference index, seed, controller) tasks, seed-major.
 
     Seed-major order spreads slow and fast controllers over the whole run, so parallel
-    workers finish together.
+    workers finish together, and an interrupted run has every cell at fewer seeds.
     """
-    return [(i, seed, name) for seed in scenario.seed_list
+    return [(c, i, seed, name) for seed in scenario.seed_list
+            for c in range(len(scenario.condition_list))
             for i in range(len(scenario.references)) for name in scenario.controllers]
 
 
@@ -154,19 +163,19 @@ def run_scenario(scenario: Scenario, jobs: int = 1, progress: ProgressBar | None
     its task finishes, so an interrupted evaluation keeps what it has done.
     """
     tasks = tasks_of(scenario)
-    n_sigma = len(scenario.noise.position_sigmas_m)
     metrics: list[dict] = []
     traces: list[dict] = []
 
     def collect(results: Iterator[tuple[list[dict], list[dict]]]) -> None:
         for m, tr in results:
             metrics.extend(m)
+            n_done = len(m)
             traces.extend(tr)
             if sink is not None:
                 sink.writelines(json.dumps(json_ready(r), allow_nan=False) + '\n' for r in m)
                 sink.flush()
             if progress is not None:
-                progress.update(n_sigma)
+                progress.update(n_done)
 
     if jobs <= 1:
         collect(run_task(scenario, t) for t in tasks)
@@ -176,8 +185,9 @@ def run_scenario(scenario: Scenario, jobs: int = 1, progress: ProgressBar | None
         with ctx.Pool(jobs, initializer=_init_worker, initargs=(scenario,)) as pool:
             collect(pool.imap_unordered(_worker, tasks, chunksize=1))
     key = {name: i for i, name in enumerate(scenario.controllers)}
-    metrics.sort(key=lambda r: (r['reference'], r['seed'], r['sigma_m'], key[r['controller']]))
-    traces.sort(key=lambda r: (r['reference'], key[r['controller']]))
+    metrics.sort(key=lambda r: (r['condition'], r['reference'], r['seed'], r['sigma_m'],
+                                key[r['controller']]))
+    traces.sort(key=lambda r: (r['condition'], r['reference'], key[r['controller']]))
     return metrics, traces
 
 
@@ -213,14 +223,22 @@ def write_outputs(out: Path, scenario: Scenario, metrics: list[dict], traces: li
     out.mkdir(parents=True, exist_ok=True)
     rows = aggregate(metrics)
     names = list(scenario.controllers)
-    tables = {ref: noise_table(rows, ref, names)
-              for ref in [r.name for r in scenario.references] + ['all']}
+    conditions = [c.name for c in scenario.condition_list]
+    if scenario.conditions:
+        tables = {ref: matrix_table(rows, ref, names, conditions)
+                  for ref in [r.name for r in scenario.references] + ['all']}
+    else:
+        tables = {ref: noise_table(rows, ref, names)
+                  for ref in [r.name for r in scenario.references] + ['all']}
+    peers = [n for n in names if scenario.variant(n) is None]
     doc = {
         'scenario': scenario_to_dict(scenario),
         'command': ' '.join(['chaos_patrol_eval', *argv]),
         'wall_time_s': wall_s,
         'speed': speed_summary(metrics),
         'summary': rows,
+        'ratio_to_best': {n: ratio_to_best(rows, n, peers) for n in ('t3fpc', 't2fpc')
+                          if n in names},
         'runs': metrics,
     }
     (out / 'metrics.json').write_text(json.dumps(json_ready(doc), indent=1, allow_nan=False))
@@ -229,14 +247,35 @@ def write_outputs(out: Path, scenario: Scenario, metrics: list[dict], traces: li
           f'`{doc["command"]}`\n']
     for ref, table in tables.items():
         md.append(f'## {ref}\n\n{table}')
+    if 't3fpc' in names and len(peers) > 1:
+        ratios = doc['ratio_to_best']['t3fpc']
+        missed = [r for r in ratios if r['ratio'] > 1.05]
+        md.append(f'## t3fpc against the best of {", ".join(peers)}\n\n'
+                  f'{len(ratios) - len(missed)} of {len(ratios)} cells best or within 5 %. '
+                  'Cells missed:\n\n| condition | reference | σ [mm] | best | best [mm] | '
+                  't3fpc [mm] | ratio |\n|---|---|---|---|---|---|---|\n'
+                  + ''.join(f'| {r["condition"]} | {r["reference"]} | {r["sigma_m"] * 1e3:g} '
+                            f'| {r["best"]} | {r["best_rmse_m"] * 1e3:.1f} | '
+                            f'{r["rmse_m"] * 1e3:.1f} | {r["ratio"]:.2f} |\n'
+                            for r in missed))
     (out / 'noise_table.md').write_text('\n'.join(md))
     if plots:
         from chaos_patrol.evaluation import plots as plt_mod
 
-        plt_mod.plot_noise_table(rows, out / 'noise_table.png', names,
-                                 f'{scenario.name}: steady RMSE vs noise')
+        if not scenario.conditions:
+            plt_mod.plot_noise_table(rows, out / 'noise_table.png', names,
+                                     f'{scenario.name}: steady RMSE vs noise')
+        for cond in conditions:
+            sel = [t for t in traces if t['condition'] == cond]
+            if sel:
+                plt_mod.plot_error_over_time(
+                    sel, out / f'error_{cond}.png',
+                    f'{scenario.name}, condition {cond}: error over time, seed '
+                    f'{scenario.first_seed}')
+        plot_condition = conditions[-1]
         for ref in scenario.references:
-            sel = [t for t in traces if t['reference'] == ref.name]
+            sel = [t for t in traces if t['reference'] == ref.name
+                   and t['condition'] == plot_condition]
             if not sel:
                 continue
             what = f'{ref.name}, seed {sel[0]["seed"]}, sigma {sel[0]["sigma_m"] * 1e3:g} mm'
@@ -286,12 +325,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'chaos_patrol_eval: {exc}', file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path('report') / 'eval' / scenario.name
-    n_runs = (len(scenario.references) * scenario.seeds * len(scenario.controllers)
-              * len(scenario.noise.position_sigmas_m))
+    n_levels = sum(len(c.noise.position_sigmas_m) for c in scenario.condition_list)
+    n_runs = len(scenario.references) * scenario.seeds * len(scenario.controllers) * n_levels
     if not args.quiet:
         print(f'{scenario.name}: {n_runs} runs of {scenario.duration_s:g} s '
               f'({len(scenario.references)} references x {scenario.seeds} seeds x '
-              f'{len(scenario.noise.position_sigmas_m)} noise levels x '
+              f'{n_levels} (condition, noise level) pairs x '
               f'{len(scenario.controllers)} controllers), {args.jobs} job(s)', file=sys.stderr)
     progress = None if args.quiet else ProgressBar(n_runs)
     out.mkdir(parents=True, exist_ok=True)

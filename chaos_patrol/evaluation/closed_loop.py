@@ -30,8 +30,11 @@ import numpy as np
 from chaos_patrol.config import check
 from chaos_patrol.control.base import SafeController, TrackingController
 from chaos_patrol.control.registry import ControllerSuiteConfig, make_controller
+from chaos_patrol.evaluation.paths import curve_samples
 from chaos_patrol.evaluation.scenario import (STREAM_ROBOT, NamedReference, Scenario,
-                                              noise_draws, reference_key, true_robot)
+                                              apply_variant, noise_draws, reference_key,
+                                              true_robot)
+from chaos_patrol.governor import ProgressGovernor, buffer_path
 from chaos_patrol.reference import ReferenceBuffer, ReferenceConfig, Sample, SecureReference
 from chaos_patrol.robot import DiffDriveSim, wheel_rates_from_twist
 
@@ -113,6 +116,10 @@ class RunRecord:
     point_offset_m : distance ahead of the axle of the point the controller tracks and
         estimates (the offset point P of METHOD.md section 6 for the fuzzy and predictive
         controllers, 0 for the axle trackers) [m]
+    path_time : (n,) path time of the reference at each step (= t without a governor) [s]
+    condition : the name of the robot condition
+    stress : the reference is a stress case (jumps)
+    v_max_mps : the linear velocity limit of the run [m/s]
     """
 
     controller: str
@@ -133,6 +140,10 @@ class RunRecord:
     wall_time_s: float = 0.0
     state_finite: bool = True
     point_offset_m: float = 0.0
+    path_time: np.ndarray | None = None
+    condition: str = 'base'
+    stress: bool = False
+    v_max_mps: float = 0.3
 
     @property
     def has_estimate(self) -> bool:
@@ -151,19 +162,35 @@ def seeded_suite(config: ControllerSuiteConfig, seed: int) -> ControllerSuiteCon
     return dataclasses.replace(config, **changes) if changes else config
 
 
-def build_controller(scenario: Scenario, name: str, seed: int) -> TrackingController:
-    """The controller ``name`` of the scenario for run ``seed``."""
+def build_controller(scenario: Scenario, name: str, seed: int,
+                     reference: NamedReference | None = None) -> TrackingController:
+    """The controller ``name`` (or variant) of the scenario for run ``seed``.
+
+    The controllers' ``patrol_area_m`` is the reference's area, as a user sets it to the
+    patrol area.
+    """
     suite = scenario.control
+    if reference is not None:
+        suite = check(suite, 'patrol_area_m', list(reference.area_m))
+    variant = scenario.variant(name)
+    if variant is not None:
+        suite = apply_variant(suite, variant)
     if scenario.controller_seed_per_run:
         suite = seeded_suite(suite, seed)
-    return make_controller(suite, name)
+    controller = make_controller(suite, variant.controller if variant else name)
+    if variant is not None:
+        controller.name = variant.name
+    return controller
 
 
 def record_reference(scenario: Scenario, reference: NamedReference, seed: int
                      ) -> RecordedReference:
     """Generate the seed's reference path once, long enough for a run and its preview."""
-    generator = SecureReference(reference.config, reference_key(seed))
     horizon = scenario.duration_s + scenario.preview_s + 3.0 * reference.config.sample_period_s
+    if reference.is_curve:
+        return RecordedReference(reference.config,
+                                 curve_samples(reference.config, seed, horizon))
+    generator = SecureReference(reference.config, reference_key(seed))
     return RecordedReference.record(generator, horizon)
 
 
@@ -211,7 +238,7 @@ def run_closed_loop(scenario: Scenario, reference: NamedReference, seed: int, si
         Controller name for the record (default: the controller's ``name``).
     """
     if isinstance(controller, str):
-        controller = build_controller(scenario, controller, seed)
+        controller = build_controller(scenario, controller, seed, reference)
     name = name or getattr(controller, 'name', type(controller).__name__)
     recorded = recorded.fresh() if recorded is not None else record_reference(
         scenario, reference, seed)
@@ -222,10 +249,18 @@ def run_closed_loop(scenario: Scenario, reference: NamedReference, seed: int, si
     r_nom, l_nom = nominal.wheel_radius_m, nominal.half_track_m
     heading_sigma = scenario.noise.heading_sigma_rad
 
-    buffer = ReferenceBuffer(recorded)
+    governor = ProgressGovernor(scenario.governor)
+    buffer = ReferenceBuffer(recorded, keep_s=scenario.governor.search_back_s
+                             + scenario.preview_s + 1.0)
     rc = reference.config
-    start = (rc.start_x_m + scenario.start_offset_m[0], rc.start_y_m + scenario.start_offset_m[1],
-             scenario.start_yaw_rad)
+    if reference.is_curve:
+        first, second = recorded.samples[0], recorded.samples[1]
+        start = (first.x + scenario.start_offset_m[0], first.y + scenario.start_offset_m[1],
+                 math.atan2(second.y - first.y, second.x - first.x) + scenario.start_yaw_rad)
+    else:
+        start = (rc.start_x_m + scenario.start_offset_m[0],
+                 rc.start_y_m + scenario.start_offset_m[1], scenario.start_yaw_rad)
+    n_preview = int(round(scenario.preview_s / dt)) + 1
     sim = DiffDriveSim(true_robot(scenario, seed), np.random.default_rng([seed, STREAM_ROBOT]),
                        start)
     controller.reset()
@@ -240,6 +275,7 @@ def run_closed_loop(scenario: Scenario, reference: NamedReference, seed: int, si
     rec_step = np.full(n, np.nan)
     rec_est = np.full((n, 2), np.nan)
     rec_stop = np.zeros(n, dtype=bool)
+    rec_path_t = np.full(n, np.nan)
 
     safe = SafeController(controller, limits)
     state_finite = True
@@ -258,8 +294,13 @@ def run_closed_loop(scenario: Scenario, reference: NamedReference, seed: int, si
         if nonfinite[k]:
             meas[:] = np.nan
         rec_meas[k] = meas
-        _, ref = buffer.window(t, scenario.preview_s, dt)
+        if scenario.governor.enabled:
+            governor.observe(meas[:2], buffer_path(buffer, governor.search_times()))
+            ref = buffer_path(buffer, governor.preview_times(n_preview, dt))
+        else:
+            _, ref = buffer.window(t, scenario.preview_s, dt)
         rec_ref[k] = ref[0]
+        rec_path_t[k] = governor.path_time_s
 
         result = safe.step(meas, ref, dt)
         rec_step[k] = result.step_time_s
@@ -273,11 +314,13 @@ def run_closed_loop(scenario: Scenario, reference: NamedReference, seed: int, si
         rec_cmd[k] = cmd
         sim.set_wheel_rates(*wheel_rates_from_twist(cmd[0], cmd[1], r_nom, l_nom))
         sim.step(dt)
+        governor.advance(dt)
     wall = time.perf_counter() - wall0
-    rec_mode[:] = modes_at(recorded, rec_t)
+    rec_mode[:] = modes_at(recorded, np.where(np.isfinite(rec_path_t), rec_path_t, rec_t))
     return RunRecord(name, reference.name, seed, float(sigma_m), dt, rec_t, rec_ref, rec_mode,
                      rec_pose, rec_meas, rec_raw, rec_cmd, rec_step, rec_est, rec_stop,
-                     wall, state_finite, point_offset(controller))
+                     wall, state_finite, point_offset(controller), rec_path_t,
+                     scenario.condition_name, reference.stress, limits.v_max_mps)
 
 
 def run_paired(scenario: Scenario, reference: NamedReference, seed: int,

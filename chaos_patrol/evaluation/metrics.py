@@ -1,8 +1,11 @@
 """Metrics of closed-loop runs and their aggregation over paired seeds.
 
 The tracking error of a step is the distance between the true robot position (axle centre)
-and the reference point of that instant; steady state is ``t >= settle_s``. Every controller
-is scored on the same point and the same window. Pure numpy/stdlib; no ROS, no plotting.
+and the reference point of that instant (under a progress governor, the governed one);
+steady state is ``t >= settle_s``, minus the recovery after each jump of the reference
+(:func:`recovery_mask`): a jump no robot can follow measures the speed limit, not the
+tracking. Every controller is scored on the same point and the same window. Pure
+numpy/stdlib; no ROS, no plotting.
 """
 
 from __future__ import annotations
@@ -66,11 +69,33 @@ def quantiles_ms(step_time_s: np.ndarray) -> tuple[float, float]:
     return float(np.median(st) * 1e3), float(np.quantile(st, 0.99) * 1e3)
 
 
-def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
-                ) -> dict[str, Any]:
+def recovery_mask(ref: np.ndarray, dt: float, v_max_mps: float, recovery_s: float
+                  ) -> tuple[np.ndarray, int]:
+    """Steps in the recovery after a jump of the reference, and the number of jumps.
+
+    A jump is a reference step longer than 2 v_max dt (twice what the robot can drive in a
+    period). The recovery after a jump of length D lasts D / v_max + ``recovery_s``.
+    """
+    ref = np.asarray(ref, dtype=float)
+    n = len(ref)
+    mask = np.zeros(n, dtype=bool)
+    if n < 2:
+        return mask, 0
+    step = np.hypot(*np.diff(ref, axis=0).T)
+    jumps = np.nonzero(step > 2.0 * v_max_mps * dt)[0]
+    for k in jumps:
+        length = int(math.ceil((step[k] / v_max_mps + recovery_s) / dt))
+        mask[k + 1:k + 1 + length] = True
+    return mask, int(len(jumps))
+
+
+def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float,
+                recovery_s: float = 1.0) -> dict[str, Any]:
     """Scalar metrics of one run (JSON-ready; NaN stands for "not applicable").
 
-    Keys: ``rmse_m`` and ``max_error_m`` (steady state), ``rmse_all_m`` (whole run),
+    Keys: ``rmse_m`` and ``max_error_m`` (steady state outside jump recoveries),
+    ``rmse_recovery_m`` (steady state inside them), ``jumps``, ``progress`` (path time
+    reached / patrol time; 1 without a governor), ``rmse_all_m`` (whole run),
     ``rmse_per_mode_m`` (steady state, per mode), ``effort_v_mps`` / ``effort_w_rps`` (RMS
     command), ``chatter_v_mps`` / ``chatter_w_rps`` (mean |delta u| per step),
     ``estimator_rmse_m`` (estimate vs the true position of the estimated point, steady
@@ -79,7 +104,10 @@ def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
     """
     error = tracking_error(record.pose, record.ref)
     finite = np.isfinite(error)
-    steady = (record.t >= settle_s) & finite
+    recovering, jumps = recovery_mask(record.ref, record.dt, record.v_max_mps, recovery_s)
+    steady_all = (record.t >= settle_s) & finite
+    steady = steady_all & ~recovering
+    rec_err = error[steady_all & recovering]
     e_ss = error[steady]
     cmd_ss = record.command[steady]
     point = estimated_point(record.pose, record.point_offset_m)
@@ -93,8 +121,17 @@ def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float
                 or not (max_err <= divergence_error_m))
     eff, cha = effort(cmd_ss), chatter(cmd_ss)
     simulated = len(record.t) * record.dt
+    progress = 1.0
+    if record.path_time is not None and np.isfinite(record.path_time).any():
+        last = int(np.nonzero(np.isfinite(record.path_time))[0][-1])
+        progress = float(record.path_time[last] / max(record.t[last], record.dt))
     return {
         'controller': record.controller,
+        'condition': record.condition,
+        'stress': record.stress,
+        'jumps': jumps,
+        'rmse_recovery_m': rmse(rec_err),
+        'progress': progress,
         'reference': record.reference,
         'seed': record.seed,
         'sigma_m': record.sigma_m,
@@ -134,20 +171,26 @@ def aggregate(runs: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
     runs = list(runs)
     best: dict[tuple, float] = {}
     for r in runs:
-        key = (r['reference'], r['seed'], r['sigma_m'])
+        key = (r.get('condition', 'base'), r['reference'], r['seed'], r['sigma_m'])
         if math.isfinite(r['rmse_m']):
             best[key] = min(best.get(key, math.inf), r['rmse_m'])
     groups: dict[tuple, list] = defaultdict(list)
     for r in runs:
-        groups[(r['reference'], r['sigma_m'], r['controller'])].append(r)
-        groups[('all', r['sigma_m'], r['controller'])].append(r)
+        cond = r.get('condition', 'base')
+        groups[(cond, r['reference'], r['sigma_m'], r['controller'])].append(r)
+        if not r.get('stress', False):
+            groups[(cond, 'all', r['sigma_m'], r['controller'])].append(r)
     rows = []
-    for (ref, sigma, ctl), members in groups.items():
+    for (cond, ref, sigma, ctl), members in groups.items():
         mean, sd, ci = _mean_ci([m['rmse_m'] for m in members])
         wins = sum(1 for m in members
-                   if m['rmse_m'] == best.get((m['reference'], m['seed'], m['sigma_m'])))
+                   if m['rmse_m'] == best.get((cond, m['reference'], m['seed'], m['sigma_m'])))
         rows.append({
+            'condition': cond,
             'reference': ref, 'sigma_m': sigma, 'controller': ctl, 'n': len(members),
+            'progress': _nanmean([m.get('progress', 1.0) for m in members]),
+            'rmse_recovery_m': _nanmean([m.get('rmse_recovery_m', math.nan)
+                                         for m in members]),
             'rmse_mean_m': mean, 'rmse_sd_m': sd, 'rmse_ci95_m': ci,
             'max_error_m': float(np.nanmax([m['max_error_m'] for m in members])),
             'chatter_w_rps': float(np.nanmean([m['chatter_w_rps'] for m in members])),
@@ -158,8 +201,8 @@ def aggregate(runs: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
             'diverged': sum(1 for m in members if m['diverged']),
             'wins': wins,
         })
-    rows.sort(key=lambda r: (r['reference'] == 'all', r['reference'], r['sigma_m'],
-                             r['controller']))
+    rows.sort(key=lambda r: (r['condition'], r['reference'] == 'all', r['reference'],
+                             r['sigma_m'], r['controller']))
     return rows
 
 
@@ -174,13 +217,14 @@ def _nanmax(values: Sequence[float]) -> float:
 
 
 def noise_table(rows: Sequence[Mapping[str, Any]], reference: str = 'all',
-                controllers: Sequence[str] | None = None) -> str:
+                controllers: Sequence[str] | None = None, condition: str = 'base') -> str:
     """Markdown table of steady RMSE (mean +- 95 % CI, in mm) per controller and sigma.
 
     The best mean of each column is bold; a controller that diverged on any seed is marked
     with the count of divergent runs.
     """
-    sel = [r for r in rows if r['reference'] == reference]
+    sel = [r for r in rows if r['reference'] == reference
+           and r.get('condition', 'base') == condition]
     sigmas = sorted({r['sigma_m'] for r in sel})
     names = list(controllers) if controllers else sorted({r['controller'] for r in sel})
     cell = {(r['controller'], r['sigma_m']): r for r in sel}
@@ -205,3 +249,59 @@ def noise_table(rows: Sequence[Mapping[str, Any]], reference: str = 'all',
             n += r['n']
         lines.append(f'| {c} | ' + ' | '.join(cells) + f' | {wins}/{n} | {div} |')
     return '\n'.join(lines) + '\n'
+
+
+def matrix_table(rows: Sequence[Mapping[str, Any]], reference: str,
+                 controllers: Sequence[str], conditions: Sequence[str]) -> str:
+    """Markdown table of one reference: a row per controller, a column per (condition, sigma).
+
+    Cells are the steady RMSE in mm, mean +- 95 % CI; the best mean of a column is bold, and
+    a mean within 5 % of it is marked with an asterisk.
+    """
+    sel = [r for r in rows if r['reference'] == reference]
+    columns = [(c, s) for c in conditions
+               for s in sorted({r['sigma_m'] for r in sel if r['condition'] == c})]
+    cell = {(r['condition'], r['sigma_m'], r['controller']): r for r in sel}
+    head = '| controller | ' + ' | '.join(f'{c} σ={s * 1e3:g}' for c, s in columns) + ' |'
+    lines = [head, '|' + '---|' * (len(columns) + 1)]
+    best = {col: min((cell[col + (n,)]['rmse_mean_m'] for n in controllers
+                      if col + (n,) in cell), default=math.nan) for col in columns}
+    for name in controllers:
+        cells = []
+        for col in columns:
+            r = cell.get(col + (name,))
+            if r is None:
+                cells.append('-')
+                continue
+            text = f'{r["rmse_mean_m"] * 1e3:.1f} ± {r["rmse_ci95_m"] * 1e3:.1f}'
+            if r['rmse_mean_m'] == best[col]:
+                text = f'**{text}**'
+            elif r['rmse_mean_m'] <= 1.05 * best[col]:
+                text += '*'
+            cells.append(text)
+        lines.append(f'| {name} | ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+def ratio_to_best(rows: Sequence[Mapping[str, Any]], controller: str,
+                  peers: Sequence[str]) -> list[dict[str, Any]]:
+    """Per cell (condition, reference, sigma): ``controller``'s mean over the best peer's.
+
+    A ratio <= 1.05 meets "best or within 5 % of the best". Peers are the compared
+    controllers (not the ablations).
+    """
+    cell: dict[tuple, dict] = defaultdict(dict)
+    for r in rows:
+        if r['controller'] == controller or r['controller'] in peers:
+            cell[(r['condition'], r['reference'], r['sigma_m'])][r['controller']] = r
+    out = []
+    for (cond, ref, sigma), members in sorted(cell.items()):
+        if controller not in members:
+            continue
+        best_name = min(members, key=lambda n: members[n]['rmse_mean_m'])
+        best = members[best_name]['rmse_mean_m']
+        own = members[controller]['rmse_mean_m']
+        out.append({'condition': cond, 'reference': ref, 'sigma_m': sigma,
+                    'best': best_name, 'best_rmse_m': best, 'rmse_m': own,
+                    'ratio': own / best if best > 0 else math.inf})
+    return out

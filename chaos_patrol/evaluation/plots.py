@@ -4,7 +4,9 @@
   (the paper's Fig. 7);
 * :func:`plot_controls` -- the commanded v and w of every controller (Fig. 8);
 * :func:`plot_estimation` -- estimator output against the true position (Fig. 9);
-* :func:`plot_noise_table` -- steady RMSE against the noise level, with the table.
+* :func:`plot_noise_table` -- steady RMSE against the noise level, with the table;
+* :func:`plot_error_over_time` -- the tracking error of every controller over time, one
+  panel per reference path.
 
 Every function takes plain arrays/dicts (the ``trace`` mappings of
 :func:`chaos_patrol.evaluation.cli.trace_of`) and writes one PNG.
@@ -166,5 +168,23 @@ def plot_noise_table(rows: Sequence[Mapping[str, Any]], path: str | Path,
         tab.scale(1.0, 1.4)
         table_ax.set_title('steady RMSE [mm], all references')
     fig.suptitle(title or 'noise table')
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_error_over_time(traces: Sequence[Trace], path: str | Path, title: str = '') -> Path:
+    """Tracking error over time per controller, one panel per reference (log scale)."""
+    refs = list(dict.fromkeys(t['reference'] for t in traces))
+    fig, axes = plt.subplots(len(refs), 1, figsize=(11, 2.4 * len(refs) + 0.6), sharex=True,
+                             squeeze=False)
+    for ax, ref in zip(axes[:, 0], refs):
+        for tr in (t for t in traces if t['reference'] == ref):
+            ax.semilogy(tr['t'], np.maximum(_error(tr) * 1e3, 0.1), lw=0.8,
+                        label=tr['controller'])
+        ax.set_ylabel(f'{ref}\nerror [mm]')
+        ax.grid(True, which='both', alpha=0.3)
+    axes[0, 0].legend(fontsize=7, ncol=min(5, len(axes[0, 0].lines)), loc='upper right')
+    axes[-1, 0].set_xlabel('t [s]')
+    fig.suptitle(title or 'tracking error')
     fig.tight_layout()
     return _save(fig, path)

@@ -32,6 +32,8 @@ import numpy as np
 from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, build, check, coerce, load_yaml, param, to_dict
 from chaos_patrol.control.registry import CONTROLLER_NAMES, ControllerSuiteConfig
+from chaos_patrol.evaluation.paths import CurveConfig
+from chaos_patrol.governor import GovernorConfig
 from chaos_patrol.reference import ReferenceConfig
 from chaos_patrol.robot import RobotParams
 
@@ -92,10 +94,28 @@ STREAM_ROBOT = 3
 
 @dataclass(frozen=True)
 class NamedReference:
-    """One reference path of a scenario: a name for reports and its generator config."""
+    """One reference path of a scenario: a name for reports and its generator config.
+
+    ``config`` is a :class:`ReferenceConfig` (the chaotic generator) or a
+    :class:`~chaos_patrol.evaluation.paths.CurveConfig` (a geometric path). ``stress`` marks
+    a reference whose jumps no robot can follow (jump switching): its error is scored
+    outside the recovery after each jump, and it is reported apart.
+    """
 
     name: str
-    config: ReferenceConfig
+    config: ReferenceConfig | CurveConfig
+    stress: bool = False
+
+    @property
+    def is_curve(self) -> bool:
+        """True for a geometric path."""
+        return isinstance(self.config, CurveConfig)
+
+    @property
+    def area_m(self) -> tuple[float, float, float, float]:
+        """The patrol area [x_min, y_min, x_max, y_max] of the path [m]."""
+        c = self.config
+        return (0.0, 0.0, float(c.area_width_m), float(c.area_height_m))
 
 
 @dataclass(frozen=True)
@@ -130,6 +150,34 @@ class NoiseConfig:
 
 
 @dataclass(frozen=True)
+class Condition:
+    """One condition of the robot: its parameters, their mismatch and the measurement noise."""
+
+    name: str
+    robot: RobotParams
+    mismatch: MismatchConfig
+    noise: NoiseConfig
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A named controller variant (an ablation): a base controller with changed settings."""
+
+    name: str
+    controller: str
+    overrides: tuple        # ((section, key, value), ...) of the ControllerSuiteConfig
+
+
+@dataclass(frozen=True)
+class ScenarioGovernorConfig(GovernorConfig):
+    """The progress governor of a scenario's reference; off unless the scenario turns it on
+    (the paper's Example 3 runs the reference on the patrol clock)."""
+
+    enabled: bool = param(False, 'time-scale the reference by the robot\'s progress along it '
+                          '(chaos_patrol.governor)')
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A headless evaluation scenario (see the module docstring and ``docs/evaluation.md``)."""
 
@@ -147,7 +195,7 @@ class Scenario:
                                       'exceeds this, or its state becomes non-finite [m]',
                                       low=0.01, high=1000.0)
     controllers: tuple = param(list(CONTROLLER_NAMES), 'controllers compared on the same '
-                               'draws', choices=CONTROLLER_NAMES)
+                               'draws: the package\'s own or a name of ``variants``')
     seeds: int = param(1, 'number of paired seeds', low=1, high=100000)
     first_seed: int = param(0, 'first seed; seeds are first_seed, first_seed + 1, ...',
                             low=0, high=2**31 - 1)
@@ -160,8 +208,18 @@ class Scenario:
     mismatch: MismatchConfig = field(default_factory=MismatchConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     control: ControllerSuiteConfig = field(default_factory=ControllerSuiteConfig)
+    jump_recovery_s: float = param(1.0, 'after a jump of the reference (a step longer than '
+                                   '2 v_max dt) the error is not scored for the jump '
+                                   'distance / v_max plus this long [s]', low=0.0, high=60.0)
+    governor: ScenarioGovernorConfig = field(default_factory=ScenarioGovernorConfig)
     references: tuple = field(default=(), metadata={
-        'description': 'reference paths: a shipped example name or {name, base, config}'})
+        'description': 'reference paths: a shipped example name, {name, base, config, '
+                       'stress} or {name, curve}'})
+    conditions: tuple = field(default=(), metadata={
+        'description': 'robot conditions {name, robot, mismatch, noise}, each section '
+                       'overriding the scenario\'s own; empty = the scenario\'s own only'})
+    variants: tuple = field(default=(), metadata={
+        'description': 'controller variants {name: {controller, <suite section>: {...}}}'})
 
     def __post_init__(self):
         if len(self.start_offset_m) != 2:
@@ -173,12 +231,44 @@ class Scenario:
             raise ConfigError('controllers: needs at least one controller')
         if len(set(self.controllers)) != len(self.controllers):
             raise ConfigError(f'controllers: listed twice in {list(self.controllers)}')
-        if self.plot_sigma_m >= 0.0 and self.plot_sigma_m not in self.noise.position_sigmas_m:
-            raise ConfigError(f'plot_sigma_m: {self.plot_sigma_m} is not one of '
-                              f'noise.position_sigmas_m {list(self.noise.position_sigmas_m)}')
+        known = set(CONTROLLER_NAMES) | {v.name for v in self.variants}
+        unknown = [c for c in self.controllers if c not in known]
+        if unknown:
+            raise ConfigError(f'controllers: {unknown} are neither controllers '
+                              f'{list(CONTROLLER_NAMES)} nor variants')
+        cnames = [c.name for c in self.conditions]
+        if len(set(cnames)) != len(cnames):
+            raise ConfigError(f'conditions: names must be distinct, got {cnames}')
+        levels = sorted({s for c in self.condition_list for s in c.noise.position_sigmas_m})
+        if self.plot_sigma_m >= 0.0 and self.plot_sigma_m not in levels:
+            raise ConfigError(f'plot_sigma_m: {self.plot_sigma_m} is not one of the noise '
+                              f'levels {levels}')
         names = [r.name for r in self.references]
         if len(set(names)) != len(names):
             raise ConfigError(f'references: names must be distinct, got {names}')
+
+    @property
+    def condition_list(self) -> list[Condition]:
+        """The conditions run (the scenario's own sections when none are listed)."""
+        return list(self.conditions) or [Condition('base', self.robot, self.mismatch,
+                                                   self.noise)]
+
+    def at(self, condition: Condition) -> Scenario:
+        """This scenario under one condition (its robot, mismatch and noise)."""
+        plot = self.plot_sigma_m if self.plot_sigma_m in condition.noise.position_sigmas_m \
+            else -1.0
+        return dataclasses.replace(self, robot=condition.robot, mismatch=condition.mismatch,
+                                   noise=condition.noise, conditions=(condition,),
+                                   plot_sigma_m=plot)
+
+    @property
+    def condition_name(self) -> str:
+        """The name of the condition of a scenario made by :meth:`at` ('base' otherwise)."""
+        return self.conditions[0].name if len(self.conditions) == 1 else 'base'
+
+    def variant(self, name: str) -> Variant | None:
+        """The variant called ``name``, or None."""
+        return next((v for v in self.variants if v.name == name), None)
 
     @property
     def dt(self) -> float:
@@ -210,7 +300,8 @@ class Scenario:
         for name, value in changes.items():
             if name not in fields:
                 raise ConfigError(f'unknown key {name!r}')
-            if name == 'references' or dataclasses.is_dataclass(value):
+            if name in ('references', 'conditions', 'variants') \
+                    or dataclasses.is_dataclass(value):
                 checked[name] = value
             else:
                 checked[name] = coerce('', fields[name], value)
@@ -230,12 +321,21 @@ def parse_reference(item: Any, where: str) -> NamedReference:
         return NamedReference(item, build(ReferenceConfig, EXAMPLES[item], where))
     if not isinstance(item, Mapping):
         raise ConfigError(f'{where}: expected an example name or a mapping, got {item!r}')
-    unknown = sorted(set(item) - {'name', 'base', 'config'})
+    unknown = sorted(set(item) - {'name', 'base', 'config', 'curve', 'stress'})
     if unknown:
-        raise ConfigError(f'{where}: unknown key(s) {unknown}; allowed: [base, config, name]')
+        raise ConfigError(f'{where}: unknown key(s) {unknown}; allowed: [base, config, curve, '
+                          'name, stress]')
     name = item.get('name')
     if not isinstance(name, str) or not name:
         raise ConfigError(f'{where}.name: expected a non-empty string, got {name!r}')
+    stress = item.get('stress', False)
+    if not isinstance(stress, bool):
+        raise ConfigError(f'{where}.stress: expected true or false, got {stress!r}')
+    if 'curve' in item:
+        if 'base' in item or 'config' in item:
+            raise ConfigError(f'{where}: a curve takes no base or config')
+        return NamedReference(name, build(CurveConfig, item['curve'] or {}, f'{where}.curve'),
+                              stress)
     base = item.get('base', 'none')
     if base != 'none' and base not in EXAMPLES:
         raise ConfigError(f'{where}.base: {base!r} is not one of {["none", *sorted(EXAMPLES)]}')
@@ -244,7 +344,80 @@ def parse_reference(item: Any, where: str) -> NamedReference:
         raise ConfigError(f'{where}.config: expected a mapping, got {overrides!r}')
     merged = dict(EXAMPLES.get(base, {}))
     merged.update(overrides)
-    return NamedReference(name, build(ReferenceConfig, merged, f'{where}.config'))
+    return NamedReference(name, build(ReferenceConfig, merged, f'{where}.config'), stress)
+
+
+def parse_conditions(raw: Any, base: Mapping[str, Any]) -> tuple[Condition, ...]:
+    """Build ``conditions``: each {name, robot, mismatch, noise} overrides ``base``'s sections."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, (list, tuple)):
+        raise ConfigError(f'conditions: expected a list, got {raw!r}')
+    out = []
+    for i, item in enumerate(raw):
+        where = f'conditions[{i}]'
+        if not isinstance(item, Mapping):
+            raise ConfigError(f'{where}: expected a mapping, got {item!r}')
+        unknown = sorted(set(item) - {'name', 'robot', 'mismatch', 'noise'})
+        if unknown:
+            raise ConfigError(f'{where}: unknown key(s) {unknown}; allowed: [mismatch, name, '
+                              'noise, robot]')
+        name = item.get('name')
+        if not isinstance(name, str) or not name:
+            raise ConfigError(f'{where}.name: expected a non-empty string, got {name!r}')
+        sections = {}
+        for key, cls in (('robot', RobotParams), ('mismatch', MismatchConfig),
+                         ('noise', NoiseConfig)):
+            merged = dict(base.get(key) or {})
+            merged.update(item.get(key) or {})
+            if key == 'robot':
+                for bad, instead in _ROBOT_NOISE_KEYS.items():
+                    if bad in merged:
+                        raise ConfigError(f'{where}.robot.{bad}: set {instead} instead')
+            sections[key] = build(cls, merged, f'{where}.{key}')
+        out.append(Condition(name, **sections))
+    return tuple(out)
+
+
+def parse_variants(raw: Any) -> tuple[Variant, ...]:
+    """Build ``variants``: {name: {controller, <suite section>: {key: value}}}."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f'variants: expected a mapping of name -> settings, got {raw!r}')
+    out = []
+    sections = ('limits', 'fpc', 'npc', 'kanayama', 'pure_pursuit')
+    for name, item in raw.items():
+        where = f'variants.{name}'
+        if not isinstance(item, Mapping) or item.get('controller') not in CONTROLLER_NAMES:
+            raise ConfigError(f'{where}.controller: expected one of {list(CONTROLLER_NAMES)}')
+        if name in CONTROLLER_NAMES:
+            raise ConfigError(f'{where}: a variant may not take a controller\'s own name')
+        overrides = []
+        for section, values in item.items():
+            if section == 'controller':
+                continue
+            if section not in sections or not isinstance(values, Mapping):
+                raise ConfigError(f'{where}.{section}: expected a mapping for one of '
+                                  f'{sorted(sections)}')
+            for key, value in values.items():
+                overrides.append((section, key, value))
+        variant = Variant(str(name), item['controller'], tuple(overrides))
+        apply_variant(ControllerSuiteConfig(), variant)          # checks every key now
+        out.append(variant)
+    return tuple(out)
+
+
+def apply_variant(suite: ControllerSuiteConfig, variant: Variant) -> ControllerSuiteConfig:
+    """The controller suite with the variant's settings; errors name the key."""
+    changed = {}
+    for section, key, value in variant.overrides:
+        current = changed.get(section, getattr(suite, section))
+        try:
+            changed[section] = check(current, key, value)
+        except ConfigError as exc:
+            raise ConfigError(f'variants.{variant.name}.{section}: {exc}') from None
+    return dataclasses.replace(suite, **changed)
 
 
 def scenario_from_mapping(mapping: Mapping[str, Any]) -> Scenario:
@@ -252,6 +425,10 @@ def scenario_from_mapping(mapping: Mapping[str, Any]) -> Scenario:
     if not isinstance(mapping, Mapping):
         raise ConfigError(f'scenario: expected a mapping, got {mapping!r}')
     data = dict(mapping)
+    conditions = parse_conditions(data.pop('conditions', None), data)
+    variants = parse_variants(data.pop('variants', None))
+    controllers = data.pop('controllers', None)
+    plot_sigma = data.pop('plot_sigma_m', None)
     raw_refs = data.pop('references', ['example1'])
     if not isinstance(raw_refs, (list, tuple)) or not raw_refs:
         raise ConfigError(f'references: expected a non-empty list, got {raw_refs!r}')
@@ -262,7 +439,24 @@ def scenario_from_mapping(mapping: Mapping[str, Any]) -> Scenario:
             if key in robot:
                 raise ConfigError(f'robot.{key}: set {instead} instead (the measurement noise '
                                   'is drawn once per seed and shared by every controller)')
-    return dataclasses.replace(build(Scenario, data), references=refs)
+    scenario = dataclasses.replace(build(Scenario, data), references=refs)
+    changes: dict[str, Any] = {'conditions': conditions, 'variants': variants}
+    if controllers is not None:
+        if not isinstance(controllers, (list, tuple)):
+            raise ConfigError(f'controllers: expected a list, got {controllers!r}')
+        changes['controllers'] = tuple(str(c) for c in controllers)
+    if plot_sigma is not None:
+        changes['plot_sigma_m'] = coerce('', _field(Scenario, 'plot_sigma_m'), plot_sigma)
+    try:
+        return dataclasses.replace(scenario, **changes)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _field(cls, name: str) -> dataclasses.Field:
+    return next(f for f in dataclasses.fields(cls) if f.name == name)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -281,7 +475,17 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     for f in dataclasses.fields(scenario):
         value = getattr(scenario, f.name)
         if f.name == 'references':
-            out[f.name] = [{'name': r.name, 'config': to_dict(r.config)} for r in value]
+            out[f.name] = [{'name': r.name, 'stress': r.stress,
+                            ('curve' if r.is_curve else 'config'): to_dict(r.config)}
+                           for r in value]
+        elif f.name == 'conditions':
+            out[f.name] = [{'name': c.name, 'robot': to_dict(c.robot),
+                            'mismatch': to_dict(c.mismatch), 'noise': to_dict(c.noise)}
+                           for c in value]
+        elif f.name == 'variants':
+            out[f.name] = {v.name: {'controller': v.controller,
+                                    **{f'{s}.{k}': val for s, k, val in v.overrides}}
+                           for v in value}
         elif dataclasses.is_dataclass(value):
             out[f.name] = to_dict(value)
         elif isinstance(value, tuple):

@@ -1,0 +1,64 @@
+# The controller evaluation of issue 12: does the controller track? Paths the robot can
+# follow (smooth closed curves, the paper's examples in bumpless form, a path with corners)
+# and jump switching apart as a stress case (scored outside the recovery after each jump),
+# under the conditions a real robot meets: nominal, +-30 % parameter mismatch, a weak wheel
+# from mid-run, transport delay, position noise up to 20 mm, and all of them together.
+# The reference is time-scaled by the robot's progress (the progress governor), so a robot
+# that cannot keep up is not scored on a speed limit; `progress` in metrics.json says how
+# much of the path each controller covered. Ablations: config/scenarios/tracking_ablations.yaml.
+# Run (one job; the time for 10 seeds is in docs/evaluation.md):
+#   nice -n 19 scripts/dev.sh eval config/scenarios/tracking.yaml     (-> report/eval/tracking)
+name: tracking
+description: tracking under unknown dynamics, faults and noise, on every kind of path
+duration_s: 14.0
+rate_hz: 50.0
+settle_s: 4.0
+preview_s: 0.6
+divergence_error_m: 1.0
+jump_recovery_s: 1.0
+controllers: [t3fpc, t2fpc, npc, kanayama, pure_pursuit]
+seeds: 10
+first_seed: 0
+plot_sigma_m: 0.02
+governor: {enabled: true}
+references:
+  # smooth closed curves in a 6 m x 6 m room; each seed turns them, starts them anywhere and
+  # runs them either way round
+  - name: circle
+    curve: {kind: circle, centre_m: [3.0, 3.0], size_m: [1.5, 1.5], speed_mps: 0.18,
+            area_width_m: 6.0, area_height_m: 6.0}
+  - name: figure8
+    curve: {kind: lissajous, centre_m: [3.0, 3.0], size_m: [2.0, 1.2], frequencies: [1, 2],
+            speed_mps: 0.2, area_width_m: 6.0, area_height_m: 6.0}
+  # corners: a 2.4 m square, 90 degree corners
+  - name: square
+    curve: {kind: polygon, centre_m: [3.0, 3.0], speed_mps: 0.15,
+            vertices_m: [-1.2, -1.2, 1.2, -1.2, 1.2, 1.2, -1.2, 1.2],
+            area_width_m: 6.0, area_height_m: 6.0}
+  # the paper's Examples 1 and 2, bumpless (chaos_patrol.evaluation.scenario.EXAMPLES)
+  - example1
+  - example2
+  # stress: Example 1 with the paper's jumps
+  - {name: example1_jumps, base: example1, config: {switching: jump}, stress: true}
+robot:
+  delay_s: 0.02
+  fault_wheel: none
+mismatch:
+  fraction: 0.0
+noise:
+  position_sigmas_m: [0.0]
+  heading_sigma_rad: 0.0
+conditions:
+  - name: nominal
+  - name: mismatch
+    mismatch: {fraction: 0.3}
+  - name: weak_wheel
+    robot: {fault_wheel: right, fault_efficiency: 0.7, fault_start_s: 7.0}
+  - name: delay
+    robot: {delay_s: 0.1}
+  - name: noise
+    noise: {position_sigmas_m: [0.01, 0.02], heading_sigma_rad: 0.01}
+  - name: all
+    robot: {delay_s: 0.06, fault_wheel: right, fault_efficiency: 0.7, fault_start_s: 7.0}
+    mismatch: {fraction: 0.3}
+    noise: {position_sigmas_m: [0.02], heading_sigma_rad: 0.01}
