@@ -27,6 +27,12 @@ restarted reference_node continues from the robot's position instead of snapping
 dock. Every start draws a fresh start nonce (``os.urandom``) into the key derivation, so no two
 starts with one key share a path.
 
+With ``governor.enabled`` (default) the path's clock is the progress governor's
+(:mod:`chaos_patrol.governor`): when the robot falls behind (a weak wheel, a slope, a blocked
+corridor) the reference slows down along its own path, and stops if the robot's pose is
+lost, instead of running away from it. ``/diagnostics`` reports the path rate and the robot's
+lag.
+
 The secret key is read from the file named by ``key_file``; neither the key nor anything derived
 from it (initial conditions, table, chaotic states) is logged, published or declared.
 """
@@ -47,6 +53,7 @@ from visualization_msgs.msg import MarkerArray
 from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.frames import prefixed
+from chaos_patrol.governor import GovernorConfig, ProgressGovernor, buffer_path
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, RobotPose, StartupError,
                                        autostart, lifecycle_state, line_marker, path_msg,
                                        run_node)
@@ -85,6 +92,7 @@ class ReferenceNodeConfig:
     publish_switching_signal: bool = param(False, 'publish reference/switching_signal for '
                                            'plots; honoured only with the public demo key',
                                            read_only=True)
+    governor: GovernorConfig = field(default_factory=GovernorConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
 
@@ -105,6 +113,8 @@ class ReferenceNode(LifecycleNode):
         self.start = 0.0
         self.patrol = PatrolState()
         self.paused_at: float | None = None
+        self.governor = ProgressGovernor(c.governor)
+        self.last_tick: float | None = None
         self.active = False
         self.pub_path = self.create_publisher(Path, 'reference/path', 10)
         self.pub_point = self.create_publisher(PointStamped, 'reference/point', 10)
@@ -197,6 +207,7 @@ class ReferenceNode(LifecycleNode):
         if before == 'paused' and self.patrol.state == 'patrolling':
             self.start += now - self.paused_at      # the path's clock stood still
             self.paused_at = None
+            self.last_tick = None                    # ... and so does the governed one
         elif self.patrol.state == 'paused':
             self.paused_at = now
         elif self.patrol.state == 'patrolling':
@@ -222,8 +233,11 @@ class ReferenceNode(LifecycleNode):
         c = self.params.config
         self.buffer = ReferenceBuffer(SecureReference(c.reference, self._key,
                                                       keys.new_start_nonce(),
-                                                      (float(position[0]), float(position[1]))))
+                                                      (float(position[0]), float(position[1]))),
+                                      keep_s=c.governor.search_back_s + MAX_PREVIEW_S + 1.0)
         self.start = self.now_s()
+        self.governor = ProgressGovernor(c.governor)
+        self.last_tick = None
         self.get_logger().info(f'patrol path starts at ({position[0]:.2f}, {position[1]:.2f}) '
                                f'in {self.frame_id}')
 
@@ -244,11 +258,23 @@ class ReferenceNode(LifecycleNode):
         now = self.get_clock().now()
         t_abs = now.nanoseconds * 1e-9
         if self.paused_at is not None:               # hold the point where it paused
-            t = self.paused_at - self.start
+            t = self.path_time(self.paused_at)
             _, held = self.buffer.window(t, 0.0, c.preview_step_s)
             times = t_abs + c.preview_step_s * np.arange(
                 int(round(c.preview_horizon_s / c.preview_step_s)) + 1)
             pts = np.repeat(held[:1], len(times), axis=0)
+        elif c.governor.enabled:                     # slowed by the robot's progress
+            gov = self.governor
+            pose, _ = self.robot.in_frame(self.frame_id)
+            gov.observe(None if pose is None else pose[:2],
+                        buffer_path(self.buffer, gov.search_times()))
+            n = int(round(c.preview_horizon_s / c.preview_step_s)) + 1
+            t = gov.path_time_s
+            pts = buffer_path(self.buffer, gov.preview_times(n, c.preview_step_s))
+            times = t_abs + c.preview_step_s * np.arange(n)
+            if self.last_tick is not None:
+                gov.advance(t_abs - self.last_tick)
+            self.last_tick = t_abs
         else:
             t = t_abs - self.start
             times, pts = self.buffer.window(t, c.preview_horizon_s, c.preview_step_s)
@@ -269,6 +295,12 @@ class ReferenceNode(LifecycleNode):
             self.last_mode = mode
         self.pub_mode.publish(Int32(data=mode))
         self.published += 1
+
+    def path_time(self, now: float) -> float:
+        """The path time at node time ``now``: governed, or the time since the start [s]."""
+        if self.params.config.governor.enabled:
+            return self.governor.path_time_s
+        return now - self.start
 
     def on_markers(self) -> None:
         """The patrol area and the current preview as markers."""
@@ -306,7 +338,9 @@ class ReferenceNode(LifecycleNode):
         self.diag.publish(level, message, {'patrol_state': state, 'mode': self.last_mode,
                                            'lifecycle_state': lifecycle_state(self),
                                            'messages_published': self.published,
-                                           'frame_id': self.frame_id})
+                                           'frame_id': self.frame_id,
+                                           'path_rate': round(self.governor.rate, 3),
+                                           'robot_lag_s': round(self.governor.lag_s, 3)})
 
     def on_exit(self) -> None:
         """Say that the reference ends: the controller stops when its preview goes stale."""

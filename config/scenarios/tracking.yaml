@@ -6,17 +6,19 @@
 # The reference is time-scaled by the robot's progress (the progress governor), so a robot
 # that cannot keep up is not scored on a speed limit; `progress` in metrics.json says how
 # much of the path each controller covered. Ablations: config/scenarios/tracking_ablations.yaml.
+# The NPC (3-9 ms a step) is left out of this matrix to keep it under an hour on 2 shared
+# cores; config/scenarios/tracking_npc.yaml runs it on the same seeds for a subset of cells.
 # Run (one job; the time for 10 seeds is in docs/evaluation.md):
 #   nice -n 19 scripts/dev.sh eval config/scenarios/tracking.yaml     (-> report/eval/tracking)
 name: tracking
 description: tracking under unknown dynamics, faults and noise, on every kind of path
-duration_s: 14.0
+duration_s: 12.0
 rate_hz: 50.0
 settle_s: 4.0
 preview_s: 0.6
 divergence_error_m: 1.0
 jump_recovery_s: 1.0
-controllers: [t3fpc, t2fpc, npc, kanayama, pure_pursuit]
+controllers: [t3fpc, t2fpc, kanayama, pure_pursuit]
 seeds: 10
 first_seed: 0
 plot_sigma_m: 0.02
@@ -53,12 +55,12 @@ conditions:
   - name: mismatch
     mismatch: {fraction: 0.3}
   - name: weak_wheel
-    robot: {fault_wheel: right, fault_efficiency: 0.7, fault_start_s: 7.0}
+    robot: {fault_wheel: right, fault_efficiency: 0.7, fault_start_s: 6.0}
   - name: delay
     robot: {delay_s: 0.1}
   - name: noise
     noise: {position_sigmas_m: [0.01, 0.02], heading_sigma_rad: 0.01}
   - name: all
-    robot: {delay_s: 0.06, fault_wheel: right, fault_efficiency: 0.7, fault_start_s: 7.0}
+    robot: {delay_s: 0.06, fault_wheel: right, fault_efficiency: 0.7, fault_start_s: 6.0}
     mismatch: {fraction: 0.3}
     noise: {position_sigmas_m: [0.02], heading_sigma_rad: 0.01}

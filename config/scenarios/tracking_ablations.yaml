@@ -1,10 +1,10 @@
 # The ablations of issue 12: each part of t3fpc switched off in turn, under every condition
-# of config/scenarios/tracking.yaml at once (+-30 % mismatch, a 70 % wheel from 7 s, 60 ms
+# of config/scenarios/tracking.yaml at once (+-30 % mismatch, a 70 % wheel from 6 s, 60 ms
 # delay, sigma = 20 mm), on a smooth curve, the paper's Example 1 and a cornered path.
 # Run: nice -n 19 scripts/dev.sh eval config/scenarios/tracking_ablations.yaml
 name: tracking_ablations
 description: t3fpc with its adaptation, BBO, predictive term or observer gain off
-duration_s: 14.0
+duration_s: 12.0
 rate_hz: 50.0
 settle_s: 4.0
 preview_s: 0.6
@@ -27,6 +27,6 @@ references:
             vertices_m: [-1.2, -1.2, 1.2, -1.2, 1.2, 1.2, -1.2, 1.2],
             area_width_m: 6.0, area_height_m: 6.0}
   - example1
-robot: {delay_s: 0.06, fault_wheel: right, fault_efficiency: 0.7, fault_start_s: 7.0}
+robot: {delay_s: 0.06, fault_wheel: right, fault_efficiency: 0.7, fault_start_s: 6.0}
 mismatch: {fraction: 0.3}
 noise: {position_sigmas_m: [0.02], heading_sigma_rad: 0.01}
