@@ -72,7 +72,8 @@ class Loop:
         self.n = 0
         self.rng = np.random.default_rng(seed)
         self.horizon = controller.config.horizon_steps
-        self._offsets = DT * np.arange(self.horizon + 1)
+        # the preview controller_node hands over: preview_s = 0.6 s
+        self._offsets = DT * np.arange(31)
         self.cpu = []
 
     def step(self) -> float:
@@ -97,9 +98,8 @@ class Loop:
         return elapsed
 
     def error(self) -> float:
-        d = self.ctrl.config.offset_m
-        point = self.pose[:2] + d * np.array([math.cos(self.pose[2]), math.sin(self.pose[2])])
-        return float(np.hypot(*(point - lissajous(self.n * DT))))
+        """Distance of the axle from the path (P leads the axle by offset_m along it)."""
+        return float(np.hypot(*(self.pose[:2] - lissajous(self.n * DT))))
 
 
 def rss_mib() -> float:
@@ -143,7 +143,7 @@ def predictive_inputs(ctrl: FuzzyPredictiveController, loop: Loop):
     est = ctrl.estimator
     ell = ctrl.length_unit
     t = loop.n * DT
-    preview = lissajous(t + loop._offsets) / ell
+    preview = lissajous(t + loop._offsets[:cfg.horizon_steps + 1]) / ell
     xi_hat = est.xi_hat
     e = preview[0] - xi_hat
     rng = np.random.default_rng(3)

@@ -43,6 +43,7 @@
     reference_timeout_s: 0.5
     control:
       controller: t3fpc           # t3fpc (default), t2fpc, npc, kanayama, pure_pursuit
+      patrol_area_m: [0.0, 0.0, 4.0, 3.0]   # = the reference area: the fuzzy inputs span it
       limits:
         v_max_mps: 0.15
         w_max_rps: 1.5

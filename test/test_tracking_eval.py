@@ -1,0 +1,146 @@
+"""The tracking evaluation: geometric paths, conditions, variants, jump recoveries, governor."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from chaos_patrol.config import ConfigError, build
+from chaos_patrol.evaluation import metrics
+from chaos_patrol.evaluation.closed_loop import build_controller, run_closed_loop
+from chaos_patrol.evaluation.paths import CurveConfig, curve_samples, outline
+from chaos_patrol.evaluation.scenario import load_scenario, scenario_from_mapping
+
+SCENARIOS = Path(__file__).resolve().parents[1] / 'config' / 'scenarios'
+SQUARE = {'kind': 'polygon', 'centre_m': [3.0, 3.0], 'speed_mps': 0.2,
+          'vertices_m': [-1, -1, 1, -1, 1, 1, -1, 1], 'area_width_m': 6.0,
+          'area_height_m': 6.0}
+
+
+@pytest.mark.parametrize('curve', [
+    {'kind': 'circle', 'centre_m': [3.0, 3.0], 'size_m': [1.5, 1.5], 'area_width_m': 6.0,
+     'area_height_m': 6.0},
+    {'kind': 'lissajous', 'centre_m': [5.0, 5.0], 'size_m': [2.0, 1.0]},
+    SQUARE])
+def test_curves_run_at_constant_speed_inside_the_area_and_differ_per_seed(curve):
+    cfg = build(CurveConfig, curve)
+    paths = []
+    for seed in range(4):
+        s = curve_samples(cfg, seed, 30.0)
+        xy = np.array([(p.x, p.y) for p in s])
+        step = np.hypot(*np.diff(xy, axis=0).T)
+        # a chord is never longer than the arc; only corners shorten it
+        assert step.max() <= cfg.speed_mps * cfg.sample_period_s * (1 + 1e-6)
+        assert np.median(step) == pytest.approx(cfg.speed_mps * cfg.sample_period_s, rel=1e-3)
+        assert xy.min() >= cfg.margin_m - 1e-9
+        assert xy[:, 0].max() <= cfg.area_width_m - cfg.margin_m + 1e-9
+        assert xy[:, 1].max() <= cfg.area_height_m - cfg.margin_m + 1e-9
+        paths.append(xy)
+    assert min(np.abs(a - b).max() for i, a in enumerate(paths) for b in paths[i + 1:]) > 0.1
+
+
+def test_a_curve_that_does_not_fit_is_refused_by_name():
+    with pytest.raises(ConfigError, match='circle'):
+        build(CurveConfig, {'kind': 'circle', 'centre_m': [1.0, 1.0], 'size_m': [2.0, 2.0]})
+    with pytest.raises(ConfigError, match='vertices_m'):
+        build(CurveConfig, {'kind': 'polygon', 'vertices_m': [0.0, 0.0, 1.0, 1.0]})
+    plain = build(CurveConfig, dict(SQUARE, randomize=False))
+    first = curve_samples(plain, 7, 1.0)[0]
+    assert (first.x, first.y) == pytest.approx(tuple(outline(plain)[0] + 3.0))
+
+
+def scenario(**extra):
+    base = {'name': 't', 'duration_s': 4.0, 'settle_s': 1.0, 'seeds': 1,
+            'references': [{'name': 'square', 'curve': SQUARE}],
+            'controllers': ['kanayama'], 'robot': {'delay_s': 0.02}}
+    base.update(extra)
+    return scenario_from_mapping(base)
+
+
+def test_conditions_override_the_scenario_sections_and_are_checked_by_name():
+    sc = scenario(mismatch={'fraction': 0.1},
+                  conditions=[{'name': 'nominal'},
+                              {'name': 'weak', 'robot': {'fault_wheel': 'left'}},
+                              {'name': 'noisy', 'noise': {'position_sigmas_m': [0.01, 0.02]}}])
+    nominal, weak, noisy = sc.condition_list
+    assert nominal.robot == sc.robot and nominal.mismatch.fraction == 0.1
+    assert weak.robot.fault_wheel == 'left' and weak.robot.delay_s == 0.02
+    assert noisy.noise.position_sigmas_m == (0.01, 0.02)
+    assert sc.at(weak).robot.fault_wheel == 'left' and sc.at(weak).condition_name == 'weak'
+    with pytest.raises(ConfigError, match=r'conditions\[0\].robot.fault_wheel'):
+        scenario(conditions=[{'name': 'x', 'robot': {'fault_wheel': 'middle'}}])
+    with pytest.raises(ConfigError, match='conditions'):
+        scenario(conditions=[{'name': 'x'}, {'name': 'x'}])
+    with pytest.raises(ConfigError, match='position_noise_m'):
+        scenario(conditions=[{'name': 'x', 'robot': {'position_noise_m': 0.1}}])
+
+
+def test_variants_build_the_changed_controller_under_their_own_name():
+    sc = scenario(controllers=['t3fpc', 'frozen'],
+                  variants={'frozen': {'controller': 't3fpc', 'fpc': {'adaptation_rate': 0.0}}})
+    ctrl = build_controller(sc, 'frozen', 0, sc.references[0])
+    assert ctrl.name == 'frozen' and ctrl.config.adaptation_rate == 0.0
+    np.testing.assert_allclose(ctrl.position_center_m, [3.0, 3.0])     # the path's area
+    with pytest.raises(ConfigError, match='variants.bad.fpc'):
+        scenario(variants={'bad': {'controller': 't3fpc', 'fpc': {'adaptation_rate': -1}}})
+    with pytest.raises(ConfigError, match='controllers'):
+        scenario(controllers=['nobody'])
+
+
+def test_the_recovery_after_a_jump_is_scored_apart():
+    dt, v_max = 0.02, 0.3
+    ref = np.zeros((800, 2))
+    ref[:, 0] = 0.1 * dt * np.arange(800)
+    ref[200:, 1] = 1.5                                  # a 1.5 m jump at step 200
+    mask, jumps = metrics.recovery_mask(ref, dt, v_max, 1.0)
+    assert jumps == 1
+    n = math.ceil((math.hypot(1.5, 0.1 * dt) / v_max + 1.0) / dt)
+    assert mask.sum() == n and mask[200] and mask[200 + n - 1] and not mask[200 + n]
+    assert not mask[:200].any()
+
+
+def test_the_governor_keeps_a_weak_robot_on_a_path_it_cannot_follow_at_full_speed():
+    curve = dict(SQUARE, kind='circle', size_m=[1.5, 1.5], speed_mps=0.3)
+    common = dict(duration_s=12.0, settle_s=3.0, controllers=['kanayama'],
+                  references=[{'name': 'circle', 'curve': curve}],
+                  robot={'fault_wheel': 'right', 'fault_efficiency': 0.5})
+    free = scenario(**common)
+    governed = scenario(governor={'enabled': True}, **common)
+    out = {}
+    for name, sc in (('free', free), ('governed', governed)):
+        run = run_closed_loop(sc, sc.references[0], 0, 0.0, 'kanayama')
+        out[name] = metrics.run_metrics(run, sc.settle_s, 10.0)
+    assert out['free']['progress'] == pytest.approx(1.0)
+    assert out['governed']['progress'] < 0.95
+    assert out['governed']['rmse_m'] < 0.6 * out['free']['rmse_m'], out
+
+
+def test_the_shipped_tracking_scenarios():
+    sc = load_scenario(SCENARIOS / 'tracking.yaml')
+    assert sc.seeds >= 10 and sc.governor.enabled
+    assert {c.name for c in sc.condition_list} >= {'nominal', 'mismatch', 'weak_wheel',
+                                                   'delay', 'noise', 'all'}
+    noise = {c.name: c for c in sc.condition_list}['noise']
+    assert max(noise.noise.position_sigmas_m) == pytest.approx(0.02)
+    kinds = {r.config.kind for r in sc.references if r.is_curve}
+    assert {'circle', 'lissajous', 'polygon'} <= kinds
+    assert [r.name for r in sc.references if r.stress] == ['example1_jumps']
+    abl = load_scenario(SCENARIOS / 'tracking_ablations.yaml')
+    assert {v.name for v in abl.variants} == {'t3fpc_no_adaptation', 't3fpc_no_bbo',
+                                              't3fpc_no_predictive', 't3fpc_no_observer'}
+    assert load_scenario(SCENARIOS / 'tracking_npc.yaml').controllers == ('t3fpc', 'npc')
+
+
+@pytest.mark.parametrize('stack', [['sim.yaml'], ['robot.yaml'], ['sim.yaml', 'example1.yaml'],
+                                   ['sim.yaml', 'example2.yaml']])
+def test_the_shipped_controller_scales_its_inputs_to_the_reference_area(stack):
+    from chaos_patrol.config import load_yaml, ros_section
+
+    ref, ctl = {}, {}
+    for name in stack:
+        data = load_yaml(SCENARIOS.parent / name)
+        ref.update(ros_section(data, 'reference_node').get('reference', {}))
+        ctl.update(ros_section(data, 'controller_node').get('control', {}))
+    area = [0.0, 0.0, ref.get('area_width_m', 10.0), ref.get('area_height_m', 10.0)]
+    assert ctl.get('patrol_area_m', [0.0, 0.0, 10.0, 10.0]) == area
