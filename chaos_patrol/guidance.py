@@ -156,7 +156,8 @@ class Guidance:
         """Return the path point (2,) at sample time ``t``."""
         raise NotImplementedError
 
-    def observe(self, t: float, pose, lag_m: float, guard_stopped: bool = False) -> None:
+    def observe(self, t: float, pose, lag_m: float, guard_stopped: bool = False,
+                held_back: bool = False) -> None:
         """Feedback from the robot (pose in the path's frame); ignored by default."""
 
     def status(self) -> dict[str, object]:
@@ -629,10 +630,14 @@ class MappedGuidance(Guidance):
         self.out = xy.copy()
 
     # ------------------------------------------------------------------ feedback
-    def observe(self, t: float, pose, lag_m: float, guard_stopped: bool = False) -> None:
+    def observe(self, t: float, pose, lag_m: float, guard_stopped: bool = False,
+                held_back: bool = False) -> None:
         """Robot pose (x, y, yaw) at time ``t`` and its distance ``lag_m`` from the path.
 
-        Drives the state machine patrolling -> blocked -> re-planned -> patrolling.
+        ``guard_stopped``: the IR guard stops the robot; ``held_back``: a progress governor
+        holds the path back for the robot (the lag then shows as a slowed path, not as
+        distance). Drives the state machine patrolling -> blocked -> re-planned ->
+        patrolling.
         """
         c = self.config
         pose = np.asarray(pose, dtype=float)
@@ -651,11 +656,11 @@ class MappedGuidance(Guidance):
             grace = self.state == 're-planned' and t - self.state_since < c.progress_timeout_s
             if self.state == 're-planned' and not grace and lag_m < c.lag_m:
                 self._set_state('patrolling', t)
-            if (guard_stopped and not grace) or (stalled and lag_m > c.lag_m):
+            if (guard_stopped and not grace) or (stalled and (lag_m > c.lag_m or held_back)):
                 self.hold = True
                 self._set_state('blocked', t)
         elif self.state == 'blocked':
-            if lag_m < 0.5 * c.lag_m and not guard_stopped:
+            if lag_m < 0.5 * c.lag_m and not guard_stopped and not held_back:
                 self.hold = False
                 self._set_state('patrolling', t)
             elif t - self.state_since >= c.hold_s:

@@ -110,7 +110,7 @@ def test_bad_input_is_refused_with_its_name():
 
 
 def test_buffer_path_samples_the_reference_at_the_governor_times():
-    config = build(ReferenceConfig, {'switching': 'bumpless'})
+    config = build(ReferenceConfig, {'track': {'switching': 'bumpless'}})
     gen = SecureReference(config, bytes(32))
     t, xy, _ = SecureReference(config, bytes(32)).trajectory(12.0)
     buffer = ReferenceBuffer(gen, keep_s=4.0)

@@ -34,6 +34,12 @@ The patrol map of mapped guidance is ``reference.map.yaml_file`` or, with
 map_server and SLAM nodes publish it); the path starts once map and pose are known, and a new
 map applies from the next start.
 
+With ``governor.enabled`` (default) the path's clock is the progress governor's
+(:mod:`chaos_patrol.governor`): when the robot falls behind (a weak wheel, a slope, a blocked
+corridor) the reference slows down along its own path, and stops if the robot's pose is
+lost, instead of running away from it. ``/diagnostics`` reports the path rate and the robot's
+lag.
+
 The secret key is read from the file named by ``key_file``; neither the key nor anything derived
 from it (initial conditions, table, chaotic states) is logged, published or declared.
 """
@@ -55,6 +61,7 @@ from visualization_msgs.msg import MarkerArray
 from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.frames import prefixed
+from chaos_patrol.governor import GovernorConfig, ProgressGovernor, buffer_path
 from chaos_patrol.maps import OccupancyMap
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, RobotPose, StartupError,
                                        autostart, lifecycle_state, line_marker, path_msg,
@@ -96,6 +103,7 @@ class ReferenceNodeConfig:
     publish_switching_signal: bool = param(False, 'publish reference/switching_signal for '
                                            'plots; honoured only with the public demo key',
                                            read_only=True)
+    governor: GovernorConfig = field(default_factory=GovernorConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
 
@@ -116,6 +124,8 @@ class ReferenceNode(LifecycleNode):
         self.start = 0.0
         self.patrol = PatrolState()
         self.paused_at: float | None = None
+        self.governor = ProgressGovernor(c.governor)
+        self.last_tick: float | None = None
         self.active = False
         self.pub_path = self.create_publisher(Path, 'reference/path', 10)
         self.pub_point = self.create_publisher(PointStamped, 'reference/point', 10)
@@ -225,6 +235,7 @@ class ReferenceNode(LifecycleNode):
         if before == 'paused' and self.patrol.state == 'patrolling':
             self.start += now - self.paused_at      # the path's clock stood still
             self.paused_at = None
+            self.last_tick = None                    # ... and so does the governed one
         elif self.patrol.state == 'paused':
             self.paused_at = now
         elif self.patrol.state == 'patrolling':
@@ -288,16 +299,19 @@ class ReferenceNode(LifecycleNode):
         except ConfigError as exc:
             self.get_logger().error(f'cannot start the path: {exc}', throttle_duration_sec=5.0)
             return
-        self.buffer = ReferenceBuffer(generator)
+        self.buffer = ReferenceBuffer(generator,
+                                      keep_s=c.governor.search_back_s + MAX_PREVIEW_S + 1.0)
         position = pose
         self.start = self.now_s()
+        self.governor = ProgressGovernor(c.governor)
+        self.last_tick = None
         self.get_logger().info(f'patrol path starts at ({position[0]:.2f}, {position[1]:.2f}) '
                                f'in {self.frame_id}')
 
     def on_robot_pose(self) -> None:
         """A new robot pose: it starts a path that waits for it, then tells the path how
         the robot follows (mapped guidance holds and re-plans for a blocked robot)."""
-        if self.patrol.state != 'patrolling':
+        if self.patrol.state != 'patrolling' or self.paused_at is not None:
             return
         pose, _ = self.robot.in_frame(self.frame_id)
         if pose is None or not np.all(np.isfinite(pose)):
@@ -306,10 +320,13 @@ class ReferenceNode(LifecycleNode):
             if self.params.config.start_at_robot_pose:
                 self.begin(pose)
             return
-        t = self.now_s() - self.start
-        _, pts = self.buffer.window(t, 0.0, 1.0)
+        now = self.now_s()
+        _, pts = self.buffer.window(self.path_time(now), 0.0, 1.0)
         lag = float(np.hypot(pts[0, 0] - pose[0], pts[0, 1] - pose[1]))
-        self.buffer.generator.observe(t, pose, lag)
+        # the governor slows the path for a robot that lags, so a blocked robot shows as a
+        # held-back path rather than as distance
+        held_back = self.params.config.governor.enabled and self.governor.target_rate < 0.5
+        self.buffer.generator.observe(now - self.start, pose, lag, held_back=held_back)
 
     def on_timer(self) -> None:
         """Publish the preview, the current point and the mode."""
@@ -319,11 +336,23 @@ class ReferenceNode(LifecycleNode):
         now = self.get_clock().now()
         t_abs = now.nanoseconds * 1e-9
         if self.paused_at is not None:               # hold the point where it paused
-            t = self.paused_at - self.start
+            t = self.path_time(self.paused_at)
             _, held = self.buffer.window(t, 0.0, c.preview_step_s)
             times = t_abs + c.preview_step_s * np.arange(
                 int(round(c.preview_horizon_s / c.preview_step_s)) + 1)
             pts = np.repeat(held[:1], len(times), axis=0)
+        elif c.governor.enabled:                     # slowed by the robot's progress
+            gov = self.governor
+            pose, _ = self.robot.in_frame(self.frame_id)
+            gov.observe(None if pose is None else pose[:2],
+                        buffer_path(self.buffer, gov.search_times()))
+            n = int(round(c.preview_horizon_s / c.preview_step_s)) + 1
+            t = gov.path_time_s
+            pts = buffer_path(self.buffer, gov.preview_times(n, c.preview_step_s))
+            times = t_abs + c.preview_step_s * np.arange(n)
+            if self.last_tick is not None:
+                gov.advance(t_abs - self.last_tick)
+            self.last_tick = t_abs
         else:
             t = t_abs - self.start
             times, pts = self.buffer.window(t, c.preview_horizon_s, c.preview_step_s)
@@ -350,6 +379,12 @@ class ReferenceNode(LifecycleNode):
             if state is not None:
                 self.get_logger().info(f'path {state} at t = {t:.1f} s')
                 self.on_diagnostics()
+
+    def path_time(self, now: float) -> float:
+        """The path time at node time ``now``: governed, or the time since the start [s]."""
+        if self.params.config.governor.enabled:
+            return self.governor.path_time_s
+        return now - self.start
 
     def on_markers(self) -> None:
         """The patrol area and the current preview as markers."""
@@ -396,7 +431,10 @@ class ReferenceNode(LifecycleNode):
         self.diag.publish(level, message, {'patrol_state': state, 'mode': self.last_mode,
                                            'lifecycle_state': lifecycle_state(self),
                                            'messages_published': self.published,
-                                           'frame_id': self.frame_id, **guidance})
+                                           'frame_id': self.frame_id,
+                                           'path_rate': round(self.governor.rate, 3),
+                                           'robot_lag_s': round(self.governor.lag_s, 3),
+                                           **guidance})
 
     def on_exit(self) -> None:
         """Say that the reference ends: the controller stops when its preview goes stale."""
