@@ -7,7 +7,10 @@ secure chaotic path and each baseline, and reports
 * coverage over time, mean and worst idleness, occupancy entropy (:mod:`.coverage`);
 * the skill of the observers of :mod:`.observers` at each horizon;
 * the key sensitivity: one flipped key bit, and how soon the two paths are a quarter of the
-  area apart.
+  area apart;
+* the capture probability of the weakest target against each intruder of :mod:`.intruders`
+  and against the best of them, for each attack duration, with 95 % intervals over the keys
+  (the adversarial-patrolling view; the observer skills above are the secondary view).
 
 Nothing here reads a key file: the reported numbers are statistics of paths, never keys,
 initial conditions or tables. Pure numpy/scipy; plotting lives in :mod:`.security_cli`.
@@ -26,6 +29,7 @@ from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, build, param, to_dict
 from chaos_patrol.evaluation import baselines as bl
 from chaos_patrol.evaluation import coverage as cov
+from chaos_patrol.evaluation import intruders as itr
 from chaos_patrol.evaluation import observers as obs
 from chaos_patrol.reference import ReferenceConfig, SecureReference
 
@@ -81,6 +85,7 @@ class SecurityConfig:
     paths: tuple = param([CHAOTIC, *bl.BASELINES], 'paths to evaluate',
                          choices=(CHAOTIC, *bl.BASELINES))
     observer: obs.ObserverConfig = field(default_factory=obs.ObserverConfig)
+    intrusion: itr.IntrusionConfig = field(default_factory=itr.IntrusionConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
     def __post_init__(self):
@@ -102,6 +107,18 @@ class SecurityConfig:
             max_speed_mps=self.speed_mps,
             speed_cap_mps=max(r.speed_cap_mps, self.speed_mps),
             sample_period_s=self.sample_period_s)
+
+    @property
+    def track_s(self) -> float:
+        """Length of every generated track: enough for coverage and for the intruders [s]."""
+        return max(self.duration_s, self.intrusion.duration_s)
+
+    def targets(self) -> np.ndarray:
+        """The intruders' targets, (K, 2): configured, else a 3 x 3 grid over the area."""
+        given = self.intrusion.targets()
+        if given is not None:
+            return given
+        return itr.grid_targets(self.area_width_m, self.area_height_m)
 
     def area(self) -> bl.Area:
         """The shared area/speed of the baselines (same margin as the generator)."""
@@ -139,28 +156,31 @@ def flip_bit(key: bytes, bit: int) -> bytes:
 
 
 def make_track(cfg: SecurityConfig, path: str, index: int, purpose: str = 'eval',
-               key: bytes | None = None) -> tuple[np.ndarray, np.ndarray]:
+               key: bytes | None = None, duration_s: float | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """Generate path ``path`` number ``index``; return ``(t, xy)`` shapes (n,), (n, 2).
 
-    ``key`` replaces the evaluation key of the chaotic path (a deployment key under test).
+    ``key`` replaces the evaluation key of the chaotic path (a deployment key under test);
+    ``duration_s`` defaults to :attr:`SecurityConfig.track_s`.
     """
+    duration = cfg.track_s if duration_s is None else duration_s
     if path == CHAOTIC:
         if key is None:
             key = evaluation_key(cfg.seed, index, purpose)
         gen = SecureReference(cfg.generator_config(), key)
-        t, xy, _ = gen.trajectory(cfg.duration_s)
+        t, xy, _ = gen.trajectory(duration)
         return t, xy
     seed = int.from_bytes(evaluation_key(cfg.seed, index, f'{purpose}/{path}')[:8], 'big')
     rng = np.random.default_rng(seed)
     area = cfg.area()
     if path == 'lawnmower':
-        return bl.lawnmower(area, cfg.duration_s, lane_spacing_m=cfg.footprint_m)
+        return bl.lawnmower(area, duration, lane_spacing_m=cfg.footprint_m)
     if path == 'random_waypoints':
-        return bl.random_waypoints(area, cfg.duration_s, rng)
+        return bl.random_waypoints(area, duration, rng)
     if path == 'correlated_random_walk':
-        return bl.correlated_random_walk(area, cfg.duration_s, rng)
+        return bl.correlated_random_walk(area, duration, rng)
     if path == 'lorenz':
-        return bl.lorenz_path(area, cfg.duration_s, rng)
+        return bl.lorenz_path(area, duration, rng)
     raise ConfigError(f'paths: unknown path {path!r}')
 
 
@@ -197,28 +217,79 @@ def key_sensitivity(cfg: SecurityConfig, progress: Callable[[str], None] | None 
                                         else None)}
 
 
+def _head(t: np.ndarray, xy: np.ndarray, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The part of a track up to ``duration_s``."""
+    keep = t <= duration_s + 1e-9
+    return t[keep], xy[keep]
+
+
+def _watch(cfg: SecurityConfig, t: np.ndarray, xy: np.ndarray, targets: np.ndarray,
+           rng: np.random.Generator) -> itr.Watch:
+    """What an intruder sees of a track (section ``intrusion``: period, noise)."""
+    ic = cfg.intrusion
+    t_obs, _, z = obs.observe(t, xy, ic.observation_period_s, ic.noise_m, rng)
+    return itr.watch(t_obs, z, targets, ic.radius_m, cfg.speed_mps, ic.memory_s)
+
+
+def capture_summary(cfg: SecurityConfig, per_key: list[dict]) -> dict[str, Any]:
+    """Weakest-target capture probabilities over keys, per intruder and for the best one.
+
+    ``per_key`` holds, per key, :func:`.intruders.capture_probabilities` (K values per
+    intruder and duration). Returns per duration ``{'intruders': {name: stats}, 'best':
+    stats}`` where stats are the mean over keys with its 95 % interval and the per-key
+    values, plus (best) how often each intruder and each target was the weakest point.
+    """
+    ic = cfg.intrusion
+    out: dict[str, Any] = {}
+    for d in ic.attack_durations_s:
+        weakest = {n: [float(np.nanmin(p[(n, d)])) for p in per_key] for n in ic.intruders}
+        best = np.min(np.array([weakest[n] for n in ic.intruders]), axis=0)
+        who = np.argmin(np.array([weakest[n] for n in ic.intruders]), axis=0)
+        where = [int(np.nanargmin(np.min([p[(n, d)] for n in ic.intruders], axis=0)))
+                 for p in per_key]
+        out[f'{d:g}'] = {
+            'intruders': {n: _stats(v) for n, v in weakest.items()},
+            'best': {**_stats(best.tolist()),
+                     'intruder_counts': {n: int(np.sum(who == i))
+                                         for i, n in enumerate(ic.intruders)},
+                     'weakest_target_counts': {str(k): where.count(k)
+                                               for k in sorted(set(where))}}}
+    return out
+
+
+def _stats(values: list[float]) -> dict[str, Any]:
+    mean, low, high = itr.interval(values)
+    return {'mean': mean, 'ci95': [low, high], 'per_key': values}
+
+
 def evaluate_path(cfg: SecurityConfig, path: str,
                   progress: Callable[[str], None] | None = None,
                   key: bytes | None = None) -> dict[str, Any]:
-    """Coverage, idleness, entropy and observer skills of one path over ``n_keys`` runs.
+    """Coverage, idleness, entropy, observer skills and capture probabilities of one path.
 
-    ``key``, if given, replaces evaluation key 0 of the chaotic path.
+    Over ``n_keys`` runs; ``key``, if given, replaces evaluation key 0 of the chaotic path.
+    Coverage and the observers see the first ``duration_s`` of each track, the intruders
+    the first ``intrusion.duration_s``.
     """
     grid = cov.Grid(cfg.area_width_m, cfg.area_height_m, cfg.footprint_m)
-    oc = cfg.observer
+    oc, ic = cfg.observer, cfg.intrusion
+    targets = cfg.targets()
     noise = np.random.default_rng([cfg.seed, 11, cfg.paths.index(path)])
-    library = []
+    library, watched = [], []
     for j in range(cfg.n_model_keys):
         t, xy = make_track(cfg, path, j, purpose='observer')
-        library.append(obs.observe(t, xy, oc.observation_period_s, oc.noise_m, noise)[2])
+        library.append(obs.observe(*_head(t, xy, cfg.duration_s), oc.observation_period_s,
+                                   oc.noise_m, noise)[2])
+        watched.append(_watch(cfg, *_head(t, xy, ic.duration_s), targets, noise))
     observers = obs.default_observers(library)
     curve_t = np.linspace(0.0, cfg.duration_s, 61)
-    curves, finals, idle_mean, idle_worst, entropy = [], [], [], [], []
+    curves, finals, idle_mean, idle_worst, entropy, capture = [], [], [], [], [], []
     skills = {o.name: {h: [] for h in oc.horizons_s} for o in observers}
     errors = {o.name: {h: [] for h in oc.horizons_s} for o in observers}
     mean_guess = {h: [] for h in oc.horizons_s}
     for i in range(cfg.n_keys):
-        t, xy = make_track(cfg, path, i, key=key if i == 0 else None)
+        t_all, xy_all = make_track(cfg, path, i, key=key if i == 0 else None)
+        t, xy = _head(t_all, xy_all, cfg.duration_s)
         curves.append(cov.coverage_curve(t, xy, grid, curve_t)[1])
         finals.append(cov.coverage(xy, grid))
         m, w = cov.idleness(t, xy, grid)
@@ -231,6 +302,10 @@ def evaluate_path(cfg: SecurityConfig, path: str,
             errors[r.observer][r.horizon_s].append(r.mse)
             if r.observer == observers[0].name:
                 mean_guess[r.horizon_s].append(r.mse_mean)
+        ti, xyi = _head(t_all, xy_all, ic.duration_s)
+        seen = _watch(cfg, ti, xyi, targets, noise)
+        attack = itr.plan_attacks(ic, seen, watched, 0.5 * ic.duration_s, float(ti[-1]))
+        capture.append(itr.capture_probabilities(ic, ti, xyi, targets, attack))
         if progress:
             progress(f'{path} {i + 1}/{cfg.n_keys}')
     mean_skill = {o: {h: float(np.mean(v)) for h, v in per.items()} for o, per in skills.items()}
@@ -242,6 +317,7 @@ def evaluate_path(cfg: SecurityConfig, path: str,
         'idleness_mean_s': float(np.mean(idle_mean)),
         'idleness_worst_s': float(np.mean(idle_worst)),
         'entropy': float(np.mean(entropy)),
+        'capture': capture_summary(cfg, capture),
         'skill': {o: {str(h): s for h, s in per.items()} for o, per in mean_skill.items()},
         'skill_std': {o: {str(h): float(np.std(v)) for h, v in per.items()}
                       for o, per in skills.items()},
@@ -260,7 +336,8 @@ def run(cfg: SecurityConfig, progress: Callable[[str], None] | None = None,
     path statistics, never the key or anything derived from it.
     """
     results = {p: evaluate_path(cfg, p, progress, key) for p in cfg.paths}
-    out: dict[str, Any] = {'config': to_dict(cfg), 'paths': results}
+    out: dict[str, Any] = {'config': to_dict(cfg), 'targets_xy_m': cfg.targets().tolist(),
+                           'paths': results}
     if CHAOTIC in cfg.paths:
         out['key_sensitivity'] = key_sensitivity(cfg, progress, key)
         out['targets'] = check_targets(cfg, out)
@@ -268,7 +345,10 @@ def run(cfg: SecurityConfig, progress: Callable[[str], None] | None = None,
 
 
 def check_targets(cfg: SecurityConfig, result: dict[str, Any]) -> dict[str, Any]:
-    """The issue-5 targets: coverage, skill versus random waypoints, key sensitivity."""
+    """The targets: coverage, key sensitivity and, per attack duration, the weakest-target
+    capture probability against the best intruder above random waypoints' (the 95 % Welch
+    interval of the difference above 0). The issue-5 skill comparison is kept as a
+    secondary view, outside ``all_met``."""
     chaotic = result['paths'][CHAOTIC]
     targets: dict[str, Any] = {
         'coverage': {'value': chaotic['coverage']['mean'], 'min': chaotic['coverage']['min'],
@@ -277,27 +357,61 @@ def check_targets(cfg: SecurityConfig, result: dict[str, Any]) -> dict[str, Any]
     rwp = result['paths'].get('random_waypoints')
     if rwp is not None:
         rows = []
+        for d, ours in chaotic['capture'].items():
+            theirs = rwp['capture'][d]['best']
+            diff, low, high = itr.difference_interval(ours['best']['per_key'],
+                                                      theirs['per_key'])
+            rows.append({'attack_s': float(d), 'chaotic': ours['best']['mean'],
+                         'chaotic_ci95': ours['best']['ci95'],
+                         'random_waypoints': theirs['mean'],
+                         'random_waypoints_ci95': theirs['ci95'],
+                         'difference_ci95': [low, high], 'met': bool(low > 0.0)})
+        targets['capture_vs_random_waypoints'] = {'rows': rows,
+                                                  'met': all(r['met'] for r in rows)}
+        rows = []
         for h in cfg.observer.horizons_s:
             if h < cfg.skill_horizon_s:
                 continue
             ours, theirs = chaotic['best_skill'][str(h)], rwp['best_skill'][str(h)]
             rows.append({'horizon_s': h, 'chaotic': ours, 'random_waypoints': theirs,
                          'met': ours <= theirs})
-        targets['skill_vs_random_waypoints'] = {'rows': rows,
+        targets['skill_vs_random_waypoints'] = {'rows': rows, 'secondary': True,
                                                 'met': all(r['met'] for r in rows)}
     ks = result['key_sensitivity']
     targets['key_sensitivity'] = {'fraction_separated': ks['fraction_separated'],
                                   'worst_separation_time_s': ks['worst_separation_time_s'],
                                   'met': ks['fraction_separated'] == 1.0}
-    targets['all_met'] = all(v['met'] for v in targets.values() if isinstance(v, dict))
+    targets['all_met'] = all(v['met'] for v in targets.values()
+                             if isinstance(v, dict) and not v.get('secondary'))
     return targets
+
+
+def capture_markdown(result: dict[str, Any]) -> str:
+    """The weakest-target capture probabilities as a markdown table (one row per path, D)."""
+    paths = result['paths']
+    names = list(next(iter(next(iter(paths.values()))['capture'].values()))['intruders'])
+    lines = ['| path | D [s] | best intruder | ' + ' | '.join(names) + ' |',
+             '|---|---|---|' + '---|' * len(names)]
+    for path, r in paths.items():
+        for d, row in r['capture'].items():
+            cells = [_ci(row['intruders'][n]) for n in names]
+            lines.append(f'| {path} | {d} | **{_ci(row["best"])}** | ' + ' | '.join(cells)
+                         + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+def _ci(s: dict[str, Any]) -> str:
+    low, high = s['ci95']
+    return f'{s["mean"]:.3f} [{low:.3f}, {high:.3f}]'
 
 
 def markdown(result: dict[str, Any]) -> str:
     """Render the result as markdown tables (one row per path)."""
     paths = result['paths']
     horizons = list(next(iter(paths.values()))['best_skill'])
-    lines = ['| path | coverage mean (min) | idleness mean / worst [s] | entropy | '
+    lines = ['Weakest-target capture probability (mean over keys [95 % interval]):', '',
+             capture_markdown(result),
+             '| path | coverage mean (min) | idleness mean / worst [s] | entropy | '
              + ' | '.join(f'best skill h={float(h):g} s' for h in horizons) + ' |',
              '|---|---|---|---|' + '---|' * len(horizons)]
     for name, r in paths.items():
@@ -328,8 +442,14 @@ def markdown(result: dict[str, Any]) -> str:
                   f'| coverage >= {100 * t["coverage"]["target"]:.0f} % | '
                   f'{100 * t["coverage"]["value"]:.1f} % (min {100 * t["coverage"]["min"]:.1f}'
                   f' %) | {_yes(t["coverage"]["met"])} |']
+        for row in t.get('capture_vs_random_waypoints', {}).get('rows', []):
+            low, high = row['difference_ci95']
+            lines.append(f'| capture, D={row["attack_s"]:g} s, best intruder: above random '
+                         f'waypoints | {row["chaotic"]:.3f} vs {row["random_waypoints"]:.3f}'
+                         f' (difference [{low:.3f}, {high:.3f}]) | {_yes(row["met"])} |')
         for row in t.get('skill_vs_random_waypoints', {}).get('rows', []):
-            lines.append(f'| best skill at h={row["horizon_s"]:g} s <= random waypoints | '
+            lines.append(f'| (secondary) best skill at h={row["horizon_s"]:g} s <= random '
+                         f'waypoints | '
                          f'{row["chaotic"]:.3f} vs {row["random_waypoints"]:.3f} | '
                          f'{_yes(row["met"])} |')
         ks = t['key_sensitivity']

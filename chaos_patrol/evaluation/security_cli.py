@@ -7,8 +7,8 @@ Examples::
     chaos_patrol_security_eval --set area_width_m=20.0 --set observer.noise_m=0.3
     chaos_patrol_security_eval --config eval.yaml --key-file ~/.chaos_patrol/key
 
-Writes ``security.json``, ``security.md`` and (unless ``--no-plots``) ``coverage.png`` and
-``skill.png`` into ``--out``; progress goes to stderr. A key file, if given, replaces
+Writes ``security.json``, ``security.md`` and (unless ``--no-plots``) ``capture.png``,
+``coverage.png`` and ``skill.png`` into ``--out``; progress goes to stderr. A key file, if given, replaces
 evaluation key 0; the outputs hold path statistics only, never the key or values derived
 from it.
 """
@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from chaos_patrol import keys
@@ -71,7 +72,7 @@ def build_config(config_file: str | None, assignments: list[str], quick: bool
 
 
 def plot(result: dict[str, Any], out: Path) -> list[Path]:
-    """Write coverage-over-time and skill-versus-horizon plots; return their paths."""
+    """Write coverage-over-time, capture and skill-versus-horizon plots; return their paths."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -90,6 +91,27 @@ def plot(result: dict[str, Any], out: Path) -> list[Path]:
     ax.legend(fontsize=8)
     fig.tight_layout()
     path = out / 'coverage.png'
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    written.append(path)
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    names = list(result['paths'])
+    durations = list(next(iter(result['paths'].values()))['capture'])
+    width = 0.8 / max(len(durations), 1)
+    for j, d in enumerate(durations):
+        best = [result['paths'][n]['capture'][d]['best'] for n in names]
+        mean = np.array([b['mean'] for b in best])
+        err = np.abs(np.array([b['ci95'] for b in best]).T - mean)
+        ax.bar(np.arange(len(names)) + (j - (len(durations) - 1) / 2) * width, mean, width,
+               yerr=err, capsize=3, label=f'D = {d} s')
+    ax.set_xticks(np.arange(len(names)), names, rotation=20, fontsize=8)
+    ax.set_ylabel('capture probability')
+    ax.set_ylim(0.0, 1.0)
+    ax.set_title('weakest target, best intruder (95 % intervals over keys)')
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / 'capture.png'
     fig.savefig(path, dpi=120)
     plt.close(fig)
     written.append(path)
@@ -116,8 +138,9 @@ def main(args: list[str] | None = None) -> int:
     """Entry point; 0 on success, 1 if a target is missed with ``--check``, 2 on bad input."""
     parser = argparse.ArgumentParser(
         prog='chaos_patrol_security_eval',
-        description='Coverage, idleness, entropy and observer skill of the secure chaotic '
-                    'path and of baseline patrols; key sensitivity to one flipped bit.')
+        description='Weakest-target capture probability against intruders, coverage, '
+                    'idleness, entropy and observer skill of the secure chaotic path and of '
+                    'baseline patrols; key sensitivity to one flipped bit.')
     parser.add_argument('--config', help='YAML file with a "security" section')
     parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                         help='override one setting, e.g. n_keys=30, observer.noise_m=0.2, '
@@ -130,7 +153,7 @@ def main(args: list[str] | None = None) -> int:
                         help='accept a key file readable by group or others')
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
     parser.add_argument('--check', action='store_true',
-                        help='exit with status 1 if a target of issue 5 is missed')
+                        help='exit with status 1 if a target is missed')
     ns = parser.parse_args(args)
     try:
         cfg = build_config(ns.config, ns.set, ns.quick)
