@@ -1,17 +1,21 @@
-"""The issue-5 targets: coverage and unpredictability of the secure path, key sensitivity.
+"""Security of the patrol: weakest-target capture probability, coverage, observer skill.
 
-Scenario: 10 x 10 m area, 0.2 m/s, 0.5 m footprint, 30 min at 50 Hz, 20 evaluation keys
-(baselines: 20 seeds), observers watching at 2 Hz with 0.1 m noise. Targets:
+Scenario: 10 x 10 m area, 0.2 m/s, 0.5 m footprint, 20 evaluation keys (baselines: 20 seeds),
+tracks sampled at 10 Hz. Coverage and the observers see the first 30 min; the intruders
+(:mod:`chaos_patrol.evaluation.intruders`) watch 60 min at 2 Hz with 0.1 m noise, learn on
+the first half and attack in the second, against a 3 x 3 grid of targets, detection radius
+1.5 m, attacks of 60, 120 and 300 s. Targets:
 
+* weakest-target capture probability against the best intruder above random waypoints' (95 %
+  Welch interval of the difference above 0), for every attack duration;
 * coverage >= 90 % (mean over keys);
-* best observer skill at every horizon h >= 20 s no better than on random waypoints;
-* one flipped key bit puts the paths more than 2.5 m (a quarter of the area) apart within
-  60 s, for every key.
+* one flipped key bit puts the paths more than 2.5 m apart within 60 s, for every key;
+* (secondary view, not a target any more) the issue-5 observer skill.
 
 Prints the tables and the target check, never fails on them::
 
-    scripts/dev.sh python benchmarks/bench_security.py                # full, ~10 min
-    scripts/dev.sh python benchmarks/bench_security.py --quick        # ~1 min, indicative
+    nice -n 19 scripts/dev.sh python benchmarks/bench_security.py            # full
+    scripts/dev.sh python benchmarks/bench_security.py --quick               # ~1 min
     scripts/dev.sh python benchmarks/bench_security.py --out report/security
 
 The same evaluation for other areas, speeds or generator settings is the command
@@ -33,9 +37,9 @@ if str(ROOT) not in sys.path:
 from chaos_patrol.evaluation import security as sec  # noqa: E402
 from chaos_patrol.evaluation.security_cli import QUICK  # noqa: E402
 
-#: The issue-5 section-3 scenario (the defaults of SecurityConfig, spelled out).
+#: The rectangle scenario (the defaults of SecurityConfig, spelled out, at 10 Hz).
 SCENARIO = {'area_width_m': 10.0, 'area_height_m': 10.0, 'speed_mps': 0.2,
-            'footprint_m': 0.5, 'duration_s': 1800.0, 'sample_period_s': 0.02,
+            'footprint_m': 0.5, 'duration_s': 1800.0, 'sample_period_s': 0.1,
             'n_keys': 20, 'seed': 1}
 
 
