@@ -154,3 +154,77 @@ def test_fold_mirrors_at_both_walls():
     lo, hi = np.array([0.0]), np.array([1.0])
     free = np.array([[0.25], [1.25], [2.25], [-0.25]])
     np.testing.assert_allclose(bl._fold(free, lo, hi)[:, 0], [0.25, 0.75, 0.25, 0.25])
+
+
+def test_coverage_and_idleness_count_only_the_reachable_cells():
+    reach = np.array([[True, True], [True, False]])         # cell (1, 1) is a wall
+    grid = cov.Grid(1.0, 1.0, 0.5, x0_m=-1.0, y0_m=2.0, reachable=reach)
+    assert grid.n_cells == 3
+    xy = np.array([[-0.9, 2.1], [-0.9, 2.7], [-0.2, 2.1], [-0.2, 2.7]])   # all four cells
+    np.testing.assert_array_equal(grid.cell_index(xy), [0, 1, 2, -1])
+    assert cov.coverage(xy, grid) == 1.0
+    assert cov.coverage(xy[:2], grid) == pytest.approx(2 / 3)
+    # parked in cell 0, seen at 0, 1, 2 s: two gaps of 1 s there (1^2 / 2 each); the two
+    # other reachable cells idle all along (2^2 / 2 each); the wall cell does not count
+    mean, worst = cov.idleness(np.array([0.0, 1.0, 2.0]), np.tile(xy[0], (3, 1)), grid)
+    assert (mean, worst) == pytest.approx(((1.0 + 2.0 + 2.0) / (3 * 2.0), 2.0))
+    with pytest.raises(ValueError, match='reachable'):
+        cov.Grid(1.0, 1.0, 0.5, reachable=np.ones((3, 2), dtype=bool))
+
+
+class _Holed(bl.BoxSpace):
+    """The 10 x 10 m box with a 4 x 4 m block in the middle, routed around its corners."""
+
+    def is_free(self, xy):
+        xy = np.asarray(xy, dtype=float)
+        block = np.all((xy > 3.0) & (xy < 7.0), axis=-1)
+        return super().is_free(xy) & ~block
+
+    def sample(self, rng, n):
+        out = np.empty((0, 2))
+        while len(out) < n:
+            p = super().sample(rng, 2 * n)
+            out = np.vstack([out, p[self.is_free(p)]])
+        return out[:n]
+
+    def route(self, a, b):
+        corners = [np.array(c) for c in ((2.9, 2.9), (7.1, 2.9), (7.1, 7.1), (2.9, 7.1))]
+        options = [[a, b]] + [[a, c, b] for c in corners] + \
+            [[a, corners[i], corners[(i + j) % 4], b] for i in range(4) for j in (1, 3)]
+        s = np.linspace(0.0, 1.0, 200)[:, None]
+        free = [np.array(p) for p in options
+                if all(self.is_free(p0 + s * (p1 - p0)).all() for p0, p1 in zip(p, p[1:]))]
+        return min(free, key=lambda p: np.sum(np.hypot(*np.diff(p, axis=0).T)))
+
+
+@pytest.mark.parametrize('name', ['random_waypoints', 'random_walk', 'lawnmower'])
+def test_obstacle_aware_baselines_stay_in_free_space_at_the_patrol_speed(name):
+    space = _Holed(AREA)
+    rng = np.random.default_rng(5)
+    start = np.array([1.0, 1.0])
+    args = (space, start, 0.2, 0.1, 900.0)
+    if name == 'random_waypoints':
+        t, xy = bl.space_random_waypoints(*args, rng)
+    elif name == 'random_walk':
+        t, xy = bl.space_random_walk(*args, rng)
+    else:
+        t, xy = bl.space_lawnmower(*args, lane_spacing_m=0.5)
+    assert t[-1] == pytest.approx(900.0)
+    np.testing.assert_allclose(xy[0], start)
+    fine = np.vstack([xy[:-1] + f * np.diff(xy, axis=0) for f in np.linspace(0, 1, 5)])
+    assert space.is_free(fine).all()
+    step = np.hypot(*np.diff(xy, axis=0).T)
+    assert step.max() <= 0.2 * 0.1 + 1e-9
+    if name != 'random_walk':
+        assert np.median(step) == pytest.approx(0.02)
+
+
+def test_the_obstacle_aware_lawnmower_visits_every_free_cell_of_the_holed_box():
+    space = _Holed(AREA)
+    t, xy = bl.space_lawnmower(space, np.array([0.25, 0.25]), 0.2, 0.1, 2400.0)
+    grid = cov.Grid(10.0, 10.0, 0.5)
+    cells = grid.cell_index(xy)
+    centres = (np.stack(np.meshgrid(np.arange(20), np.arange(20), indexing='ij'), -1)
+               .reshape(-1, 2) + 0.5) * 0.5
+    free = space.is_free(centres)
+    assert set(np.flatnonzero(free)) <= set(cells.tolist())

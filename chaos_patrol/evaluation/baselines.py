@@ -7,12 +7,23 @@
 
 Every path moves at the constant ``speed_mps`` inside ``[margin, width - margin] x
 [margin, height - margin]`` and is returned as ``(t, xy)`` with shapes (n,) and (n, 2) on a
-uniform grid of ``dt_s``. Pure numpy; no ROS.
+uniform grid of ``dt_s``.
+
+On a map the same patrols run in the reachable free space of a :class:`Space` (the
+obstacle-aware versions of issue 10): :func:`space_random_waypoints` draws its points in the
+reachable free space and walks the planner's route to each; :func:`space_random_walk` turns
+to a fresh free heading whenever the next step would leave the free space;
+:func:`space_lawnmower` sweeps lanes one footprint apart (along x or y, whichever gives fewer
+runs), each lane's free runs in order, joined by planned routes, up and back down.
+:class:`BoxSpace` is the plain rectangle; a map's space comes from :mod:`.patrol_space`.
+Pure numpy; no ROS.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from typing import Protocol
 
 import numpy as np
 
@@ -154,3 +165,140 @@ def _fold(free: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     span = hi - lo
     u = np.mod(free - lo, 2 * span)
     return lo + np.where(u > span, 2 * span - u, u)
+
+
+# ---------------------------------------------------------------------- obstacle-aware
+class Space(Protocol):
+    """The reachable free space of a patrol area: what an obstacle-aware baseline needs."""
+
+    low: np.ndarray        # (2,) lower corner of its bounding box [m]
+    high: np.ndarray       # (2,) upper corner [m]
+
+    def is_free(self, xy: np.ndarray) -> np.ndarray:
+        """True where points (n, 2) are reachable free space for the robot's centre."""
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` points drawn uniformly from the reachable free space, (n, 2)."""
+
+    def route(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """A polyline (m, 2) from ``a`` to ``b`` through free space (a and b included)."""
+
+
+class BoxSpace:
+    """The rectangle of an :class:`Area` as a :class:`Space` (straight routes)."""
+
+    def __init__(self, area: Area):
+        self.low, self.high = area.low, area.high
+
+    def is_free(self, xy: np.ndarray) -> np.ndarray:
+        """Inside the box."""
+        xy = np.asarray(xy, dtype=float)
+        return np.all((xy >= self.low - 1e-9) & (xy <= self.high + 1e-9), axis=-1)
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Uniform in the box."""
+        return self.low + rng.uniform(size=(n, 2)) * (self.high - self.low)
+
+    def route(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """The straight segment."""
+        return np.array([a, b], dtype=float)
+
+
+def _walk_legs(space: Space, first: np.ndarray, points, speed_mps: float, dt_s: float,
+               duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Route through ``points`` (an iterator of (2,) goals) until the path is long enough."""
+    need = speed_mps * duration_s + speed_mps * dt_s
+    legs, length, here = [np.asarray(first, dtype=float)[None]], 0.0, first
+    for goal in points:
+        leg = space.route(here, goal)
+        if leg is None or len(leg) < 2:
+            continue
+        legs.append(leg[1:])
+        length += float(np.sum(np.hypot(*np.diff(leg, axis=0).T)))
+        here = leg[-1]
+        if length > need:
+            break
+    return along_polyline(np.vstack(legs), speed_mps, dt_s, duration_s)
+
+
+def space_random_waypoints(space: Space, start: np.ndarray, speed_mps: float, dt_s: float,
+                           duration_s: float, rng: np.random.Generator
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """Routes at constant speed to points drawn uniformly from the reachable free space."""
+    def goals():
+        while True:
+            yield from space.sample(rng, 64)
+    return _walk_legs(space, start, goals(), speed_mps, dt_s, duration_s)
+
+
+def space_random_walk(space: Space, start: np.ndarray, speed_mps: float, dt_s: float,
+                      duration_s: float, rng: np.random.Generator,
+                      turn_std_rad_per_sqrt_s: float = 0.3, tries: int = 64
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Constant speed, heading a Brownian motion; a step that would leave the free space
+    is replaced by one along a fresh heading drawn uniformly among the free ones."""
+    t = np.arange(0.0, duration_s + 0.5 * dt_s, dt_s)
+    n = len(t)
+    dphi = rng.normal(0.0, turn_std_rad_per_sqrt_s * np.sqrt(dt_s), n)
+    step = speed_mps * dt_s
+    xy = np.empty((n, 2))
+    xy[0] = start
+    phi = rng.uniform(0.0, 2 * np.pi)
+    for i in range(1, n):
+        phi += dphi[i]
+        nxt = xy[i - 1] + step * np.array([np.cos(phi), np.sin(phi)])
+        if not space.is_free(nxt[None])[0]:
+            cand = rng.uniform(0.0, 2 * np.pi, tries)
+            pts = xy[i - 1] + step * np.column_stack([np.cos(cand), np.sin(cand)])
+            ok = np.flatnonzero(space.is_free(pts))
+            if len(ok):
+                phi = float(cand[ok[0]])
+                nxt = pts[ok[0]]
+            else:
+                nxt = xy[i - 1]
+        xy[i] = nxt
+    return t, xy
+
+
+def lanes(space: Space, spacing_m: float, sample_m: float = 0.1
+          ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The free runs of the lanes one ``spacing_m`` apart, along x or y (fewer runs wins).
+
+    Returns the runs as ``(start, end)`` points, lane by lane, alternating direction.
+    """
+    best = None
+    for axis in (0, 1):
+        other = 1 - axis
+        across = np.arange(space.low[other], space.high[other] + 1e-9, spacing_m)
+        along = np.arange(space.low[axis], space.high[axis] + 1e-9, sample_m)
+        runs = []
+        for i, c in enumerate(across):
+            pts = np.empty((len(along), 2))
+            pts[:, axis], pts[:, other] = along, c
+            free = space.is_free(pts)
+            edges = np.diff(np.concatenate([[0], free.astype(np.int8), [0]]))
+            lo, hi = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+            lane = [(pts[a], pts[b]) for a, b in zip(lo, hi) if b > a]
+            if i % 2:
+                lane = [(b, a) for a, b in reversed(lane)]
+            runs += lane
+        if runs and (best is None or len(runs) < len(best)):
+            best = runs
+    if not best:
+        raise ValueError('no free lane in the space')
+    return best
+
+
+def space_lawnmower(space: Space, start: np.ndarray, speed_mps: float, dt_s: float,
+                    duration_s: float, lane_spacing_m: float = 0.5
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Boustrophedon over the free space: every lane's free runs, routed between, up and
+    back down, repeated; starts with a route from ``start`` to the first run."""
+    runs = lanes(space, lane_spacing_m)
+    sweep = [p for run in runs for p in run]
+    cycle = sweep + sweep[::-1][1:]
+
+    def goals():
+        while True:
+            yield from cycle
+    return _walk_legs(space, start, goals(), speed_mps, dt_s, duration_s)

@@ -1,29 +1,51 @@
 """Coverage, idleness and occupancy entropy of a patrol track on a grid of footprint cells.
 
-The patrol rectangle ``[0, width] x [0, height]`` is divided into square cells of the robot's
-footprint; a cell is *visited* at every sample whose position lies in it. Pure numpy; no ROS.
+The patrol rectangle ``[x0, x0 + width] x [y0, y0 + height]`` is divided into square cells
+of the robot's footprint; a cell is *visited* at every sample whose position lies in it. On a
+map only the cells the robot can reach count (``reachable``, e.g. from
+:func:`.patrol_space.MapSpace.coverage_grid`): coverage and idleness are those of the
+reachable free space. Pure numpy; no ROS.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 
 @dataclass(frozen=True)
 class Grid:
-    """A grid of square cells over ``[0, width_m] x [0, height_m]``."""
+    """A grid of square cells over ``[x0_m, x0_m + width_m] x [y0_m, y0_m + height_m]``.
+
+    ``reachable``, if given, is a bool array of :attr:`shape` (x index first): only those
+    cells count, numbered 0 .. n_cells - 1 in row-major order.
+    """
 
     width_m: float
     height_m: float
     cell_m: float
+    x0_m: float = 0.0
+    y0_m: float = 0.0
+    reachable: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
         for name in ('width_m', 'height_m', 'cell_m'):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f'{name}: expected a finite value > 0, got {value!r}')
+        nx, ny = self.shape
+        if self.reachable is None:
+            number = np.arange(nx * ny)
+        else:
+            mask = np.asarray(self.reachable, dtype=bool)
+            if mask.shape != (nx, ny):
+                raise ValueError(f'reachable: expected shape {(nx, ny)}, got {mask.shape}')
+            if not mask.any():
+                raise ValueError('reachable: no cell is reachable')
+            flat = mask.reshape(-1)
+            number = np.where(flat, np.cumsum(flat) - 1, -1)
+        object.__setattr__(self, '_number', number)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -33,16 +55,17 @@ class Grid:
 
     @property
     def n_cells(self) -> int:
-        """Total number of cells."""
-        nx, ny = self.shape
-        return nx * ny
+        """Number of cells that count (all, or the reachable ones)."""
+        return int(self._number.max()) + 1
 
     def cell_index(self, xy: np.ndarray) -> np.ndarray:
-        """Flat cell index of each position, shape (n,); -1 outside the area."""
+        """Cell number of each position, shape (n,); -1 outside the area or unreachable."""
         nx, ny = self.shape
-        ij = np.floor(np.asarray(xy, dtype=float) / self.cell_m).astype(np.int64)
+        rel = np.asarray(xy, dtype=float) - np.array([self.x0_m, self.y0_m])
+        ij = np.floor(rel / self.cell_m).astype(np.int64)
         inside = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
-        return np.where(inside, ij[:, 0] * ny + ij[:, 1], -1)
+        flat = np.where(inside, ij[:, 0] * ny + ij[:, 1], 0)
+        return np.where(inside, self._number[flat], -1)
 
 
 def coverage_curve(t: np.ndarray, xy: np.ndarray, grid: Grid,
