@@ -8,9 +8,9 @@ Examples::
     chaos_patrol_security_eval --config eval.yaml --key-file ~/.chaos_patrol/key
 
 Writes ``security.json``, ``security.md`` and (unless ``--no-plots``) ``capture.png``,
-``coverage.png`` and ``skill.png`` into ``--out``; progress goes to stderr. A key file, if given, replaces
-evaluation key 0; the outputs hold path statistics only, never the key or values derived
-from it.
+``coverage.png`` and ``skill.png`` into ``--out``; progress goes to stderr. A key file, if
+given, replaces evaluation key 0; the outputs hold path statistics only, never the key or
+values derived from it.
 """
 
 from __future__ import annotations
