@@ -1,7 +1,7 @@
 """Security of the patrol: weakest-target capture probability, coverage, observer skill.
 
 Scenario: 10 x 10 m area, 0.2 m/s, 0.5 m footprint, 20 evaluation keys (baselines: 20 seeds),
-tracks sampled at 10 Hz. Coverage and the observers see the first 30 min; the intruders
+tracks sampled at 50 Hz. Coverage and the observers see the first 30 min; the intruders
 (:mod:`chaos_patrol.evaluation.intruders`) watch 60 min at 2 Hz with 0.1 m noise, learn on
 the first half and attack in the second, against a 3 x 3 grid of targets, detection radius
 1.5 m, attacks of 60, 120 and 300 s. Targets:
@@ -37,9 +37,9 @@ if str(ROOT) not in sys.path:
 from chaos_patrol.evaluation import security as sec  # noqa: E402
 from chaos_patrol.evaluation.security_cli import QUICK  # noqa: E402
 
-#: The rectangle scenario (the defaults of SecurityConfig, spelled out, at 10 Hz).
+#: The rectangle scenario (the defaults of SecurityConfig, spelled out).
 SCENARIO = {'area_width_m': 10.0, 'area_height_m': 10.0, 'speed_mps': 0.2,
-            'footprint_m': 0.5, 'duration_s': 1800.0, 'sample_period_s': 0.1,
+            'footprint_m': 0.5, 'duration_s': 1800.0, 'sample_period_s': 0.02,
             'n_keys': 20, 'seed': 1}
 
 
