@@ -139,3 +139,18 @@ def test_security_evaluation_reports_capture_per_intruder_and_the_target_check()
     table = sec.markdown(result)
     assert 'capture, D=60 s, best intruder' in table
     assert '| chaotic | 60 |' in table
+
+
+def test_restart_check_tells_one_nonce_from_two_and_two_starts_from_two_keys():
+    cfg = sec.load_config({'n_keys': 6, 'restart_window_s': 300.0, 'sample_period_s': 0.1})
+    rs = sec.restart_independence(cfg)
+    dist = rs['mean_distance_m']
+    # one key and one nonce is the same path: the yardstick can fail
+    assert dist['same_nonce']['per_key'] == [0.0] * 6
+    assert rs['fraction_within_radius']['same_nonce']['mean'] == 1.0
+    # a fresh nonce makes a path as far from the first as another key's (both leave the
+    # same start point, so neither is near the mean distance of two random points at once)
+    assert dist['same_key']['mean'] > 2.0
+    assert dist['same_key']['mean'] == pytest.approx(dist['other_key']['mean'], rel=0.35)
+    low, high = rs['difference_m']['ci95']
+    assert low < 0.0 < high

@@ -78,6 +78,11 @@ class SecurityConfig:
                                  'paths [s]', low=1.0, high=1.0e5)
     flip_distance_fraction: float = param(0.25, 'separation to reach, as a fraction of the '
                                           'smaller area side', low=0.01, high=1.0)
+    restart_window_s: float = param(600.0, 'length of the paths compared by the restart '
+                                    'check [s]', low=10.0, high=1.0e5)
+    restart_margin: float = param(0.1, 'restart check: two starts of one key may be at most '
+                                  'this fraction closer than two keys (95 % bound)', low=0.0,
+                                  high=1.0)
     coverage_target: float = param(0.9, 'coverage a path must reach by the end', low=0.0,
                                    high=1.0)
     skill_horizon_s: float = param(20.0, 'horizons from this one up are compared with random '
@@ -262,6 +267,51 @@ def _stats(values: list[float]) -> dict[str, Any]:
     return {'mean': mean, 'ci95': [low, high], 'per_key': values}
 
 
+def start_nonce(seed: int, index: int, start: int) -> bytes:
+    """Public, reproducible test start nonce ``start`` of key ``index`` (never a real one)."""
+    return keys.hkdf(int(seed).to_bytes(8, 'big'), f'start {index}/{start}'.encode(),
+                     keys.START_NONCE_BYTES, salt=b'chaos_patrol evaluation nonces')
+
+
+def restart_independence(cfg: SecurityConfig, progress: Callable[[str], None] | None = None,
+                         key: bytes | None = None) -> dict[str, Any]:
+    """Are two starts with one key as unrelated as two keys (issue 11)?
+
+    For each evaluation key: the path of one start (nonce 0), of a second start of the same
+    key (nonce 1) and of a start of another key (nonce 0), all from the same point, over
+    ``restart_window_s``. Reported per pair: the mean distance between the two paths and
+    the fraction of time they are within ``intrusion.radius_m`` of each other, with 95 %
+    intervals over the keys, and the Welch interval of the difference same-key minus
+    other-key mean distance. As a check that the yardstick can fail, the same two starts
+    with one nonce (what every start did before the start nonce) are measured too.
+    """
+    gcfg = cfg.generator_config()
+    window = cfg.restart_window_s
+    r = cfg.intrusion.radius_m
+    rows = {'same_key': [], 'other_key': [], 'same_nonce': []}
+    close = {name: [] for name in rows}
+    for i in range(cfg.n_keys):
+        base = key if (key is not None and i == 0) else evaluation_key(cfg.seed, i, 'restart')
+        other = evaluation_key(cfg.seed, i, 'restart/other')
+        n0, n1 = start_nonce(cfg.seed, i, 0), start_nonce(cfg.seed, i, 1)
+        t, a, _ = SecureReference(gcfg, base, n0).trajectory(window)
+        pairs = {'same_key': SecureReference(gcfg, base, n1),
+                 'other_key': SecureReference(gcfg, other, n0),
+                 'same_nonce': SecureReference(gcfg, base, n0)}
+        for name, gen in pairs.items():
+            _, b, _ = gen.trajectory(window)
+            d = np.hypot(*(a - b).T)
+            rows[name].append(float(d.mean()))
+            close[name].append(float(np.mean(d <= r)))
+        if progress:
+            progress(f'restarts {i + 1}/{cfg.n_keys}')
+    diff, low, high = itr.difference_interval(rows['same_key'], rows['other_key'])
+    return {'window_s': window,
+            'mean_distance_m': {n: _stats(v) for n, v in rows.items()},
+            'fraction_within_radius': {n: _stats(v) for n, v in close.items()},
+            'difference_m': {'mean': diff, 'ci95': [low, high]}}
+
+
 def evaluate_path(cfg: SecurityConfig, path: str,
                   progress: Callable[[str], None] | None = None,
                   key: bytes | None = None) -> dict[str, Any]:
@@ -340,6 +390,7 @@ def run(cfg: SecurityConfig, progress: Callable[[str], None] | None = None,
                            'paths': results}
     if CHAOTIC in cfg.paths:
         out['key_sensitivity'] = key_sensitivity(cfg, progress, key)
+        out['restart'] = restart_independence(cfg, progress, key)
         out['targets'] = check_targets(cfg, out)
     return out
 
@@ -381,6 +432,14 @@ def check_targets(cfg: SecurityConfig, result: dict[str, Any]) -> dict[str, Any]
     targets['key_sensitivity'] = {'fraction_separated': ks['fraction_separated'],
                                   'worst_separation_time_s': ks['worst_separation_time_s'],
                                   'met': ks['fraction_separated'] == 1.0}
+    rs = result['restart']
+    other = rs['mean_distance_m']['other_key']['mean']
+    low = rs['difference_m']['ci95'][0]
+    targets['restart_independence'] = {
+        'same_key_m': rs['mean_distance_m']['same_key']['mean'], 'other_key_m': other,
+        'difference_ci95': rs['difference_m']['ci95'],
+        'bound_m': -cfg.restart_margin * other,
+        'met': bool(low >= -cfg.restart_margin * other)}
     targets['all_met'] = all(v['met'] for v in targets.values()
                              if isinstance(v, dict) and not v.get('secondary'))
     return targets
@@ -459,6 +518,14 @@ def markdown(result: dict[str, Any]) -> str:
                      f'{100 * ks["fraction_separated"]:.0f} % of keys'
                      + (f', worst {worst:.1f} s' if worst is not None else '')
                      + f' | {_yes(ks["met"])} |')
+        rs = t['restart_independence']
+        low, high = rs['difference_ci95']
+        lines.append(f'| two starts of one key as far apart as two keys (mean distance over '
+                     f'{result["restart"]["window_s"]:g} s, 95 % bound of the difference >= '
+                     f'{rs["bound_m"]:.2f} m) | {rs["same_key_m"]:.2f} m vs '
+                     f'{rs["other_key_m"]:.2f} m (difference [{low:.2f}, {high:.2f}]); one '
+                     f'nonce: {result["restart"]["mean_distance_m"]["same_nonce"]["mean"]:.2f}'
+                     f' m | {_yes(rs["met"])} |')
     return '\n'.join(lines) + '\n'
 
 
