@@ -3,7 +3,8 @@
 Starts ``reference_node``, ``controller_node`` and ``sim_base_node`` as processes on their own
 ROS domain, records what they publish from an in-process node, stops them, and writes a report
 (``run.csv``, ``path.png``, ``switching.png``, ``tracking_error.png``, ``commands.png``,
-``summary.json``) and prints the tracking RMSE::
+``summary.json``, and the rosbag2 record ``run_bag/`` in MCAP storage that Foxglove,
+PlotJuggler and ``ros2 bag`` open) and prints the tracking RMSE::
 
     patrol_sim --duration 60 --out report
     patrol_sim --duration 0          # just run the graph until Ctrl-C (no report)
@@ -25,10 +26,35 @@ from chaos_patrol.bringup import SIM_NODES, NodeProcesses, config_dir, free_doma
 SETTLE_S = 10.0
 
 
-class Recorder:
-    """An in-process node that records the patrol's topics (ground truth, reference, ...)."""
+#: Topics of the rosbag2 record (relative names resolve under the namespace).
+BAG_TOPICS = (
+    ('odom', 'nav_msgs/msg/Odometry'), ('ground_truth', 'nav_msgs/msg/Odometry'),
+    ('pose', 'geometry_msgs/msg/PoseWithCovarianceStamped'), ('imu', 'sensor_msgs/msg/Imu'),
+    ('cmd_vel', 'geometry_msgs/msg/TwistStamped'), ('reference/path', 'nav_msgs/msg/Path'),
+    ('reference/point', 'geometry_msgs/msg/PointStamped'),
+    ('reference/mode', 'std_msgs/msg/Int32'),
+    ('reference/markers', 'visualization_msgs/msg/MarkerArray'),
+    ('obstacles/markers', 'visualization_msgs/msg/MarkerArray'),
+    ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
+) + tuple((f'ir/{name}', 'sensor_msgs/msg/Range') for name in (
+    'front_left', 'front_right', 'right_front', 'right_back', 'back_right', 'back_left',
+    'left_back', 'left_front'))
 
-    def __init__(self, namespace: str = '', domain_id: int = 0):
+
+def _message_type(name: str):
+    import importlib
+    package, _, cls = name.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), cls)
+
+
+class Recorder:
+    """An in-process node that records the patrol's topics (ground truth, reference, ...).
+
+    With ``bag`` (a :class:`chaos_patrol.bag.BagWriter`) every topic of :data:`BAG_TOPICS` is
+    also written, as received, to the rosbag2 record.
+    """
+
+    def __init__(self, namespace: str = '', domain_id: int = 0, bag=None):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped, TwistStamped
@@ -77,6 +103,19 @@ class Recorder:
             lambda m: self.data['cmd'].append((stamp_to_s(m.header.stamp), m.twist.linear.x,
                                                m.twist.angular.z)), 50)
         sub(DiagnosticArray, '/diagnostics', diag_cb, 50)
+        self.bag = bag
+        if bag is not None:
+            for topic, type_name in BAG_TOPICS:
+                self._record(topic, type_name)
+
+    def _record(self, topic: str, type_name: str) -> None:
+        holder = []
+
+        def cb(data: bytes) -> None:
+            self.bag.write(holder[0].topic_name, type_name,
+                           self.node.get_clock().now().nanoseconds, data)
+        holder.append(self.node.create_subscription(_message_type(type_name), topic, cb, 50,
+                                                    raw=True))
 
     def now(self) -> float:
         """Recorder clock [s]."""
@@ -117,7 +156,10 @@ class Recorder:
         return out
 
     def close(self) -> None:
-        """Destroy the node and its context."""
+        """Destroy the node and its context (and finish the bag)."""
+        if self.bag is not None:
+            self.bag.close()
+            self.bag = None
         self.executor.shutdown()
         self.node.destroy_node()
         self.context.try_shutdown()
@@ -174,7 +216,15 @@ def main(argv=None) -> int:
                 time.sleep(0.5)
             print(f'patrol_sim: a node exited: {procs.exited()}', file=sys.stderr)
             return 1
-        recorder = Recorder(args.namespace, domain)
+        from chaos_patrol import bag
+        writer = None
+        if bag.available():
+            import shutil
+            shutil.rmtree(out / 'run_bag', ignore_errors=True)
+            writer = bag.BagWriter(out / 'run_bag')
+        else:
+            print(f'patrol_sim: {bag.MISSING}', file=sys.stderr)
+        recorder = Recorder(args.namespace, domain, writer)
         ok = recorder.spin_until(lambda: len(recorder.data['truth']) > 0 and
                                  len(recorder.data['reference']) > 0 or procs.exited(), 60.0)
         if procs.exited() or not ok:
@@ -192,6 +242,9 @@ def main(argv=None) -> int:
                 print(f'patrol_sim: a node exited early: {procs.exited()}', file=sys.stderr)
                 return 1
         t_end = recorder.now()
+        if recorder.bag is not None:
+            recorder.bag.close()
+            recorder.bag = None
         return write_report(out, recorder, t_start, t_end, args.settle, params,
                             args.namespace)
     except KeyboardInterrupt:
@@ -227,7 +280,8 @@ def write_report(out: Path, recorder: Recorder, t_start: float, t_end: float,
         'modes_visited': sorted({int(m) for m in data['mode'] if np.isfinite(m)}),
         'diagnostics': {k: {'level': v[0], 'message': v[1]}
                         for k, v in recorder.diagnostics.items()},
-        'files': ['run.csv'] + [p.name for p in plots],
+        'files': ['run.csv'] + [p.name for p in plots] +
+                 (['run_bag'] if (out / 'run_bag' / 'metadata.yaml').is_file() else []),
     }
     (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
     print(f'patrol_sim: report in {out}/ ({", ".join(summary["files"])})')

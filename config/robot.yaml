@@ -27,7 +27,18 @@
       mode_y_signals: ['2.1', '1.3', '2.3', '2.2']
       switching_period_s: 5.0
       switching: bumpless
-      area_width_m: 4.0           # measure your patrol area; its corner is the odom origin
+      # the tuned secure design of sim.yaml and docs/security.md (test_examples.py checks it)
+      guidance: waypoint
+      mapping: quantile
+      randomize_table: true
+      randomize_thresholds: true
+      chaos_time_per_switch: 1.0
+      chaos_step: 0.025
+      waypoint_min_distance_m: 1.0    # legs that fit the 4 x 3 m room
+      waypoint_max_distance_m: 3.0
+      waypoint_long_min_distance_m: 2.5
+      waypoint_long_max_distance_m: 5.0
+      area_width_m: 4.0           # measure your patrol area; its corner is the map origin
       area_height_m: 3.0
       margin_m: 0.5
       max_speed_mps: 0.08

@@ -71,7 +71,7 @@ def defaults(cls) -> dict:
     (['sim.yaml'], ['reference_node', 'controller_node', 'sim_base_node'],
      {'controller_node': ['control.controller:=pure_pursuit']}),
     (['robot.yaml'], ['reference_node', 'controller_node', 'serial_bridge_node'], {}),
-    (['sim.yaml', 'example1.yaml'], ['reference_node'], {}),
+    (['sim.yaml', 'example1.yaml'], ['reference_node', 'sim_base_node'], {}),
 ])
 def test_shipped_files_apply_under_a_namespace(config_dir, tmp_path, files, nodes, overrides):
     data = [cfg.load_yaml(config_dir / f) for f in files]

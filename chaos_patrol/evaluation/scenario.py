@@ -29,47 +29,19 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from chaos_patrol import keys
+from chaos_patrol import examples, keys
 from chaos_patrol.config import ConfigError, build, check, coerce, load_yaml, param, to_dict
 from chaos_patrol.control.registry import CONTROLLER_NAMES, ControllerSuiteConfig
 from chaos_patrol.reference import ReferenceConfig
 from chaos_patrol.robot import RobotParams
 
-#: The paper's Example 1 (METHOD.md section 2): one hyperchaotic Lorenz system; every 5 s,
-#: zeta_11 <= 0 selects (x, y) = (zeta_14, zeta_13), zeta_11 > 0 selects (zeta_13, zeta_14).
-#: A 5 m x 5 m room at a typical path speed of 0.15 m/s gives a few switching instants per
-#: minute at a speed the robot can follow. The switching is bumpless (``config/example1.yaml``
-#: jumps, as the paper does): after a jump every controller drives at its speed limit for
-#: seconds, which measures the limits, not the tracking; a scenario can ask for jumps with
-#: ``{name: ..., base: example1, config: {switching: jump}}``.
-EXAMPLE_1: dict[str, Any] = {
-    'systems': ['hyper_lorenz'],
-    'switching_signal': '1.1',
-    'mode_thresholds': [0.0],
-    'mode_x_signals': ['1.4', '1.3'],
-    'mode_y_signals': ['1.3', '1.4'],
-    'switching_period_s': 5.0,
-    'switching': 'bumpless',
-    'area_width_m': 5.0,
-    'area_height_m': 5.0,
-    'margin_m': 0.5,
-    'max_speed_mps': 0.15,
-    'speed_cap_mps': 0.25,
-    'start_x_m': 1.0,
-    'start_y_m': 1.0,
-}
-
-#: The paper's Example 2: hyperchaotic Lorenz and Chen; every 5 s, zeta_11 <= -10 -> zeta_14,
-#: (-10, 0] -> zeta_23, (0, 10] -> zeta_22, > 10 -> zeta_21 for x (lowest mode first). The
-#: paper tracks x only; the y signals are this project's choice (the same as
-#: ``config/example2.yaml``), never the switching signal itself.
-EXAMPLE_2: dict[str, Any] = dict(
-    EXAMPLE_1,
-    systems=['hyper_lorenz', 'hyper_chen'],
-    mode_thresholds=[-10.0, 0.0, 10.0],
-    mode_x_signals=['1.4', '2.3', '2.2', '2.1'],
-    mode_y_signals=['2.1', '1.3', '2.3', '2.2'],
-)
+#: The paper's examples (one definition: :mod:`chaos_patrol.examples`, which also generates
+#: ``config/example1.yaml`` and ``example2.yaml``). The evaluation switches bumplessly
+#: (the shipped files jump, as the paper does): after a jump every controller drives at its
+#: speed limit for seconds, which measures the limits, not the tracking; a scenario can ask
+#: for jumps with ``{name: ..., base: example1, config: {switching: jump}}``.
+EXAMPLE_1: dict[str, Any] = examples.reference_section('example1', switching='bumpless')
+EXAMPLE_2: dict[str, Any] = examples.reference_section('example2', switching='bumpless')
 
 EXAMPLES: dict[str, dict[str, Any]] = {'example1': EXAMPLE_1, 'example2': EXAMPLE_2}
 
