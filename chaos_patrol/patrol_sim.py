@@ -280,8 +280,8 @@ def write_report(out: Path, recorder: Recorder, t_start: float, t_end: float,
         'modes_visited': sorted({int(m) for m in data['mode'] if np.isfinite(m)}),
         'diagnostics': {k: {'level': v[0], 'message': v[1]}
                         for k, v in recorder.diagnostics.items()},
-        'files': ['run.csv'] + [p.name for p in plots] +
-                 (['run_bag'] if (out / 'run_bag' / 'metadata.yaml').is_file() else []),
+        'files': ['run.csv'] + [p.name for p in plots] + (
+            ['run_bag'] if (out / 'run_bag' / 'metadata.yaml').is_file() else []),
     }
     (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
     print(f'patrol_sim: report in {out}/ ({", ".join(summary["files"])})')

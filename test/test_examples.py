@@ -45,8 +45,8 @@ def test_an_example_over_sim_yaml_is_the_paper_example(config_dir, name):
         section = cfg.ros_section(cfg.load_yaml(config_dir / f), 'sim_base_node', '/robot1')
         world.update(cfg._flatten(cfg.declared_only(SimBaseConfig, section)))
     sim = cfg.build(SimBaseConfig, cfg.nest(world))
-    assert (sim.ranging.area_width_m, sim.ranging.area_height_m) == (ref.area_width_m,
-                                                                      ref.area_height_m)
+    walls = (sim.ranging.area_width_m, sim.ranging.area_height_m)
+    assert walls == (ref.area_width_m, ref.area_height_m)
     for cx, cy, r in sim.ranging.circles():
         assert cx - r >= ref.area_width_m or cy - r >= ref.area_height_m or \
             cx + r <= 0.0 or cy + r <= 0.0, (cx, cy, r)
