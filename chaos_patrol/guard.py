@@ -16,6 +16,13 @@ A stopped direction resumes only when ``d > stop_distance_m + resume_margin_m`` 
 so noise at the threshold does not make the robot stutter). Readings follow REP 117:
 ``+inf`` = nothing in range, ``-inf`` = closer than the minimum range (treated as 0 m), NaN =
 no reading, treated as an obstacle at 0 m when ``unknown_is_obstacle`` (fail safe).
+
+The Sharp sensor's blind zone: below about 7 cm its output voltage falls again, so an object
+that comes closer than the minimum range reads as far away (or as nothing), not as near. A
+sensor whose reading jumps from near (at most ``blind_zone_m + blind_jump_m``) to more than
+``blind_jump_m`` farther in one reading is therefore *latched*: it counts as an obstacle at
+0 m until it sees the object again at a resolvable near distance, or until the robot has
+moved away from it (or turned on the spot) for ``blind_release_steps`` commands.
 Pure numpy; no ROS.
 """
 
@@ -49,6 +56,14 @@ class GuardConfig:
                                        'travel are considered [rad]', low=0.0, high=math.pi)
     unknown_is_obstacle: bool = param(True, 'treat a NaN (missing) reading in the direction '
                                       'of travel as an obstacle at 0 m')
+    blind_zone_m: float = param(0.10, 'the sensor\'s minimum range: closer objects read as '
+                                'far (the Sharp curve folds back) [m]', low=0.0, high=1.0)
+    blind_jump_m: float = param(0.10, 'a near reading that jumps farther than this in one '
+                                'reading latches the sensor as blind-zone obstacle [m]',
+                                low=0.01, high=1.0)
+    blind_release_steps: int = param(20, 'commands moving away from (or turning in place '
+                                     'before) a latched sensor that release it',
+                                     low=1, high=10000)
 
     def __post_init__(self):
         if self.stop_distance_m >= self.slowdown_distance_m:
@@ -94,6 +109,9 @@ class SafetyGuard:
         self.scale = 1.0
         self.stops = 0
         self._blocked = {1: False, -1: False}
+        self._last = np.full(angles.shape, np.inf)
+        self.latched = np.zeros(angles.shape, dtype=bool)
+        self._away = np.zeros(angles.shape, dtype=int)
         self._set_cones()
 
     def _set_cones(self) -> None:
@@ -125,6 +143,29 @@ class SafetyGuard:
             return math.inf, -1
         return float(d[i]), i
 
+    def _blind_zone(self, ranges, v: float, w: float) -> np.ndarray:
+        """Readings with latched (blind-zone) sensors at 0 m; updates the latches."""
+        cfg = self.config
+        r = np.asarray(ranges, dtype=float).reshape(-1)
+        if r.shape != self.angles.shape:
+            raise ValueError(f'ranges: expected {self.angles.size} readings, got {r.size}')
+        near_limit = cfg.blind_zone_m + cfg.blind_jump_m
+        far = np.where(np.isnan(r), np.inf, r)
+        jumped = (self._last <= near_limit) & (far > self._last + cfg.blind_jump_m)
+        self.latched |= jumped | np.isneginf(r)
+        seen = np.isfinite(r) & (r >= cfg.blind_zone_m) & (r <= near_limit) & ~jumped
+        # moving away from a sensor (it faces backwards of the motion), or turning: a stopped
+        # robot's command turns it on the spot, which sweeps the sensor off the object
+        away = np.full(self.angles.shape, w != 0.0)
+        if v != 0.0:
+            away |= self._cone[-1 if v > 0.0 else 1]
+        self._away = np.where(self.latched & away, self._away + 1, 0)
+        release = seen | (self._away >= cfg.blind_release_steps)
+        self.latched &= ~release
+        self._away[~self.latched] = 0
+        self._last = np.where(np.isneginf(r), 0.0, far)
+        return np.where(self.latched, -np.inf, r)
+
     def filter(self, v: float, w: float, ranges) -> tuple[float, float]:
         """Return the command (v [m/s], w [rad/s]) made safe for the readings ``ranges`` (n,).
 
@@ -133,6 +174,8 @@ class SafetyGuard:
         v = float(v) if math.isfinite(v) else 0.0
         w = float(w) if math.isfinite(w) else 0.0
         cfg = self.config
+        if cfg.enabled:
+            ranges = self._blind_zone(ranges, v, w)
         if not cfg.enabled:
             self.state, self.scale = 'disabled', 1.0
             self.nearest_m, self.nearest_index = math.inf, -1

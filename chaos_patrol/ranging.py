@@ -136,6 +136,19 @@ def sharp_voltage(distance_m, k_vm: float = SHARP_K_VM, d0_m: float = SHARP_D0_M
     return k_vm / (np.asarray(distance_m, dtype=float) + d0_m)
 
 
+#: Distance of the Sharp curve's peak; closer, the output falls again towards 0 V [m].
+SHARP_PEAK_M = 0.065
+
+
+def sharp_output_v(distance_m, k_vm: float = SHARP_K_VM, d0_m: float = SHARP_D0_M):
+    """The sensor's whole output curve [V], the fold-back below :data:`SHARP_PEAK_M`
+    included: an object at 3 cm gives the voltage of one at about 25 cm."""
+    d = np.asarray(distance_m, dtype=float)
+    peak = k_vm / (SHARP_PEAK_M + d0_m)
+    return np.where(d >= SHARP_PEAK_M, k_vm / (np.maximum(d, SHARP_PEAK_M) + d0_m),
+                    peak * np.clip(d, 0.0, None) / SHARP_PEAK_M)
+
+
 def sharp_distance(voltage_v, k_vm: float = SHARP_K_VM, d0_m: float = SHARP_D0_M):
     """Inverse of :func:`sharp_voltage`: distance [m] for a voltage (array-friendly)."""
     v = np.asarray(voltage_v, dtype=float)

@@ -111,3 +111,28 @@ def test_cone_selects_sensors_by_angle():
     # with a 90 degree half cone the side sensors count for forward travel as well
     assert g.filter(0.2, 0.0, readings(left_front=0.1))[0] == 0.0
     assert g.nearest_index == LEFT
+
+
+def test_the_sharp_blind_zone_is_not_clear():
+    """Found 9: below 10 cm the Sharp curve folds back, an object there reads as far away,
+    and the guard let the robot drive on into it."""
+    from chaos_patrol.link.host import BridgeConfig, SharpCalibration
+    from chaos_patrol.ranging import SENSOR_YAWS, sharp_output_v
+    c = BridgeConfig()
+    cal = SharpCalibration(c.ir_calibration_voltage_v, c.ir_calibration_distance_m)
+    guard = SafetyGuard(GuardConfig(), SENSOR_YAWS)
+    # a person steps in front of the robot: 30, 20, 12, then 4 cm
+    readings = []
+    for d in (0.30, 0.20, 0.12, 0.04, 0.04, 0.03):
+        r = np.full(8, np.inf)
+        r[0] = float(cal.ranges([sharp_output_v(d) / 5.0 * 1023], 5.0, 10, 0.10, 0.80)[0])
+        readings.append(r[0])
+        guard.filter(0.05, 0.0, r)
+    assert readings[-1] > 0.15            # the sensor itself says "far" at 3 cm
+    assert guard.state == 'stopped'
+    assert guard.filter(0.05, 0.0, r) == (0.0, 0.0)
+    # backing away releases it after blind_release_steps commands
+    for _ in range(GuardConfig().blind_release_steps):
+        guard.filter(-0.05, 0.0, np.full(8, np.inf))
+    assert not guard.latched.any()
+    assert guard.filter(0.05, 0.0, np.full(8, np.inf)) == (0.05, 0.0)
