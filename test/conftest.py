@@ -10,6 +10,19 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+#: CHAOS_PATROL_PURE=1: collect only the pure-algorithm test modules (no ROS anywhere in
+#: their imports), as scripts/dev.sh does on Python 3.12, where there is no rclpy.
+PURE = os.environ.get('CHAOS_PATROL_PURE') == '1'
+
+
+def pytest_ignore_collect(collection_path, config):
+    """In the pure run, skip every test module that reaches ROS through its imports."""
+    if PURE and collection_path.suffix == '.py' and collection_path.name.startswith('test_'):
+        from purity import is_pure
+        return not is_pure(collection_path)
+    return None
+
+
 os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('MPLBACKEND', 'Agg')
@@ -29,3 +42,20 @@ def rclpy_context():
 def config_dir() -> Path:
     """The package's config folder in the source tree."""
     return ROOT / 'config'
+
+
+@pytest.fixture(scope='session')
+def colcon_install(tmp_path_factory):
+    """A colcon build of the package (once per session); the install space of chaos_patrol."""
+    import shutil
+    import subprocess
+    colcon = shutil.which('colcon') or str(Path(sys.executable).parent / 'colcon')
+    if not Path(colcon).exists():
+        pytest.fail('colcon is not installed in this environment (see requirements.txt)')
+    work = tmp_path_factory.mktemp('ws')
+    proc = subprocess.run([colcon, '--log-base', str(work / 'log'), 'build', '--base-paths',
+                           str(ROOT), '--build-base', str(work / 'build'), '--install-base',
+                           str(work / 'install')], cwd=work, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return work / 'install' / 'chaos_patrol'

@@ -20,3 +20,14 @@ def test_dev_sh_never_deletes_a_users_own_venv(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert mine.read_text() == 'mine\n', proc.stderr
     assert 'updating' in proc.stderr
+
+
+def test_the_pure_run_keeps_the_algorithm_tests_and_drops_the_ros_ones():
+    """scripts/dev.sh step 3 runs these on Python 3.12, where there is no rclpy."""
+    from purity import is_pure
+    tests = ROOT / 'test'
+    for name in ('test_reference', 'test_chaos', 'test_fpc', 'test_security_metrics',
+                 'test_guard', 'test_config', 'test_keys', 'test_evaluation'):
+        assert is_pure(tests / f'{name}.py'), name
+    for name in ('test_nodes', 'test_package', 'test_integration', 'test_examples'):
+        assert not is_pure(tests / f'{name}.py'), name

@@ -120,3 +120,31 @@ def test_every_key_of_the_shipped_files_is_declared_by_a_node(config_dir):
             assert matching, f'{path.name}: {key} applies to no node under /{NS}'
             unknown = set.intersection(*(set(cfg.undeclared(c, params)) for c in matching))
             assert not unknown, f'{path.name}: {key}: {sorted(unknown)} declared by no node'
+
+
+# Keys and node names on which ros_section must agree with rcl itself (a plain node name
+# matches the root namespace only; /* is one token, /** any number including none).
+_KEYS = ['/**', 'node', '/node', '/**/node', '/*/node', '/robot1/node', '/robot1/*',
+         '/**/other', '/a/**/node', '/robot1/**']
+_NAMES = [('node', '/'), ('node', '/robot1'), ('node', '/a/b'), ('other', '/robot1'),
+          ('node', '/a')]
+
+
+@pytest.mark.parametrize('name,namespace', _NAMES)
+def test_ros_section_matches_node_keys_as_rcl_does(tmp_path, rclpy_context, name, namespace):
+    import yaml
+    from rclpy.node import Node
+
+    data = {key: {'ros__parameters': {f'p{i}': i, 'last': i}} for i, key in enumerate(_KEYS)}
+    path = tmp_path / 'params.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    node = Node(name, namespace=namespace, context=rclpy_context,
+                cli_args=['--ros-args', '--params-file', str(path)],
+                automatically_declare_parameters_from_overrides=True)
+    try:
+        from_rcl = {p.name: p.value for p in node._parameters.values()
+                    if p.name not in ('use_sim_time', 'start_type_description_service')}
+    finally:
+        node.destroy_node()
+    assert cfg.ros_section(data, name, namespace) == from_rcl
+    assert from_rcl  # every case matches at least the /** block
