@@ -46,9 +46,37 @@ def ros_env(domain_id: int, base: dict | None = None) -> dict:
     return env
 
 
-def free_domain_id() -> int:
-    """A domain id for this process (1..100), spread by pid so parallel runs differ."""
-    return 1 + os.getpid() % 100
+_RESERVED: dict[int, tuple[int, object]] = {}
+
+
+def free_domain_id(slot: int = 0) -> int:
+    """A ROS domain id (1..100) that no other process on this machine holds, for ``slot``.
+
+    Each call with a new ``slot`` reserves another id, with an exclusive lock on a file in the
+    temporary folder that lasts as long as this process: test runs, demos and their node
+    processes on one machine never hear each other (localhost discovery alone does not
+    separate processes that picked the same id).
+    """
+    import fcntl
+    import tempfile
+
+    if slot in _RESERVED:
+        return _RESERVED[slot][0]
+    taken = {d for d, _ in _RESERVED.values()}
+    start = os.getpid() % 100
+    for i in range(100):
+        domain = 1 + (start + i) % 100
+        if domain in taken:
+            continue
+        f = open(Path(tempfile.gettempdir()) / f'chaos_patrol-ros-domain-{domain}.lock', 'a')
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        _RESERVED[slot] = (domain, f)
+        return domain
+    raise RuntimeError('no free ROS domain id in 1..100 on this machine')
 
 
 class NodeProcesses:

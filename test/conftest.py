@@ -23,7 +23,9 @@ def pytest_ignore_collect(collection_path, config):
     return None
 
 
-os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
+from chaos_patrol.bringup import free_domain_id  # noqa: E402
+
+os.environ['ROS_DOMAIN_ID'] = str(free_domain_id())  # reserved for this test process
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('MPLBACKEND', 'Agg')
 

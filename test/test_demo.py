@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from chaos_patrol import bag
-from chaos_patrol.bringup import free_domain_id, ros_env
+from chaos_patrol.bringup import ros_env
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -27,8 +27,7 @@ def example1_run(tmp_path_factory, config_dir):
     (out / 'logs' / 'controller_node.log').write_text('a line of an earlier run\n')
     cmd = [sys.executable, '-m', 'chaos_patrol.patrol_sim', '--duration', str(DURATION_S),
            '--params', str(config_dir / 'sim.yaml'), '--params',
-           str(config_dir / 'example1.yaml'), '--out', str(out), '--settle', '5',
-           '--domain-id', str((free_domain_id() + 17) % 100 + 1)]
+           str(config_dir / 'example1.yaml'), '--out', str(out), '--settle', '5']
     proc = subprocess.run(cmd, env=ros_env(0), cwd=ROOT,
                           capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]

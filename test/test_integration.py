@@ -22,7 +22,7 @@ CATCH_UP_S = 30.0
 
 @pytest.fixture(scope='module')
 def graph(tmp_path_factory, config_dir):
-    domain = (free_domain_id() + 37) % 100 + 1
+    domain = free_domain_id(1)
     logs = tmp_path_factory.mktemp('logs')
     procs = NodeProcesses(SIM_NODES, [config_dir / 'sim.yaml'], domain, namespace='robot1',
                           log_dir=logs)

@@ -17,7 +17,7 @@ from chaos_patrol.report import resample, rmse
 
 @pytest.mark.parametrize('example', ['example1', 'example2'])
 def test_t3fpc_follows_the_example_under_noise(example, config_dir, tmp_path):
-    domain = (free_domain_id() + 11 + (example == 'example2')) % 100 + 1
+    domain = free_domain_id(4 + (example == 'example2'))
     overrides = {'controller_node': ['control.controller:=t3fpc'],
                  'reference_node': ['reference.switching:=bumpless'],
                  'sim_base_node': ['robot.position_noise_m:=0.02']}

@@ -86,7 +86,7 @@ def test_shipped_files_apply_under_a_namespace(config_dir, tmp_path, files, node
             key, _, value = item.partition(':=')
             merged[key] = value
         expected[name] = merged
-    domain = (free_domain_id() + 71) % 100 + 1
+    domain = free_domain_id(2)
     procs = NodeProcesses(nodes, [config_dir / f for f in files], domain, namespace=NS,
                           overrides=overrides, log_dir=tmp_path)
     procs.start()

@@ -92,7 +92,7 @@ class Probe:
 @pytest.fixture
 def domain():
     from chaos_patrol.bringup import free_domain_id
-    return (free_domain_id() + 53) % 100 + 1
+    return free_domain_id(3)
 
 
 @pytest.fixture
