@@ -94,7 +94,10 @@ def parameter_file(name: str) -> str:
               '# definition the evaluation and the tests use too. Do not edit by hand.\n'
               '# Use on top of sim.yaml:\n'
               f'#   scripts/dev.sh demo --params config/sim.yaml --params config/{name}.yaml\n')
+    area = [0.0, 0.0, ROOM['area_width_m'], ROOM['area_height_m']]
     data = {'/**/reference_node': {'ros__parameters': {'reference': reference_section(name)}},
+            # the controller scales its fuzzy inputs to the patrol area
+            '/**/controller_node': {'ros__parameters': {'control': {'patrol_area_m': area}}},
             '/**/sim_base_node': {'ros__parameters': WORLD}}
     return header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
 

@@ -40,6 +40,10 @@
       randomize_thresholds: false
       threshold_jitter: 0.25
       rekey_period_s: 0.0
+/**/controller_node:
+  ros__parameters:
+    control:
+      patrol_area_m: [0.0, 0.0, 5.0, 5.0]
 /**/sim_base_node:
   ros__parameters:
     initial_x_m: 1.0
