@@ -71,7 +71,7 @@ def defaults(cls) -> dict:
     (['sim.yaml'], ['reference_node', 'controller_node', 'sim_base_node'],
      {'controller_node': ['control.controller:=pure_pursuit']}),
     (['robot.yaml'], ['reference_node', 'controller_node', 'serial_bridge_node'], {}),
-    (['sim.yaml', 'example1.yaml'], ['reference_node'], {}),
+    (['sim.yaml', 'example1.yaml'], ['reference_node', 'sim_base_node'], {}),
 ])
 def test_shipped_files_apply_under_a_namespace(config_dir, tmp_path, files, nodes, overrides):
     data = [cfg.load_yaml(config_dir / f) for f in files]
@@ -86,7 +86,7 @@ def test_shipped_files_apply_under_a_namespace(config_dir, tmp_path, files, node
             key, _, value = item.partition(':=')
             merged[key] = value
         expected[name] = merged
-    domain = (free_domain_id() + 71) % 100 + 1
+    domain = free_domain_id(2)
     procs = NodeProcesses(nodes, [config_dir / f for f in files], domain, namespace=NS,
                           overrides=overrides, log_dir=tmp_path)
     procs.start()
@@ -120,3 +120,31 @@ def test_every_key_of_the_shipped_files_is_declared_by_a_node(config_dir):
             assert matching, f'{path.name}: {key} applies to no node under /{NS}'
             unknown = set.intersection(*(set(cfg.undeclared(c, params)) for c in matching))
             assert not unknown, f'{path.name}: {key}: {sorted(unknown)} declared by no node'
+
+
+# Keys and node names on which ros_section must agree with rcl itself (a plain node name
+# matches the root namespace only; /* is one token, /** any number including none).
+_KEYS = ['/**', 'node', '/node', '/**/node', '/*/node', '/robot1/node', '/robot1/*',
+         '/**/other', '/a/**/node', '/robot1/**']
+_NAMES = [('node', '/'), ('node', '/robot1'), ('node', '/a/b'), ('other', '/robot1'),
+          ('node', '/a')]
+
+
+@pytest.mark.parametrize('name,namespace', _NAMES)
+def test_ros_section_matches_node_keys_as_rcl_does(tmp_path, rclpy_context, name, namespace):
+    import yaml
+    from rclpy.node import Node
+
+    data = {key: {'ros__parameters': {f'p{i}': i, 'last': i}} for i, key in enumerate(_KEYS)}
+    path = tmp_path / 'params.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    node = Node(name, namespace=namespace, context=rclpy_context,
+                cli_args=['--ros-args', '--params-file', str(path)],
+                automatically_declare_parameters_from_overrides=True)
+    try:
+        from_rcl = {p.name: p.value for p in node._parameters.values()
+                    if p.name not in ('use_sim_time', 'start_type_description_service')}
+    finally:
+        node.destroy_node()
+    assert cfg.ros_section(data, name, namespace) == from_rcl
+    assert from_rcl  # every case matches at least the /** block

@@ -65,7 +65,7 @@ def test_idleness_agrees_with_a_brute_force_count():
         visits = t[cells == c]
         last = np.concatenate([[0.0], visits])[np.searchsorted(visits, fine, side='right')]
         idle = fine - last
-        total += np.trapezoid(idle, fine)
+        total += float(np.sum(0.5 * (idle[1:] + idle[:-1]) * np.diff(fine)))  # numpy 1.26 too
         peak = max(peak, idle.max())
     assert mean == pytest.approx(total / (grid.n_cells * t[-1]), rel=1e-3)
     assert worst == pytest.approx(peak, abs=1e-3)
