@@ -1,0 +1,215 @@
+/* Board layer of the robot (ATmega2560, Arduino Mega 2560): pins, the two step generators
+ * on Timer1's output-compare units, the ADC of the Sharp sensors, the TWI of the gyro.
+ * The shared parts (UART, clocks, SPI, EEPROM) are board_avr.c. */
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <util/atomic.h>
+#include <util/twi.h>
+
+#include "board.h"
+#include "board_pins.h"
+
+#define TWI_TIMEOUT 4000u            /* polls of TWINT: > 1 ms, a byte takes 23 us */
+#define TWI_ERR_TIMEOUT 0xFFu
+#define TWI_ERR_BUS 0xFEu
+
+static stepgen_t gen[2];             /* 0 right (OC1A), 1 left (OC1B) */
+
+void board_init(void)
+{
+    /* Drivers disabled before anything else: EN (active low) high. The drivers need a
+     * pull-up on EN as well, so that they stay off while the MCU is in reset. */
+    MOTOR_PORT |= _BV(EN_BIT);
+    MOTOR_DDR |= _BV(EN_BIT) | _BV(DIR_R_BIT) | _BV(DIR_L_BIT);
+    MOTOR_PORT |= _BV(DIR_R_BIT) | _BV(DIR_L_BIT);      /* forward */
+    STEP_DDR |= _BV(STEP_R_BIT) | _BV(STEP_L_BIT) | _BV(LED_BIT);
+    /* The JTAG port takes PF4..PF7 = ADC4..7 (four Sharp sensors) unless disabled: JTD must
+     * be written twice within four cycles, whatever the JTAGEN fuse says. */
+    MCUCR = _BV(JTD);
+    MCUCR = _BV(JTD);
+    /* SPI: SCK, MOSI, CSN (= SS) outputs, CSN high; MISO input. CE output low. */
+    NRF_CSN_PORT |= _BV(NRF_CSN_BIT);
+    SPI_DDR |= _BV(SPI_SCK_BIT) | _BV(SPI_MOSI_BIT) | _BV(SPI_SS_BIT);
+    NRF_CE_DDR |= _BV(NRF_CE_BIT);
+    NRF_IRQ_PORT |= _BV(NRF_IRQ_BIT);
+    /* ADC: AVCC reference, 16 MHz / 128 = 125 kHz, digital inputs of PF0..7 off */
+    ADMUX = _BV(REFS0);
+    ADCSRB = 0;
+    ADCSRA = _BV(ADEN) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
+    DIDR0 = 0xFF;
+    /* TWI: 400 kHz = 16 MHz / (16 + 2 * 12); SDA / SCL pull-ups on (the module has its own) */
+    PORTD |= _BV(PD0) | _BV(PD1);
+    TWSR = 0;
+    TWBR = 12;
+    TWCR = _BV(TWEN);
+    board_avr_init();                                   /* Timer1 runs from here on */
+    stepgen_init(&gen[0]);
+    stepgen_init(&gen[1]);
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+        uint16_t now = TCNT1;
+        /* "clear on match" keeps the low STEP pins low until the ISR says otherwise */
+        TCCR1A = _BV(COM1A1) | _BV(COM1B1);
+        OCR1A = (uint16_t)(now + stepgen_start(&gen[0]));
+        OCR1B = (uint16_t)(now + stepgen_start(&gen[1]) + STEP_CHUNK / 2u);
+        TIFR1 = _BV(OCF1A) | _BV(OCF1B);
+        TIMSK1 = _BV(OCIE1A) | _BV(OCIE1B);
+    }
+}
+
+/* ---- steppers ----------------------------------------------------------------------- */
+
+ISR(TIMER1_COMPA_vect)
+{
+    uint8_t level = stepgen_match(&gen[0]);
+    OCR1A += gen[0].delta;
+    if (level)
+        TCCR1A |= _BV(COM1A0);                          /* set on match */
+    else
+        TCCR1A &= (uint8_t)~_BV(COM1A0);                /* clear on match */
+    if (gen[0].dir)
+        MOTOR_PORT |= _BV(DIR_R_BIT);
+    else
+        MOTOR_PORT &= (uint8_t)~_BV(DIR_R_BIT);
+}
+
+ISR(TIMER1_COMPB_vect)
+{
+    uint8_t level = stepgen_match(&gen[1]);
+    OCR1B += gen[1].delta;
+    if (level)
+        TCCR1A |= _BV(COM1B0);
+    else
+        TCCR1A &= (uint8_t)~_BV(COM1B0);
+    if (gen[1].dir)
+        MOTOR_PORT |= _BV(DIR_L_BIT);
+    else
+        MOTOR_PORT &= (uint8_t)~_BV(DIR_L_BIT);
+}
+
+void board_steppers_enable(uint8_t on)
+{
+    if (on)
+        MOTOR_PORT &= (uint8_t)~_BV(EN_BIT);
+    else
+        MOTOR_PORT |= _BV(EN_BIT);
+}
+
+void board_step_order(uint8_t wheel, const step_order_t *o)
+{
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+        gen[wheel].next = *o;
+        gen[wheel].next_new = 1;
+    }
+}
+
+int32_t board_step_count(uint8_t wheel)
+{
+    int32_t n;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { n = gen[wheel].steps; }
+    return n;
+}
+
+void board_led(uint8_t on)
+{
+    if (on)
+        PORTB |= _BV(LED_BIT);
+    else
+        PORTB &= (uint8_t)~_BV(LED_BIT);
+}
+
+/* ---- ADC ---------------------------------------------------------------------------- */
+
+void board_adc_start(uint8_t channel)
+{
+    ADMUX = (uint8_t)(_BV(REFS0) | (channel & 0x07));
+    ADCSRA |= _BV(ADSC);
+}
+
+int16_t board_adc_result(void)
+{
+    if (ADCSRA & _BV(ADSC))
+        return -1;
+    return (int16_t)ADC;
+}
+
+/* ---- TWI (polled; a 2-byte register read takes ~140 us at 400 kHz) ------------------ */
+
+static uint8_t twi_go(uint8_t cr)
+{
+    uint16_t n = TWI_TIMEOUT;
+    TWCR = (uint8_t)(cr | _BV(TWINT) | _BV(TWEN));
+    while (!(TWCR & _BV(TWINT)))
+        if (!--n)
+            return 0;
+    return 1;
+}
+
+static void twi_abort(uint8_t e)
+{
+    TWCR = (uint8_t)(_BV(TWINT) | _BV(TWEN) | _BV(TWSTO));
+    if (e == TWI_ERR_TIMEOUT || e == TWI_ERR_BUS) {     /* a stuck bus: restart the unit */
+        TWCR = 0;
+        TWCR = _BV(TWEN);
+    }
+}
+
+static uint8_t twi_step(uint8_t cr, uint8_t want)
+{
+    if (!twi_go(cr))
+        return TWI_ERR_TIMEOUT;
+    uint8_t s = TW_STATUS;
+    if (s == want)
+        return 0;
+    return s ? s : TWI_ERR_BUS;
+}
+
+static uint8_t twi_begin(uint8_t addr, uint8_t reg)
+{
+    uint8_t e = twi_step(_BV(TWSTA), TW_START);
+    if (e)
+        return e;
+    TWDR = (uint8_t)(addr << 1);
+    e = twi_step(0, TW_MT_SLA_ACK);
+    if (e)
+        return e;
+    TWDR = reg;
+    return twi_step(0, TW_MT_DATA_ACK);
+}
+
+uint8_t board_twi_write(uint8_t addr, uint8_t reg, uint8_t value)
+{
+    uint8_t e = twi_begin(addr, reg);
+    if (!e) {
+        TWDR = value;
+        e = twi_step(0, TW_MT_DATA_ACK);
+    }
+    if (e) {
+        twi_abort(e);
+        return e;
+    }
+    TWCR = (uint8_t)(_BV(TWINT) | _BV(TWEN) | _BV(TWSTO));
+    return 0;
+}
+
+uint8_t board_twi_read(uint8_t addr, uint8_t reg, uint8_t *p, uint8_t n)
+{
+    uint8_t e = twi_begin(addr, reg);
+    if (!e)
+        e = twi_step(_BV(TWSTA), TW_REP_START);
+    if (!e) {
+        TWDR = (uint8_t)((addr << 1) | 1u);
+        e = twi_step(0, TW_MR_SLA_ACK);
+    }
+    while (!e && n) {
+        n--;
+        e = twi_step(n ? _BV(TWEA) : 0, n ? TW_MR_DATA_ACK : TW_MR_DATA_NACK);
+        if (!e)
+            *p++ = TWDR;
+    }
+    if (e) {
+        twi_abort(e);
+        return e;
+    }
+    TWCR = (uint8_t)(_BV(TWINT) | _BV(TWEN) | _BV(TWSTO));
+    return 0;
+}
