@@ -62,6 +62,11 @@ void board_led(uint8_t on);
 void board_steppers_enable(uint8_t on);
 void board_step_order(uint8_t wheel, const step_order_t *o);   /* 0 right, 1 left */
 int32_t board_step_count(uint8_t wheel);
+/* base: backstop of the command watchdog. After board_motor_deadline(t), the ms interrupt
+ * disables the drivers and stops the pulses itself once the clock passes t, unless
+ * board_motor_deadline() moved t on or board_motor_disarm() was called. */
+void board_motor_deadline(uint32_t ms);
+void board_motor_disarm(void);
 
 /* base: ADC, AVCC reference, 125 kHz ADC clock (104 us per conversion) */
 void board_adc_start(uint8_t channel);

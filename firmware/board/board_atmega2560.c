@@ -86,6 +86,17 @@ ISR(TIMER1_COMPB_vect)
         MOTOR_PORT &= (uint8_t)~_BV(DIR_L_BIT);
 }
 
+void board_motor_cutoff(void)       /* in the ms ISR: the other ISRs cannot run */
+{
+    MOTOR_PORT |= _BV(EN_BIT);
+    for (uint8_t w = 0; w < 2; w++) {
+        gen[w].next.half = 0;
+        gen[w].next.frac = 0;
+        gen[w].next.dir = gen[w].cur.dir;
+        gen[w].next_new = 1;
+    }
+}
+
 void board_steppers_enable(uint8_t on)
 {
     if (on)

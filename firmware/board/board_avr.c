@@ -9,7 +9,7 @@
 #include "board.h"
 #include "board_pins.h"
 
-#define RX_RING 64u         /* 67 ms of input at 9600 baud */
+#define RX_RING 128u        /* 133 ms of input at 9600 baud: a key derivation fits */
 #define TX_RING 128u        /* four frames of output */
 
 static volatile uint16_t rx_ring[RX_RING];     /* bytes, or BOARD_UART_LOST as 0xFFFE */
@@ -66,9 +66,36 @@ void board_avr_init(void)
     sei();
 }
 
-ISR(TIMER0_COMPA_vect)      /* ~40 cycles every ms */
+#if defined(__AVR_ATmega2560__)
+static volatile uint32_t motor_deadline;
+static volatile uint8_t motor_armed;
+
+void board_motor_deadline(uint32_t ms)
+{
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+        motor_deadline = ms;
+        motor_armed = 1;
+    }
+}
+
+void board_motor_disarm(void)
+{
+    motor_armed = 0;
+}
+#endif
+
+ISR(TIMER0_COMPA_vect)      /* ~60 cycles every ms */
 {
     millis++;
+#if defined(__AVR_ATmega2560__)
+    /* the watchdog's backstop: the main loop checks the command watchdog too, but it can be
+     * busy for tens of ms (a handshake's key derivation); this stops the drivers on time
+     * whatever the main loop is doing */
+    if (motor_armed && (int32_t)(millis - motor_deadline) > 0) {
+        motor_armed = 0;
+        board_motor_cutoff();
+    }
+#endif
 }
 
 uint32_t board_millis(void)

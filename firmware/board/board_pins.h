@@ -50,5 +50,6 @@
 #endif
 
 void board_avr_init(void);
+void board_motor_cutoff(void);      /* base: called by the ms ISR at the motor deadline */
 
 #endif
