@@ -20,6 +20,15 @@ KEY_BYTES = 32
 #: Built-in demo key, used when no key file is configured. Public, so not a secret at all.
 DEMO_KEY = hashlib.sha256(b'chaos_patrol public demo key - not secret').digest()
 
+#: Built-in demo link key (robot_emulator and serial_bridge_node without link_key_file).
+#: Public: anyone with this package can read and drive a robot that uses it.
+DEMO_LINK_KEY = hashlib.sha256(b'chaos_patrol public demo link key - not secret').digest()
+
+DEMO_LINK_KEY_WARNING = ('no link_key_file configured: the link uses the built-in PUBLIC demo '
+                         'link key; anyone in radio range can read and drive the robot. Create '
+                         'one with "chaos_patrol_keygen --link KEYFILE --eeprom IMAGE.hex", '
+                         'flash the image into the robot and set link_key_file.')
+
 DEMO_KEY_WARNING = ('no key_file configured: using the built-in PUBLIC demo key. The patrol '
                     'path is predictable by anyone who has this package. Create a key with '
                     '"chaos_patrol_keygen KEYFILE" and set the key_file parameter.')

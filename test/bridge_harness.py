@@ -145,17 +145,22 @@ class BridgeHarness:
     def executed_matches_sent(self) -> tuple[int, int]:
         """Check every command the MCU executed against what the bridge sent.
 
-        Returns (executed, mismatches): a mismatch is an executed command whose sequence
-        number and content are not exactly one the bridge sent (a corrupted frame acted on).
+        Returns (executed, mismatches): a mismatch is an executed command whose counter and
+        content are not exactly one the bridge sent in the session, or that ran twice (a
+        corrupted, forged or replayed frame acted on).
         """
         sent = {}
-        for _, seq, msg in list(self.node.core.sent):
-            sent.setdefault(seq, set()).add((msg.flags, msg.rate_r_msps, msg.rate_l_msps))
+        for _, ctr, msg in list(self.node.core.sent):
+            sent.setdefault(ctr, set()).add((msg.flags, msg.rate_r_msps, msg.rate_l_msps,
+                                             msg.deadline_ms))
         bad = 0
+        seen = set()
         executed = list(self.emu.core.executed)
         for ex in executed:
-            if (ex.flags, ex.rate_r_msps, ex.rate_l_msps) not in sent.get(ex.seq, ()):
+            key = (ex.flags, ex.rate_r_msps, ex.rate_l_msps, ex.deadline_ms)
+            if key not in sent.get(ex.counter, ()) or (ex.counter, key) in seen:
                 bad += 1
+            seen.add((ex.counter, key))
         return len(executed), bad
 
     def close(self):

@@ -55,26 +55,34 @@ def test_bad_calibration_and_limits_are_named():
         build(BridgeConfig, {'link_timeout_s': 0.1})
 
 
-def test_odometry_handles_counter_wrap_and_reboot():
+def test_odometry_handles_24_bit_wrap_and_rejects_jumps():
     d = DriveConfig()
     odo = StepOdometry(d, gyro_weight=0.0, bias_gain=0.0)
-    assert wrap_delta(-2 ** 31 + 5, 2 ** 31 - 5, 32) == 10
-    odo.update(2 ** 31 - 100, 2 ** 31 - 100, 65500, 0.0, 5000)
-    assert odo.update(-2 ** 31 + 100, -2 ** 31 + 100, 100, 0.0, 5000)    # both wrapped
+    assert wrap_delta(-2 ** 23 + 5, 2 ** 23 - 5, 24) == 10
+    odo.update(2 ** 23 - 100, 2 ** 23 - 100, 2 ** 24 - 36, 0.0, 0.0)
+    # both counters and the 24-bit MCU clock wrapped: 200 steps in 100 ms
+    assert odo.check(-2 ** 23 + 100, -2 ** 23 + 100, 64, 0.0, 0.1, 5000) == ''
+    assert odo.update(-2 ** 23 + 100, -2 ** 23 + 100, 64, 0.0, 0.1)
     assert odo.pose[0] == pytest.approx(200 / d.steps_per_rad * d.wheel_radius_m)
-    assert not odo.update(0, 0, 200, 0.0, 5000)          # counters restarted: rebase
-    assert odo.resets == 1
+    x = odo.pose.copy()
+    # 1.5 * 5000 steps/s * 0.1 s + 10 = 760 steps is the most a wheel can move in 100 ms
+    assert odo.check(-2 ** 23 + 860, -2 ** 23 + 100, 164, 0.0, 0.2, 5000) == ''
+    assert 'step jump' in odo.check(-2 ** 23 + 861, -2 ** 23 + 100, 164, 0.0, 0.2, 5000)
+    assert 'MCU time' in odo.check(-2 ** 23 + 100, -2 ** 23 + 100, 64, 0.0, 0.2, 5000)
+    assert 'MCU time' in odo.check(-2 ** 23 + 100, -2 ** 23 + 100, 5000, 0.0, 0.2, 5000)
+    assert 'yaw rate' in odo.check(-2 ** 23 + 100, -2 ** 23 + 100, 164, 100.0, 0.2, 5000)
+    assert (odo.pose == x).all()                        # checks never move the pose
 
 
 def test_odometry_fuses_the_gyro_for_yaw():
     d = DriveConfig()
     odo = StepOdometry(d, gyro_weight=1.0, bias_gain=0.0)
-    odo.update(0, 0, 0, 0.0, 5000)
-    odo.update(0, 0, 100, 0.5, 5000)                     # wheels still, gyro 0.5 rad/s
+    odo.update(0, 0, 0, 0.0)
+    odo.update(0, 0, 100, 0.5)                           # wheels still, gyro 0.5 rad/s
     assert odo.pose[2] == pytest.approx(0.05)
     odo = StepOdometry(d, gyro_weight=0.5, bias_gain=1.0)
-    odo.update(0, 0, 0, 0.02, 5000)
-    odo.update(0, 0, 100, 0.02, 5000)                    # standing still: bias learnt
+    odo.update(0, 0, 0, 0.02)
+    odo.update(0, 0, 100, 0.02)                          # standing still: bias learnt
     assert odo.gyro_bias == pytest.approx(0.02) and odo.pose[2] == pytest.approx(0.0)
 
 

@@ -32,11 +32,14 @@ def check_safety(h, label):
     trips = h.emu.core.watchdog_trips
     worst = max((trip - last for last, trip in trips), default=0.0)
     st = h.node.link.decoder.stats
+    hc = h.node.core.hostlink.counters
+    mc = h.emu.core.link.counters
     figures = {'executed': executed, 'corrupted_executed': bad, 'watchdog_trips': len(trips),
-               'worst_stop_s': round(worst, 3), 'host_crc': st.crc_errors,
+               'worst_stop_s': round(worst, 3), 'host_auth': hc.auth_failures,
                'host_malformed': st.malformed + st.overlong, 'host_resyncs': st.resyncs,
-               'host_drops': h.node.core.counters.frames_lost,
-               'mcu_rx_bad': h.emu.core.rx_bad, 'mcu_stale': h.emu.core.stale_commands,
+               'host_drops': hc.lost, 'host_replayed': hc.replayed,
+               'mcu_rx_bad': h.emu.core.rx_bad, 'mcu_replay': mc.rx_replay,
+               'mcu_late': mc.cmd_late, 'mcu_bad': mc.cmd_bad,
                'link_downs': h.node.core.counters.link_downs}
     print(f'\n[{label}] {figures}')
     assert bad == 0
@@ -67,7 +70,7 @@ def test_bit_errors_1e_3(harness):
     fig = check_safety(h, 'BER 1e-3')
     assert h.emu.stats.bits_flipped > 20
     # corrupted frames were seen -- and dropped -- at both ends
-    assert fig['host_crc'] + fig['host_malformed'] > 0 and fig['mcu_rx_bad'] > 0
+    assert fig['host_auth'] + fig['host_malformed'] > 0 and fig['mcu_rx_bad'] > 0
     assert fig['executed'] > 60                # most commands still get through (~85 %)
     assert h.link_up()
 
@@ -85,17 +88,34 @@ def test_half_the_frames_lost(harness):
     assert moved > 0.2                         # it still drives
 
 
-def test_200ms_latency(harness):
+def test_40ms_latency_still_drives(harness):
     h = harness
     assert h.wait_link(True, 5.0)
-    h.emu.set_faults(LinkFaults(delay_s=0.2))
+    h.emu.set_faults(LinkFaults(delay_s=0.04))
     drive(h, 4.0)
-    fig = check_safety(h, 'delay 200 ms')
+    fig = check_safety(h, 'delay 40 ms')
     rtt = h.node.core.rtt_median_s()
-    print(f'[delay 200 ms] rtt median {rtt * 1000:.0f} ms, max '
+    print(f'[delay 40 ms] rtt median {rtt * 1000:.0f} ms, max '
           f'{h.node.core.rtt_max_s * 1000:.0f} ms')
-    assert 0.4 <= rtt <= 0.6                   # 2 x 200 ms + 30 bytes on the wire + queueing
-    assert fig['watchdog_trips'] == 0 and h.link_up()
+    assert 0.08 <= rtt <= 0.25                 # 2 x 40 ms + 42 bytes on the wire + queueing
+    assert fig['watchdog_trips'] == 0 and fig['mcu_late'] == 0 and h.link_up()
+
+
+def test_200ms_latency_commands_are_late_and_never_run(harness):
+    """A command that reaches the MCU more than 100 ms after it was sent never runs."""
+    h = harness
+    assert h.wait_link(True, 5.0)
+    drive(h, 0.5)
+    h.emu.set_faults(LinkFaults(delay_s=0.2))
+    t_fault = time.monotonic()
+    drive(h, 3.0)
+    fig = check_safety(h, 'delay 200 ms')
+    late = [e for e in h.emu.core.executed if h.emu.core.t0 + e.t > t_fault + 0.25]
+    print(f'[delay 200 ms] executed after the delay began: {len(late)}, late '
+          f'{fig["mcu_late"]}, rtt median {h.node.core.rtt_median_s() * 1000:.0f} ms')
+    assert late == [] and fig['mcu_late'] > 40 and not h.moving()
+    assert fig['watchdog_trips'] == 1 and h.link_up()
+    assert wait_for(lambda: int(h.last_diag()[3].get('mcu_cmd_late', 0)) > 0, 2.0)
 
 
 @pytest.mark.parametrize('harness', [{'seed': 3}], indirect=True)
@@ -107,7 +127,7 @@ def test_garbage_flood(harness):
     h.emu.set_faults(LinkFaults())
     fig = check_safety(h, 'garbage 300 B/s')
     assert h.emu.stats.garbage_bytes > 1000
-    assert fig['host_malformed'] + fig['host_crc'] > 5 and fig['host_resyncs'] >= 1
+    assert fig['host_malformed'] + fig['host_auth'] > 5 and fig['host_resyncs'] >= 1
     assert fig['mcu_rx_bad'] > 5
     assert h.wait_link(True, 2.0)              # clean again once the flood stops
 
@@ -185,8 +205,9 @@ def test_wrong_baud_rate(harness):
     fig = check_safety(h, 'bridge 19200 vs MCU 9600')
     assert not h.link_up() and h.node.link.connected
     assert fig['executed'] == 0 and not h.moving()
-    st = h.node.link.decoder.stats
-    assert st.bytes_in > 100 and st.frames_ok == 0 and st.frames_bad > 10
+    # the MCU sees only garbage (no valid HELLO), so it never answers: nothing comes back
+    assert h.emu.core.rx_bad > 5 and h.emu.core.link.counters.hellos == 0
+    assert h.node.link.decoder.stats.packets == 0
     assert wait_for(lambda: h.last_diag() is not None and 'baud' in h.last_diag()[2], 2.0)
     t, level, message, values = h.last_diag()
     assert values['link_up'] == 'False' and 'link down' in message

@@ -2,12 +2,11 @@
 
 Two layers, both pure Python + numpy (no ROS):
 
-* :class:`McuCore` is the firmware logic, driven by time stamps: it decodes host frames,
-  executes commands on a :class:`~chaos_patrol.robot.DiffDriveSim`, stops the motors on its
-  own when no valid command arrived for ``watchdog_s`` (the same rule the real firmware
-  implements, docs/protocol.md), and produces telemetry from the simulated step counters,
-  gyro and IR sensors (ray cast with :class:`~chaos_patrol.ranging.IRArray`, converted to ADC
-  counts through the Sharp voltage curve).
+* :class:`McuCore` is the firmware, driven by time stamps: the protocol-v2 endpoint
+  :class:`~chaos_patrol.link.mcu.McuLink` (handshake, counters, deadlines, bounds, the
+  watchdog: the same state machine as ``firmware/core/link.c``) around a
+  :class:`~chaos_patrol.robot.DiffDriveSim`, with telemetry from the simulated step counters,
+  gyro and IR sensors.
 * :class:`PtyEmulator` attaches a core to a pseudo-terminal and plays the wire: a pty moves
   bytes instantly, so the emulator spaces them by 10 bit times at the baud rate in both
   directions itself, and injects faults (:class:`LinkFaults`): bit errors, whole-frame loss,
@@ -36,7 +35,9 @@ from pathlib import Path
 import numpy as np
 
 from chaos_patrol.config import ConfigError, param
+from chaos_patrol.keys import DEMO_LINK_KEY
 from chaos_patrol.link import protocol as p
+from chaos_patrol.link.mcu import McuLink, RobotConstants
 from chaos_patrol.ranging import IRArray, sharp_voltage
 from chaos_patrol.robot import DiffDriveSim
 
@@ -52,10 +53,6 @@ class EmulatorConfig:
     """Firmware constants of the emulated MCU."""
 
     baud: int = param(9600, 'UART baud rate of the emulated MCU', low=300, high=4000000)
-    watchdog_s: float = param(0.25, 'stop the motors when no valid command arrived for this '
-                              'long (until a HELLO sets another value) [s]', low=0.02, high=5.0)
-    telemetry_rate_hz: float = param(15.0, 'telemetry rate until a HELLO sets another [Hz]',
-                                     low=1.0, high=50.0)
     sim_dt_s: float = param(0.004, 'simulation step of the emulated robot [s]',
                             low=0.0005, high=0.05)
     adc_ref_v: float = param(5.0, 'ADC reference voltage of the IR inputs [V]',
@@ -65,7 +62,7 @@ class EmulatorConfig:
                                 low=1, high=65535)
     tx_buffer_bytes: int = param(96, 'MCU transmit buffer; telemetry that does not fit is '
                                  'dropped [bytes]', low=32, high=4096)
-    fw_major: int = param(1, 'firmware major version', low=0, high=255)
+    fw_major: int = param(2, 'firmware major version', low=0, high=255)
     fw_minor: int = param(0, 'firmware minor version', low=0, high=255)
 
 
@@ -94,10 +91,11 @@ class ExecutedCommand:
     """A command the emulated MCU executed."""
 
     t: float
-    seq: int
+    counter: int
     flags: int
     rate_r_msps: int
     rate_l_msps: int
+    deadline_ms: int
 
 
 def wrap_i32(value: int) -> int:
@@ -168,162 +166,120 @@ def flip_bits(data: bytes, ber: float, rng: np.random.Generator) -> tuple[bytes,
 
 
 class McuCore:
-    """The MCU firmware logic around a simulated robot (time-driven, no I/O).
+    """The MCU firmware around a simulated robot (time-driven, no I/O).
+
+    The protocol is :class:`~chaos_patrol.link.mcu.McuLink` (the same state machine as
+    ``firmware/core/link.c``); this class adds what the board does: it runs the simulated
+    robot, applies the motor targets, feeds the watchdog check at every simulation step, and
+    samples the step counters, gyro and IR sensors (ray cast with
+    :class:`~chaos_patrol.ranging.IRArray`, converted to ADC counts through the Sharp curve)
+    for telemetry.
 
     Parameters
     ----------
     config
         Firmware constants.
     sim
-        The simulated robot; its params give the constants reported in ROBOT_INFO.
+        The simulated robot; its params give the constants and hard limits.
     ir
         IR sensor model, or None (the IR readings are then 0 and IR_ERROR is set).
     rng
         Random generator for the ADC noise.
+    link_key
+        The link key provisioned in the MCU (None: an unprovisioned EEPROM).
+    boot_counter
+        The EEPROM boot counter of this boot (None: a random one, as after provisioning).
     """
 
     def __init__(self, config: EmulatorConfig, sim: DiffDriveSim, ir: IRArray | None = None,
-                 rng: np.random.Generator | None = None) -> None:
+                 rng: np.random.Generator | None = None, link_key: bytes | None = DEMO_LINK_KEY,
+                 boot_counter: int | None = None) -> None:
         self.config = config
         self.sim = sim
         self.ir = ir
         self.rng = rng if rng is not None else np.random.default_rng(1)
-        self.decoder = p.StreamDecoder()
+        prm = sim.params
+        self.robot = RobotConstants(
+            steps_per_rev=min(prm.steps_per_rev, 0xFFFF), microsteps=min(prm.microsteps, 255),
+            wheel_radius_10um=min(round(prm.wheel_radius_m * 1e5), 0xFFFF),
+            half_track_10um=min(round(prm.half_track_m * 1e5), 0xFFFF),
+            gyro_lsb_urads=config.gyro_lsb_urads,
+            max_step_rate=min(math.ceil(prm.wheel_rate_max_rps * prm.steps_per_rad), 0xFFFF),
+            max_step_accel_10=min(math.ceil(prm.wheel_accel_max_rps2 * prm.steps_per_rad / 10),
+                                  0xFFFF),
+            fw_major=config.fw_major, fw_minor=config.fw_minor)
+        if boot_counter is None:
+            boot_counter = int.from_bytes(os.urandom(4), 'little')
+        self.link = McuLink(link_key, boot_counter, self.robot)
+        self.link.on_execute = self._on_execute
         self.lock = threading.RLock()
         self.t0: float | None = None
-        self.watchdog_s = config.watchdog_s
-        self.telemetry_period_s = 1.0 / config.telemetry_rate_hz
-        self.tx_seq = 0
-        self.last_cmd_seq = 0
-        self.have_cmd = False
-        self.enabled = False
-        self.rate_msps = (0, 0)
-        self.rate_limited = False
-        self.configured = False
-        self.watchdog_tripped = False
-        self.last_cmd_time: float | None = None
-        self.faults_active = 0
-        self.fault_counts: dict[int, int] = {}
-        self.stale_commands = 0
         self.executed: deque[ExecutedCommand] = deque(maxlen=100000)
-        self.watchdog_trips: list[tuple[float, float]] = []   # (last valid command, trip)
-        self.hellos = 0
-        self._next_telemetry: float | None = None
+        self.watchdog_trips: list[tuple[float, float]] = []   # (last executed command, trip)
+        self._last_exec_t: float | None = None
         self._gyro_sum = 0.0
         self._gyro_n = 0
-        prm = sim.params
-        self.max_step_rate = min(int(prm.wheel_rate_max_rps * prm.steps_per_rad), 0xFFFF)
 
-    # ------------------------------------------------------------------ helpers
+    # ------------------------------------------------------------------ state
+    @property
+    def enabled(self) -> bool:
+        """Motor drivers enabled."""
+        return self.link.enabled
+
+    @property
+    def rate_msps(self) -> tuple[int, int]:
+        """Commanded step rates [milli-steps/s]."""
+        return self.link.rate_msps
+
+    @property
+    def max_step_rate(self) -> int:
+        """The hard step-rate limit [steps/s]."""
+        return self.robot.max_step_rate
+
+    def status(self) -> int:
+        """The telemetry status byte."""
+        return self.link.status(int(p.Status.IR_ERROR) if self.ir is None else 0)
+
+    @property
+    def rx_ok(self) -> int:
+        """Authenticated frames received in the current session."""
+        return self.link.counters.rx_ok
+
+    @property
+    def rx_bad(self) -> int:
+        """Frames dropped: framing, MIC, replay."""
+        c = self.link.counters
+        return c.malformed + c.rx_auth + c.rx_replay
+
     def _time(self, now: float) -> float:
         if self.t0 is None:
             self.t0 = now - self.sim.t
         return now - self.t0
 
-    def _frame(self, msg: p.Message) -> bytes:
-        frame = p.encode(msg, self.tx_seq)
-        self.tx_seq = (self.tx_seq + 1) & 0xFF
-        return frame
+    @staticmethod
+    def _ms(t: float) -> int:
+        return int(t * 1000.0) & 0xFFFFFFFF
 
-    def _raise_fault(self, code: p.FaultCode, detail: int = 0) -> bytes:
-        self.faults_active |= 1 << (int(code) - 1)
-        count = self.fault_counts.get(int(code), 0) + 1
-        self.fault_counts[int(code)] = count
-        detail = max(-0x8000, min(0x7FFF, int(detail)))
-        return self._frame(p.FaultReport(int(code), self.faults_active & 0xFFFF,
-                                         min(count, 0xFFFF), detail))
+    def _on_execute(self, msg: p.Command, counter: int, now_ms: int) -> None:
+        self._last_exec_t = self._exec_t
+        self.executed.append(ExecutedCommand(self._exec_t, counter, msg.flags, msg.rate_r_msps,
+                                             msg.rate_l_msps, msg.deadline_ms))
 
     def _apply_rates(self) -> None:
         spr = self.sim.params.steps_per_rad
-        self.sim.set_wheel_rates(self.rate_msps[0] * 1e-3 / spr, self.rate_msps[1] * 1e-3 / spr)
-
-    def status(self) -> int:
-        """Return the telemetry status byte."""
-        s = 0
-        s |= p.Status.ENABLED if self.enabled else 0
-        s |= p.Status.WATCHDOG if self.watchdog_tripped else 0
-        s |= p.Status.FAULT if self.faults_active else 0
-        s |= p.Status.RATE_LIMITED if self.rate_limited else 0
-        s |= p.Status.CONFIGURED if self.configured else 0
-        s |= p.Status.IR_ERROR if self.ir is None else 0
-        return int(s)
-
-    @property
-    def rx_ok(self) -> int:
-        """Valid frames received."""
-        return self.decoder.stats.frames_ok
-
-    @property
-    def rx_bad(self) -> int:
-        """Frames dropped by the decoder (CRC, malformed, version, overlong)."""
-        return self.decoder.stats.frames_bad
+        r = self.link.rate_msps
+        self.sim.set_wheel_rates(r[0] * 1e-3 / spr, r[1] * 1e-3 / spr)
 
     # ------------------------------------------------------------------ input
     def receive(self, data: bytes, now: float) -> list[bytes]:
         """Consume bytes from the host at time ``now`` [s]; return the reply frames."""
         with self.lock:
             t = self._time(now)
-            replies = []
-            for frame in self.decoder.feed(data):
-                replies.extend(self._handle(frame, t))
-            return replies
-
-    def _handle(self, frame: p.Frame, t: float) -> list[bytes]:
-        msg = frame.msg
-        if isinstance(msg, p.Command):
-            return self._command(frame.seq, msg, t)
-        if isinstance(msg, p.Hello):
-            return [self._hello(msg)]
-        if isinstance(msg, p.Heartbeat):
-            return [self._frame(p.HeartbeatAck(msg.host_time_ms, int(t * 1000) & 0xFFFFFFFF,
-                                               self.rx_ok & 0xFFFF, self.rx_bad & 0xFFFF))]
-        return []    # MCU -> host messages sent to the MCU are ignored
-
-    def _hello(self, msg: p.Hello) -> bytes:
-        self.hellos += 1
-        self.watchdog_s = min(max(msg.watchdog_ms, 20), 5000) / 1000.0
-        period_ms = min(max(msg.telemetry_period_ms, 20), 1000)
-        self.telemetry_period_s = period_ms / 1000.0
-        self.have_cmd = False
-        self.enabled = False
-        self.rate_msps = (0, 0)
-        self._apply_rates()
-        self.configured = True
-        prm = self.sim.params
-        return self._frame(p.RobotInfo(
-            nonce=msg.nonce, fw_major=self.config.fw_major, fw_minor=self.config.fw_minor,
-            steps_per_rev=min(prm.steps_per_rev, 0xFFFF), microsteps=min(prm.microsteps, 255),
-            n_ir=p.N_IR, adc_bits=p.IR_BITS,
-            wheel_radius_10um=min(round(prm.wheel_radius_m * 1e5), 0xFFFF),
-            half_track_10um=min(round(prm.half_track_m * 1e5), 0xFFFF),
-            max_step_rate=self.max_step_rate,
-            max_step_accel_10=min(round(prm.wheel_accel_max_rps2 * prm.steps_per_rad / 10),
-                                  0xFFFF),
-            gyro_lsb_urads=self.config.gyro_lsb_urads,
-            watchdog_ms=round(self.watchdog_s * 1000), telemetry_period_ms=period_ms))
-
-    def _command(self, seq: int, msg: p.Command, t: float) -> list[bytes]:
-        if self.have_cmd and not p.seq_newer(seq, self.last_cmd_seq):
-            self.stale_commands += 1
-            return []
-        out = []
-        self.have_cmd = True
-        self.last_cmd_seq = seq
-        self.last_cmd_time = t
-        self.watchdog_tripped = False
-        limit = self.max_step_rate * 1000
-        rr, rl = msg.rate_r_msps, msg.rate_l_msps
-        clipped = (max(-limit, min(limit, rr)), max(-limit, min(limit, rl)))
-        self.rate_limited = clipped != (rr, rl)
-        if self.rate_limited and not self.faults_active & (1 << (p.FaultCode.BAD_COMMAND - 1)):
-            out.append(self._raise_fault(p.FaultCode.BAD_COMMAND, max(abs(rr), abs(rl)) // 1000))
-        if msg.flags & p.CommandFlags.CLEAR_FAULTS:
-            self.faults_active = 0
-        self.enabled = bool(msg.flags & p.CommandFlags.ENABLE)
-        self.rate_msps = clipped if self.enabled else (0, 0)
-        self._apply_rates()
-        self.executed.append(ExecutedCommand(t, seq, msg.flags, rr, rl))
-        return out
+            self._exec_t = t
+            self.link.add_entropy(time.perf_counter_ns() & 0xFFFF)
+            out = self.link.receive(data, self._ms(t))
+            self._apply_rates()
+            return out
 
     # ------------------------------------------------------------------ time
     def advance(self, now: float) -> list[bytes]:
@@ -340,26 +296,16 @@ class McuCore:
                 self._gyro_sum += self.sim.gyro_rate()
                 self._gyro_n += 1
             self._check_watchdog(t, out)
-            if self._next_telemetry is None or self._next_telemetry > t + 1.0:
-                self._next_telemetry = t + self.telemetry_period_s
-            if t >= self._next_telemetry:
-                out.append(self._frame(self.telemetry(t)))
-                self._next_telemetry += self.telemetry_period_s
-                if self._next_telemetry < t:
-                    self._next_telemetry = t + self.telemetry_period_s
+            if self.link.telemetry_due(self._ms(t)):
+                out += self.telemetry(t)
             return out
 
     def _check_watchdog(self, t: float, out: list[bytes]) -> None:
-        if (self.last_cmd_time is None or self.watchdog_tripped
-                or t - self.last_cmd_time <= self.watchdog_s):
-            return
-        self.watchdog_tripped = True
-        self.enabled = False
-        self.rate_msps = (0, 0)
-        self._apply_rates()
-        self.watchdog_trips.append((self.last_cmd_time, t))
-        late_ms = round((t - self.last_cmd_time) * 1000)
-        out.append(self._raise_fault(p.FaultCode.WATCHDOG, late_ms))
+        was = self.link.watchdog_tripped
+        out += self.link.poll(self._ms(t))
+        if self.link.watchdog_tripped and not was:
+            self._apply_rates()
+            self.watchdog_trips.append((self._last_exec_t, t))
 
     def ir_adc(self) -> tuple[int, ...]:
         """IR readings as 10-bit ADC counts from the ray-cast distances and the Sharp curve."""
@@ -374,16 +320,15 @@ class McuCore:
             self.config.adc_noise_lsb * self.rng.normal(size=p.N_IR)
         return tuple(int(c) for c in np.clip(np.round(counts), 0, full))
 
-    def telemetry(self, t: float) -> p.Telemetry:
-        """Build a telemetry message for MCU time ``t`` [s]."""
+    def telemetry(self, t: float) -> list[bytes]:
+        """Sample the robot and seal a telemetry frame for MCU time ``t`` [s]."""
         steps = self.sim.step_counts
         gyro = self._gyro_sum / self._gyro_n if self._gyro_n else self.sim.gyro_rate()
         self._gyro_sum, self._gyro_n = 0.0, 0
         raw = round(gyro * 1e6 / self.config.gyro_lsb_urads)
-        return p.Telemetry(
-            mcu_time_ms=int(t * 1000) & 0xFFFF, steps_r=wrap_i32(steps[0]),
-            steps_l=wrap_i32(steps[1]), gyro_raw=max(-0x8000, min(0x7FFF, raw)),
-            status=self.status(), last_cmd_seq=self.last_cmd_seq, ir_adc=self.ir_adc())
+        board = int(p.Status.IR_ERROR) if self.ir is None else 0
+        return self.link.telemetry(self._ms(t), int(steps[0]), int(steps[1]), raw, board,
+                                   self.ir_adc())
 
 
 @dataclass
@@ -688,9 +633,9 @@ class PtyEmulator:
 
 
 def _is_telemetry(frame: bytes) -> bool:
-    """True for a telemetry frame (decoded cheaply from its COBS header)."""
+    """True for a telemetry frame (its type byte is in clear)."""
     try:
-        return p.decode_block(frame.rstrip(b'\x00')).msg.TYPE == p.MsgType.TELEMETRY
+        return p.decode_block(frame.rstrip(b'\x00')).msg_type == p.MsgType.TELEMETRY
     except p.ProtocolError:
         return False
 
@@ -704,8 +649,13 @@ def _speed_constant(baud: int) -> int | None:
 
 def make_emulator(robot_params=None, ranging_config=None, config: EmulatorConfig | None = None,
                   faults: LinkFaults | None = None, link_path=None, seed: int = 0,
-                  pose=(1.0, 1.0, 0.0)) -> PtyEmulator:
-    """Build a (not yet started) :class:`PtyEmulator` around a fresh simulated robot."""
+                  pose=(1.0, 1.0, 0.0), link_key: bytes | None = DEMO_LINK_KEY,
+                  boot_counter: int | None = None) -> PtyEmulator:
+    """Build a (not yet started) :class:`PtyEmulator` around a fresh simulated robot.
+
+    ``link_key`` is the key provisioned in the emulated MCU (None: unprovisioned);
+    ``boot_counter`` its EEPROM boot counter (None: random, as a fresh provisioning sets it).
+    """
     from chaos_patrol.ranging import RangingConfig
     from chaos_patrol.robot import RobotParams
 
@@ -713,7 +663,8 @@ def make_emulator(robot_params=None, ranging_config=None, config: EmulatorConfig
     seeds = rng.integers(1 << 31, size=4)
     sim = DiffDriveSim(robot_params or RobotParams(), np.random.default_rng(seeds[0]), pose=pose)
     ir = IRArray(ranging_config or RangingConfig(), np.random.default_rng(seeds[1]))
-    core = McuCore(config or EmulatorConfig(), sim, ir, np.random.default_rng(seeds[2]))
+    core = McuCore(config or EmulatorConfig(), sim, ir, np.random.default_rng(seeds[2]),
+                   link_key=link_key, boot_counter=boot_counter)
     return PtyEmulator(core, faults, link_path, seed=int(seeds[3]))
 
 

@@ -2,8 +2,11 @@
 
 Example::
 
-    robot_emulator --link /tmp/robot_tty          # prints the pty and keeps the symlink
-    serial_bridge_node --ros-args -p port:=/tmp/robot_tty
+    robot_emulator --link /tmp/robot_tty --link-key-file robot1.link.key
+    serial_bridge_node --ros-args -p port:=/tmp/robot_tty -p link_key_file:=robot1.link.key
+
+Without ``--link-key-file`` the emulated MCU holds the public demo link key (what the bridge
+uses without ``link_key_file``).
 
 Faults can be injected from the command line (``--bit-error-rate 1e-3``, ``--frame-loss
 0.5``, ...) to see how the bridge reports them on ``/diagnostics``.
@@ -15,6 +18,7 @@ import argparse
 import sys
 import time
 
+from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, build
 from chaos_patrol.link.emulator import EmulatorConfig, LinkFaults, make_emulator
 from chaos_patrol.ranging import RangingConfig
@@ -25,8 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='robot_emulator', description=__doc__.split('\n')[0])
     ap.add_argument('--link', help='symlink kept pointing at the pty (e.g. /tmp/robot_tty)')
     ap.add_argument('--baud', type=int, default=9600, help='UART baud rate (default 9600)')
-    ap.add_argument('--watchdog', type=float, default=0.25,
-                    help='motor watchdog until the host sets one [s] (default 0.25)')
+    ap.add_argument('--link-key-file',
+                    help='the link key provisioned in the emulated MCU (chaos_patrol_keygen '
+                         '--link); default: the public demo link key')
     ap.add_argument('--pose', type=float, nargs=3, default=(1.0, 1.0, 0.0),
                     metavar=('X', 'Y', 'PHI'), help='initial pose [m, m, rad]')
     ap.add_argument('--area', type=float, nargs=2, default=(10.0, 10.0), metavar=('W', 'H'),
@@ -49,19 +54,21 @@ def main(argv=None) -> int:
     """Run the emulator until Ctrl-C; return the exit code."""
     args = build_parser().parse_args(argv)
     try:
-        config = build(EmulatorConfig, {'baud': args.baud, 'watchdog_s': args.watchdog},
-                       'emulator')
+        config = build(EmulatorConfig, {'baud': args.baud}, 'emulator')
         faults = build(LinkFaults, {'bit_error_rate': args.bit_error_rate,
                                     'frame_loss': args.frame_loss, 'delay_s': args.delay,
                                     'garbage_bytes_per_s': args.garbage,
                                     'host_baud': args.host_baud}, 'faults')
         ranging = build(RangingConfig, {'area_width_m': args.area[0],
                                         'area_height_m': args.area[1]}, 'ranging')
-    except ConfigError as exc:
+        link_key = keys.load_key(args.link_key_file) if args.link_key_file else \
+            keys.DEMO_LINK_KEY
+    except (ConfigError, keys.KeyFileError) as exc:
         print(f'robot_emulator: {exc}', file=sys.stderr)
         return 2
     emu = make_emulator(ranging_config=ranging, config=config, faults=faults,
-                        link_path=args.link, seed=args.seed, pose=tuple(args.pose))
+                        link_path=args.link, seed=args.seed, pose=tuple(args.pose),
+                        link_key=link_key)
     try:
         device = emu.start().device
     except OSError as exc:

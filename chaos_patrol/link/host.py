@@ -6,10 +6,12 @@ here, so it can be tested without ROS:
 * :class:`SerialLink` owns the serial port in a background thread: it opens (and re-opens)
   the port, reads and decodes frames, writes queued frames, and never lets an I/O error out.
   Callers only enqueue and drain, so nothing they do can block on the port.
-* :class:`BridgeCore` is the session: HELLO handshake, command streaming with sequence
-  numbers, link up/down from the arrival of valid frames, round-trip time from heartbeats,
-  rejection of non-finite or absurd velocity commands, and "motors stay disabled after a
-  reconnect until a fresh command arrives".
+* :class:`BridgeCore` is the session around :class:`~chaos_patrol.link.hostlink.HostLink`
+  (protocol version 2: handshake, counters, AEAD, command deadlines): link up/down from the
+  arrival of authenticated frames, the checks of what the MCU reports (session values, robot
+  constants, plausible telemetry), round-trip time from heartbeats, rejection of non-finite
+  or absurd velocity commands, and "motors stay disabled after a reconnect until a fresh
+  command arrives".
 * :class:`StepRateConverter` (twist -> wheel step rates with rate and acceleration limits),
   :class:`StepOdometry` (step counters + gyro -> pose and twist) and
   :class:`SharpCalibration` (ADC counts -> metres) are the conversions.
@@ -18,6 +20,7 @@ here, so it can be tested without ROS:
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from collections import deque
@@ -29,6 +32,7 @@ import serial
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.guard import GuardConfig, SafetyGuard
 from chaos_patrol.link import protocol as p
+from chaos_patrol.link.hostlink import HostLink, SessionRequest
 from chaos_patrol.ranging import SENSOR_YAWS, sharp_voltage
 
 _DEFAULT_CAL_DISTANCES = (0.10, 0.12, 0.15, 0.20, 0.25, 0.30, 0.40, 0.50, 0.60, 0.70, 0.80)
@@ -62,6 +66,8 @@ class BridgeConfig:
     port: str = param('/dev/ttyUSB0', 'serial device (prefer /dev/serial/by-id/...)',
                       read_only=True)
     baud: int = param(9600, 'baud rate (8N1)', low=300, high=4000000, read_only=True)
+    link_key_file: str = param('', 'file with the robot\'s 256-bit link key (chaos_patrol_keygen '
+                               '--link); empty = the PUBLIC demo link key', read_only=True)
     command_rate_hz: float = param(20.0, 'rate of wheel commands to the MCU [Hz]',
                                    low=1.0, high=50.0, read_only=True)
     telemetry_rate_hz: float = param(15.0, 'telemetry rate requested from the MCU [Hz]',
@@ -69,13 +75,13 @@ class BridgeConfig:
     heartbeat_rate_hz: float = param(2.0, 'heartbeat rate (round-trip time) [Hz]',
                                      low=0.1, high=10.0, read_only=True)
     watchdog_s: float = param(0.25, 'MCU stops the motors when no valid command arrived for '
-                              'this long (sent in HELLO) [s]', low=0.05, high=0.3,
+                              'this long (sent in SESSION_CONFIG) [s]', low=0.05, high=0.3,
                               read_only=True)
-    link_timeout_s: float = param(0.4, 'link is down when no valid frame arrived for this '
-                                  'long [s]', low=0.05, high=5.0)
+    link_timeout_s: float = param(0.4, 'link is down when no authenticated frame arrived for '
+                                  'this long [s]', low=0.05, high=5.0)
     reconnect_period_s: float = param(0.5, 'retry period for opening the port [s]',
                                       low=0.05, high=10.0, read_only=True)
-    hello_retry_s: float = param(0.5, 'HELLO retry period until the MCU answers [s]',
+    hello_retry_s: float = param(0.5, 'handshake retry period until the MCU answers [s]',
                                  low=0.05, high=10.0)
     cmd_timeout_s: float = param(0.3, 'velocity commands older than this stop the wheels [s]',
                                  low=0.01, high=10.0)
@@ -230,11 +236,15 @@ def wrap_delta(new: int, old: int, bits: int) -> int:
 class StepOdometry:
     """Dead reckoning from the step counters, yaw rate fused with the gyro.
 
-    Per telemetry frame: wheel angle increments from the step counter differences give the
-    arc length ``ds = r (d_r + d_l) / 2`` and the wheel yaw increment ``r (d_r - d_l) / (2 l)``;
-    the yaw increment used is ``(1 - k)`` times that plus ``k`` times the (bias-corrected)
-    mean gyro rate times the MCU time step, ``k = gyro_weight``. The pose is integrated at the
-    mid-step heading. The gyro bias is tracked while both counters stand still.
+    Per accepted telemetry frame: wheel angle increments from the step counter differences
+    (24-bit counters, differences modulo 2^24) give the arc length ``ds = r (d_r + d_l) / 2``
+    and the wheel yaw increment ``r (d_r - d_l) / (2 l)``; the yaw increment used is
+    ``(1 - k)`` times that plus ``k`` times the (bias-corrected) mean gyro rate times the MCU
+    time step, ``k = gyro_weight``. The pose is integrated at the mid-step heading. The gyro
+    bias is tracked while both counters stand still.
+
+    :meth:`check` is the plausibility test of docs/protocol.md (TELEMETRY): a frame it rejects
+    must not be passed to :meth:`update`, so it never moves the pose.
     """
 
     def __init__(self, drive: DriveConfig, gyro_weight: float, bias_gain: float,
@@ -248,28 +258,50 @@ class StepOdometry:
         self.yaw_rate = 0.0
         self.resets = 0
         self._last: tuple[int, int, int] | None = None
+        self._last_host_t = -math.inf
 
     def rebase(self) -> None:
         """Forget the last counters (the next frame only sets the baseline)."""
         self._last = None
 
-    def update(self, steps_r: int, steps_l: int, mcu_time_ms: int, gyro_rps: float,
-               max_step_rate: float) -> bool:
-        """Integrate one telemetry frame; return False if it only set the baseline.
+    def check(self, steps_r: int, steps_l: int, mcu_time_ms: int, gyro_rps: float,
+              host_t: float, max_step_rate: float) -> str:
+        """Why the frame is implausible after the last accepted one ('' if it is not).
 
-        A jump larger than ``max_step_rate`` allows over the elapsed MCU time (the MCU
-        rebooted and its counters restarted) rebases instead of integrating.
+        Rejected: MCU time that does not advance or advances more than the host clock did
+        (+ 0.5 s); a step change above ``1.5 max_step_rate dt + 10``; a yaw rate far above
+        what the wheels can turn.
         """
+        if not math.isfinite(gyro_rps):
+            return 'gyro not finite'
+        d = self.drive
+        yaw_max = 2.0 * d.wheel_radius_m * max_step_rate / (d.steps_per_rad * d.half_track_m)
+        if abs(gyro_rps) > yaw_max + 1.0:
+            return f'yaw rate {gyro_rps:.2f} rad/s above {yaw_max + 1.0:.2f}'
         if self._last is None:
-            self._last = (steps_r, steps_l, mcu_time_ms)
+            return ''
+        dt_ms = (mcu_time_ms - self._last[2]) % (1 << 24)
+        if dt_ms == 0 or dt_ms > 1000.0 * (host_t - self._last_host_t) + 500.0:
+            return f'MCU time step {dt_ms} ms'
+        jump = max(abs(wrap_delta(steps_r, self._last[0], 24)),
+                   abs(wrap_delta(steps_l, self._last[1], 24)))
+        if jump > 1.5 * max_step_rate * dt_ms * 1e-3 + 10:
+            return f'step jump {jump} in {dt_ms} ms'
+        return ''
+
+    def update(self, steps_r: int, steps_l: int, mcu_time_ms: int, gyro_rps: float,
+               host_t: float = 0.0) -> bool:
+        """Integrate one accepted telemetry frame; return False if it only set the baseline."""
+        last = self._last
+        self._last = (steps_r, steps_l, mcu_time_ms)
+        self._last_host_t = host_t
+        if last is None:
             return False
         d = self.drive
-        dr = wrap_delta(steps_r, self._last[0], 32)
-        dl = wrap_delta(steps_l, self._last[1], 32)
-        dt = (mcu_time_ms - self._last[2]) % 65536 * 1e-3
-        self._last = (steps_r, steps_l, mcu_time_ms)
-        if dt <= 0.0 or max(abs(dr), abs(dl)) > 1.5 * max_step_rate * dt + 10:
-            self.resets += 1
+        dr = wrap_delta(steps_r, last[0], 24)
+        dl = wrap_delta(steps_l, last[1], 24)
+        dt = (mcu_time_ms - last[2]) % (1 << 24) * 1e-3
+        if dt <= 0.0:
             return False
         ar, al = dr / d.steps_per_rad, dl / d.steps_per_rad
         ds = d.wheel_radius_m * (ar + al) / 2.0
@@ -320,14 +352,14 @@ class SerialLink:
         self.baud = baud
         self.reconnect_period_s = reconnect_period_s
         self.read_timeout_s = read_timeout_s
-        self.decoder = p.StreamDecoder()
+        self.decoder = p.StreamDecoder(p.TO_HOST)
         self.counters = LinkCounters()
         self.last_error = ''
         self.generation = 0          # incremented on every successful open
         self._serial = None
         self._connected = False
         self._out: deque[bytes] = deque(maxlen=64)
-        self._in: deque[tuple[float, p.Frame]] = deque(maxlen=1024)
+        self._in: deque[tuple[float, p.Packet]] = deque(maxlen=1024)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -365,8 +397,8 @@ class SerialLink:
             self._out.append(frame)
         return True
 
-    def drain(self) -> list[tuple[float, p.Frame]]:
-        """Return the frames decoded since the last call, with their arrival times."""
+    def drain(self) -> list[tuple[float, p.Packet]]:
+        """Return the packets decoded since the last call, with their arrival times."""
         with self._lock:
             frames = list(self._in)
             self._in.clear()
@@ -449,18 +481,18 @@ class SessionCounters:
     commands_sent: int = 0
     rejected_cmds: int = 0
     cmd_timeouts: int = 0
-    hellos_sent: int = 0
     heartbeats_sent: int = 0
     telemetry: int = 0
-    frames_lost: int = 0
+    telemetry_rejected: int = 0
     link_downs: int = 0
     reconnects: int = 0
     faults: int = 0
+    constants_mismatch: int = 0
 
 
 @dataclass(frozen=True)
 class TelemetrySample:
-    """One telemetry frame in SI units, ready to be published."""
+    """One accepted telemetry frame in SI units, ready to be published."""
 
     t: float
     pose: np.ndarray
@@ -471,6 +503,17 @@ class TelemetrySample:
     mcu_time_ms: int
 
 
+def session_request(config: BridgeConfig) -> SessionRequest:
+    """The SESSION_CONFIG the bridge asks for: its watchdog, telemetry rate and limits."""
+    d = config.drive
+    return SessionRequest(
+        watchdog_ms=round(config.watchdog_s * 1000),
+        telemetry_period_ms=round(1000.0 / config.telemetry_rate_hz),
+        max_step_rate=min(math.ceil(d.wheel_rate_max_rps * d.steps_per_rad), 0xFFFF),
+        max_step_accel_10=min(math.ceil(d.wheel_accel_max_rps2 * d.steps_per_rad / 10),
+                              0xFFFF))
+
+
 class BridgeCore:
     """The bridge's session logic (no ROS, no port: it talks to a :class:`SerialLink`).
 
@@ -479,26 +522,33 @@ class BridgeCore:
     config
         Bridge parameters.
     link
-        The serial link (anything with ``send``, ``drain``, ``connected``, ``generation``).
+        The serial link (anything with ``send``, ``drain``, ``connected``, ``generation``,
+        ``decoder``).
+    link_key
+        The robot's 32-byte link key.
     sensor_angles_rad
         Mounting yaw of the IR sensors, for the safety guard.
     clock
         Monotonic time source [s].
+    demo_key
+        True if ``link_key`` is the public demo key (reported as a warning).
+    random_bytes
+        Source of the HELLO nonces.
     """
 
-    def __init__(self, config: BridgeConfig, link, sensor_angles_rad=SENSOR_YAWS,
-                 clock=time.monotonic) -> None:
+    def __init__(self, config: BridgeConfig, link, link_key: bytes,
+                 sensor_angles_rad=SENSOR_YAWS, clock=time.monotonic, demo_key: bool = False,
+                 random_bytes=os.urandom) -> None:
         self.link = link
         self.clock = clock
+        self.demo_key = demo_key
         self.counters = SessionCounters()
-        self.tx_seq = 0
-        self.rx_seq = p.SeqCounter()
+        self.hostlink = HostLink(link_key, session_request(config), random_bytes)
         self.sent: deque[tuple[float, int, p.Command]] = deque(maxlen=100000)
         self.guard = SafetyGuard(config.guard, sensor_angles_rad)
-        self.robot_info: p.RobotInfo | None = None
         self.last_fault: p.FaultReport | None = None
         self.last_status = 0
-        self.mcu_rx = (0, 0)
+        self.mcu_counters: p.HeartbeatAck | None = None
         self.rtt_s = math.nan
         self.rtt_max_s = 0.0
         self.rtt_history: deque[float] = deque(maxlen=20)
@@ -506,16 +556,22 @@ class BridgeCore:
         self.link_up = False
         self.last_rx: float = -math.inf
         self.link_changed_at = clock()
+        self.last_rejection = ''
+        self._rejected_in_row = 0
+        self._boot_id: bytes | None = None
         self._generation = -1
-        self._handshake_done = False
         self._last_hello = -math.inf
-        self._nonce = 0
         self._cmd = (0.0, 0.0)
         self._cmd_time = -math.inf
         self._fresh_after = math.inf       # cmd_vel must be newer than this to enable
         self._cmd_timed_out = True
         self._last_cmd_tick: float | None = None
         self.apply_config(config)
+
+    @property
+    def robot_info(self) -> p.RobotInfo | None:
+        """The ROBOT_INFO of the current session (None while there is none)."""
+        return self.hostlink.robot_info if self.hostlink.up else None
 
     def apply_config(self, config: BridgeConfig) -> None:
         """Use new parameters (runtime changes of the non read-only ones)."""
@@ -549,28 +605,18 @@ class BridgeCore:
         return ok
 
     # ------------------------------------------------------------------ outputs
-    def _send(self, msg: p.Message) -> bool:
-        frame = p.encode(msg, self.tx_seq)
-        seq = self.tx_seq
-        if not self.link.send(frame):
-            return False
-        self.tx_seq = (self.tx_seq + 1) & 0xFF
-        if isinstance(msg, p.Command):
-            self.sent.append((self.clock(), seq, msg))
-        return True
-
-    def _hello(self, now: float) -> None:
-        self._nonce = (self._nonce + 1) & 0xFFFF
-        period_ms = round(1000.0 / self.config.telemetry_rate_hz)
-        if self._send(p.Hello(self._nonce, round(self.config.watchdog_s * 1000), period_ms)):
-            self.counters.hellos_sent += 1
-        self._last_hello = now
-
     def heartbeat(self) -> None:
         """Send a heartbeat (timer callback)."""
-        if self.link.connected and self._send(p.Heartbeat(int(self.clock() * 1000)
-                                                          & 0xFFFFFFFF)):
+        if not self.link.connected:
+            return
+        wire = self.hostlink.heartbeat(self.clock())
+        if wire is not None and self.link.send(wire):
             self.counters.heartbeats_sent += 1
+
+    def goodbye_frame(self) -> bytes | None:
+        """A COMMAND with ENABLE clear for shutdown (None without a session)."""
+        made = self.hostlink.command(0, 0, 0, self.clock())
+        return None if made is None else made[0]
 
     def command_tick(self) -> p.Command | None:
         """Send the guarded wheel command for now (timer callback); return it if sent."""
@@ -582,7 +628,7 @@ class BridgeCore:
         if stale and not self._cmd_timed_out:
             self.counters.cmd_timeouts += 1
         self._cmd_timed_out = stale
-        if not (self.link.connected and self._handshake_done and self.link_up):
+        if not (self.link.connected and self.link_up):
             self.converter.reset()
             return None
         enable = self._cmd_time > self._fresh_after
@@ -594,8 +640,13 @@ class BridgeCore:
             self.converter.reset()
             rr, rl = 0, 0
         flags = int(p.CommandFlags.ENABLE) if enable else 0
-        msg = p.Command(flags, rr, rl)
-        if self._send(msg):
+        counter = self.hostlink.tx_counter
+        made = self.hostlink.command(flags, rr, rl, now)
+        if made is None:
+            return None
+        wire, msg = made
+        if self.link.send(wire):
+            self.sent.append((now, counter, msg))
             self.counters.commands_sent += 1
             return msg
         return None
@@ -607,13 +658,14 @@ class BridgeCore:
             if self._generation >= 0:
                 self.counters.reconnects += 1
             self._generation = self.link.generation
-            self._session_reset()
+            self._new_session_needed()
         samples = []
-        for t, frame in self.link.drain():
-            sample = self._on_frame(t, frame)
+        for t, packet in self.link.drain():
+            sample = self._on_packet(t, packet)
             if sample is not None:
                 samples.append(sample)
-        up = self.link.connected and now - self.last_rx <= self.config.link_timeout_s
+        hl = self.hostlink
+        up = self.link.connected and hl.up and now - self.last_rx <= self.config.link_timeout_s
         if up != self.link_up:
             self.link_up = up
             self.link_changed_at = now
@@ -621,36 +673,39 @@ class BridgeCore:
                 self.counters.link_downs += 1
                 self.ranges = np.full(p.N_IR, np.nan)
             self._fresh_after = now          # after any outage: wait for a fresh command
-        if self.link.connected and not self._handshake_done and \
-                now - self._last_hello >= self.config.hello_retry_s:
-            self._hello(now)
+        if self.link.connected:
+            dead = hl.up and now - self.last_rx > self.config.link_timeout_s + \
+                self.config.hello_retry_s
+            retry = 2.0 if hl.problem else self.config.hello_retry_s
+            if dead or hl.needs_rekey or (not hl.up and now - self._last_hello >= retry):
+                self._last_hello = now
+                self.link.send(hl.hello(now))
         return samples
 
-    def _session_reset(self) -> None:
+    def _new_session_needed(self) -> None:
         # the odometry keeps its baseline: the robot MCU's counters survive a pulled USB
         # cable, so the motion during the outage is integrated when telemetry returns
-        self._handshake_done = False
+        self.hostlink.drop()
         self._last_hello = -math.inf
         self._fresh_after = self.clock()
-        self.rx_seq.reset()
         self.converter.reset()
 
-    def _on_frame(self, t: float, frame: p.Frame) -> TelemetrySample | None:
-        self.last_rx = max(self.last_rx, t)
-        self.counters.frames_lost += self.rx_seq.update(frame.seq)
-        msg = frame.msg
-        if isinstance(msg, p.RobotInfo):
-            if msg.nonce == self._nonce:
-                self.robot_info = msg
-                self._handshake_done = True
+    def _on_packet(self, t: float, packet: p.Packet) -> TelemetrySample | None:
+        replies, msg = self.hostlink.receive(packet, t)
+        for frame in replies:
+            self.link.send(frame)
+        if msg is None:
             return None
+        self.last_rx = max(self.last_rx, t)
+        if isinstance(msg, p.RobotInfo):
+            return self._on_robot_info(msg)
         if isinstance(msg, p.HeartbeatAck):
             rtt = ((int(t * 1000) - msg.host_time_ms) & 0xFFFFFFFF) * 1e-3
             if rtt < 60.0:
                 self.rtt_s = rtt
                 self.rtt_max_s = max(self.rtt_max_s, rtt)
                 self.rtt_history.append(rtt)
-            self.mcu_rx = (msg.rx_ok, msg.rx_bad)
+            self.mcu_counters = msg
             return None
         if isinstance(msg, p.FaultReport):
             self.last_fault = msg
@@ -660,21 +715,36 @@ class BridgeCore:
             return self._on_telemetry(t, msg)
         return None
 
-    def _on_telemetry(self, t: float, msg: p.Telemetry) -> TelemetrySample:
+    def _on_robot_info(self, msg: p.RobotInfo) -> None:
+        mismatch = self.constants_mismatch(msg)
+        if mismatch:
+            self.counters.constants_mismatch += 1
+            self.hostlink.drop('the robot\'s constants differ from the parameters: '
+                               + ', '.join(mismatch) + ' (fix drive.* or the firmware)')
+            return None
+        boot_id = self.hostlink.challenge.mcu_nonce[:4]
+        if boot_id != self._boot_id:          # the MCU rebooted: its counters restarted
+            self.odometry.rebase()
+            self._boot_id = boot_id
+        return None
+
+    def _on_telemetry(self, t: float, msg: p.Telemetry) -> TelemetrySample | None:
+        info = self.hostlink.robot_info
+        gyro = msg.gyro_raw * info.gyro_lsb_urads * 1e-6
+        why = self.odometry.check(msg.steps_r, msg.steps_l, msg.mcu_time_ms, gyro, t,
+                                  info.max_step_rate)
+        if why:
+            self.counters.telemetry_rejected += 1
+            self.last_rejection = why
+            self._rejected_in_row += 1
+            if self._rejected_in_row < 5:
+                return None
+            self.odometry.rebase()             # the MCU itself keeps disagreeing
+            self.odometry.resets += 1
+        self._rejected_in_row = 0
         self.counters.telemetry += 1
         self.last_status = msg.status
-        if not msg.status & p.Status.CONFIGURED:
-            # not configured since its boot: its counters restarted, so do not difference
-            # them with ours; if we thought the session was up, the MCU rebooted
-            self.odometry.rebase()
-            if self._handshake_done:
-                self._session_reset()
-        info = self.robot_info
-        gyro_lsb = (info.gyro_lsb_urads if info else 1000) * 1e-6
-        max_rate = info.max_step_rate if info else \
-            self.config.drive.wheel_rate_max_rps * self.config.drive.steps_per_rad
-        self.odometry.update(msg.steps_r, msg.steps_l, msg.mcu_time_ms, msg.gyro_raw * gyro_lsb,
-                             max_rate)
+        self.odometry.update(msg.steps_r, msg.steps_l, msg.mcu_time_ms, gyro, t)
         c = self.config
         self.ranges = self.calibration.ranges(msg.ir_adc, c.ir_adc_ref_v, p.IR_BITS,
                                               c.ir_min_range_m, c.ir_max_range_m)
@@ -687,35 +757,47 @@ class BridgeCore:
         """Median of the last 20 heartbeat round trips [s] (NaN before the first)."""
         return float(np.median(self.rtt_history)) if self.rtt_history else math.nan
 
-    def constants_mismatch(self) -> list[str]:
-        """Names of robot constants that differ between the MCU's ROBOT_INFO and the config."""
-        info = self.robot_info
-        if info is None:
-            return []
+    def constants_mismatch(self, info: p.RobotInfo) -> list[str]:
+        """Names of robot constants that differ between a ROBOT_INFO and the config."""
         d = self.config.drive
         out = []
         if info.steps_per_rev != d.steps_per_rev:
-            out.append('steps_per_rev')
+            out.append(f'steps_per_rev {info.steps_per_rev} != {d.steps_per_rev}')
         if info.microsteps != d.microsteps:
-            out.append('microsteps')
-        if abs(info.wheel_radius_10um * 1e-5 - d.wheel_radius_m) > 1e-5:
-            out.append('wheel_radius_m')
-        if abs(info.half_track_10um * 1e-5 - d.half_track_m) > 1e-5:
-            out.append('half_track_m')
+            out.append(f'microsteps {info.microsteps} != {d.microsteps}')
+        if info.wheel_radius_10um != round(d.wheel_radius_m * 1e5):
+            out.append(f'wheel_radius {info.wheel_radius_10um * 1e-5:.5f} m != '
+                       f'{d.wheel_radius_m:.5f} m')
+        if info.half_track_10um != round(d.half_track_m * 1e5):
+            out.append(f'half_track {info.half_track_10um * 1e-5:.5f} m != '
+                       f'{d.half_track_m:.5f} m')
         return out
 
     def health(self) -> tuple[str, str, dict[str, object]]:
         """Return (level 'ok'/'warn'/'error', message, key/values) for diagnostics."""
         link = self.link
         st = link.decoder.stats
+        hl = self.hostlink
+        hc = hl.counters
+        mc = self.mcu_counters
+        now = self.clock()
         values: dict[str, object] = {
             'link_up': self.link_up, 'port_open': link.connected, 'port': self.config.port,
-            'frames_ok': st.frames_ok, 'crc_errors': st.crc_errors,
+            'protocol_version': p.PROTOCOL_VERSION, 'session': hl.state,
+            'link_key': 'PUBLIC demo key' if self.demo_key else 'link_key_file',
+            'frames_ok': hc.accepted, 'auth_failures': hc.auth_failures,
+            'replayed': hc.replayed, 'unexpected': hc.unexpected, 'drops': hc.lost,
             'malformed': st.malformed + st.overlong, 'version_errors': st.version_errors,
-            'resyncs': st.resyncs, 'drops': self.counters.frames_lost,
+            'resyncs': st.resyncs, 'handshakes': hc.handshakes, 'hellos_sent': hc.hellos,
+            'auth_fail_notices': hc.auth_fail_notices,
+            'telemetry_rejected': self.counters.telemetry_rejected,
+            'last_telemetry_rejection': self.last_rejection,
             'rtt_ms': self.rtt_s * 1000.0, 'rtt_median_ms': self.rtt_median_s() * 1000.0,
             'rtt_max_ms': self.rtt_max_s * 1000.0,
-            'mcu_rx_ok': self.mcu_rx[0], 'mcu_rx_bad': self.mcu_rx[1],
+            'clock_best_rtt_ms': hl.clock.best_rtt_s() * 1000.0,
+            'mcu_rx_ok': mc.rx_ok if mc else 0, 'mcu_rx_auth': mc.rx_auth if mc else 0,
+            'mcu_rx_replay': mc.rx_replay if mc else 0,
+            'mcu_cmd_late': mc.cmd_late if mc else 0, 'mcu_cmd_bad': mc.cmd_bad if mc else 0,
             'commands_sent': self.counters.commands_sent,
             'rejected_cmds': self.counters.rejected_cmds,
             'cmd_timeouts': self.counters.cmd_timeouts,
@@ -734,18 +816,30 @@ class BridgeCore:
         if not link.connected:
             return 'error', f'link down: port {self.config.port} not open', values
         if not self.link_up:
-            hint = ' (garbage only: wrong baud rate?)' if st.bytes_in and \
-                self.clock() - self.last_rx > 2.0 and st.frames_bad else ''
-            return 'error', f'link down: no valid frame for > {self.config.link_timeout_s} s' \
-                + hint, values
-        if not self._handshake_done:
-            return 'warn', 'link up, waiting for the robot to answer HELLO', values
-        mismatch = self.constants_mismatch()
-        if mismatch:
-            return 'warn', 'robot constants differ from the parameters: ' + \
-                ', '.join(mismatch), values
+            if now - hl.auth_fail_time < 3.0:
+                return 'error', ('link down: the robot rejects our link key (AUTH_FAIL): '
+                                 'link_key_file does not hold the key provisioned in the '
+                                 'robot'), values
+            if hl.problem:
+                return 'error', f'link down: {hl.problem}', values
+            if hc.auth_failures and now - self.last_rx > 2.0:
+                return 'error', ('link down: frames fail authentication (a robot with '
+                                 'another link key, or an impostor)'), values
+            hint = ''
+            if hc.hellos >= 3 and now - self.last_rx > 2.0:
+                hint = (' (garbage only: wrong baud rate?)' if st.frames_bad else
+                        ' (the robot does not answer: wrong baud rate, wrong port or no '
+                        'firmware?)' if not st.bytes_in else '')
+            return 'error', f'link down: no authenticated frame for > ' \
+                f'{self.config.link_timeout_s} s' + hint, values
+        if self.demo_key:
+            return 'warn', 'link up with the PUBLIC demo link key: anyone in radio range ' \
+                'can read and drive the robot (set link_key_file)', values
         if self.guard.state in ('slowing', 'stopped'):
             return 'warn', f'link up; safety guard {self.guard.state}', values
         if self.last_status & p.Status.WATCHDOG:
             return 'warn', 'link up; MCU watchdog stopped the motors', values
+        if self.last_status & p.Status.CMD_REFUSED:
+            return 'warn', 'link up; the MCU refused a command (out of the session bounds)', \
+                values
         return 'ok', 'link up', values

@@ -10,7 +10,8 @@ simulation.)
 The node is a thin adapter: the serial port lives in the I/O thread of
 :class:`chaos_patrol.link.host.SerialLink` and the session logic in
 :class:`chaos_patrol.link.host.BridgeCore`; the timers here only move data between them and
-ROS messages, so no callback ever waits for the port. The protocol is docs/protocol.md.
+ROS messages, so no callback ever waits for the port. The protocol is docs/protocol.md
+(version 2: encrypted and authenticated under the robot's link key, ``link_key_file``).
 """
 
 from __future__ import annotations
@@ -24,11 +25,11 @@ from rclpy.qos import QoSProfile
 from rclpy.time import Duration
 from sensor_msgs.msg import Imu, Range
 
-from chaos_patrol.link import protocol as p
+from chaos_patrol import keys
 from chaos_patrol.link.host import BridgeConfig, BridgeCore, SerialLink, TelemetrySample
-from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, cmd_vel_type,
-                                       imu_msg, odometry_msg, range_msgs, run_node,
-                                       twist_from_msg)
+from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, StartupError,
+                                       cmd_vel_type, imu_msg, odometry_msg, range_msgs,
+                                       run_node, twist_from_msg)
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS
 
 _LEVELS = {'ok': Diagnostics.OK, 'warn': Diagnostics.WARN, 'error': Diagnostics.ERROR}
@@ -58,8 +59,12 @@ class SerialBridgeNode(Node):
         super().__init__('serial_bridge_node', **kwargs)
         self.params = ConfigParameters(self, BridgeConfig, on_change=self.on_config)
         c = self.params.config
+        link_key = load_link_key(c.link_key_file)
+        if link_key is None:
+            self.get_logger().warning(keys.DEMO_LINK_KEY_WARNING)
         self.link = SerialLink(c.port, c.baud, c.reconnect_period_s)
-        self.core = BridgeCore(c, self.link, SENSOR_YAWS)
+        self.core = BridgeCore(c, self.link, link_key or keys.DEMO_LINK_KEY, SENSOR_YAWS,
+                               demo_key=link_key is None)
         self.create_subscription(cmd_vel_type(c.use_stamped_cmd_vel), 'cmd_vel', self.on_cmd,
                                  QoSProfile(depth=1))
         self.pub_odom = self.create_publisher(Odometry, 'odom', 10)
@@ -142,8 +147,17 @@ class SerialBridgeNode(Node):
 
     def on_shutdown(self) -> None:
         """Disable the motors (best effort) and close the port."""
-        frame = p.encode(p.Command(0, 0, 0), self.core.tx_seq)
-        self.link.stop(final=frame)
+        self.link.stop(final=self.core.goodbye_frame())
+
+
+def load_link_key(path: str) -> bytes | None:
+    """The link key of ``link_key_file`` (None if empty: the demo key); StartupError if bad."""
+    if not path:
+        return None
+    try:
+        return keys.load_key(path)
+    except keys.KeyFileError as exc:
+        raise StartupError(f'parameter \'link_key_file\': {exc}') from None
 
 
 def main(args=None) -> int:
