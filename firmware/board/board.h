@@ -69,7 +69,7 @@ void board_motor_deadline(uint32_t ms);
 void board_motor_disarm(void);
 
 /* base: ADC, AVCC reference, 125 kHz ADC clock (104 us per conversion) */
-void board_adc_start(uint8_t channel);
+void board_adc_start(uint8_t channel);  /* ADC0..7, or 0x1E: the 1.1 V bandgap */
 int16_t board_adc_result(void);     /* -1 while converting */
 
 /* base: TWI master at 400 kHz; 0 = ok, else the TWI status that failed */

@@ -47,8 +47,8 @@ void board_init(void)
     stepgen_init(&gen[1]);
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
         uint16_t now = TCNT1;
-        /* "clear on match" keeps the low STEP pins low until the ISR says otherwise */
-        TCCR1A = _BV(COM1A1) | _BV(COM1B1);
+        /* both compare units disconnected: the STEP pins are low through PORTB */
+        TCCR1A = 0;
         OCR1A = (uint16_t)(now + stepgen_start(&gen[0]));
         OCR1B = (uint16_t)(now + stepgen_start(&gen[1]) + STEP_CHUNK / 2u);
         TIFR1 = _BV(OCF1A) | _BV(OCF1B);
@@ -58,43 +58,52 @@ void board_init(void)
 
 /* ---- steppers ----------------------------------------------------------------------- */
 
+/* The compare units run in toggle mode while edges are scheduled: a match toggles the STEP
+ * pin in hardware at its compare value. For a wait (a match that must not make an edge: a
+ * half period longer than STEP_CHUNK, or standstill) the unit is disconnected (COM1x = 00)
+ * and the pin holds its level through its PORT bit, set to that level first, so neither
+ * switch makes a glitch; the unit's own output latch keeps the same level meanwhile, since
+ * a disconnected unit does not act on matches. At rates above 250 steps/s there is no wait
+ * and TCCR1A is never written. (Toggle mode is also what simavr 1.6 models faithfully; its
+ * set/clear-on-match modes raise the output at the wrong times.) */
+#define STEP_ISR(gen_, ocr_, com0_, step_bit_, dir_bit_)                                   \
+    do {                                                                                   \
+        stepgen_match(&(gen_));                                                            \
+        (ocr_) += (gen_).delta;                                                            \
+        if ((gen_).edge) {                                                                 \
+            TCCR1A |= _BV(com0_);                       /* toggle on match */              \
+        } else if (TCCR1A & _BV(com0_)) {                                                  \
+            if ((gen_).level)                                                              \
+                PORTB |= _BV(step_bit_);                                                   \
+            else                                                                           \
+                PORTB &= (uint8_t)~_BV(step_bit_);                                         \
+            TCCR1A &= (uint8_t)~_BV(com0_);             /* disconnected: PORT holds */     \
+        }                                                                                  \
+        if ((gen_).dir)                                                                    \
+            MOTOR_PORT |= _BV(dir_bit_);                                                   \
+        else                                                                               \
+            MOTOR_PORT &= (uint8_t)~_BV(dir_bit_);                                         \
+    } while (0)
+
 ISR(TIMER1_COMPA_vect)
 {
-    uint8_t level = stepgen_match(&gen[0]);
-    OCR1A += gen[0].delta;
-    if (level)
-        TCCR1A |= _BV(COM1A0);                          /* set on match */
-    else
-        TCCR1A &= (uint8_t)~_BV(COM1A0);                /* clear on match */
-    if (gen[0].dir)
-        MOTOR_PORT |= _BV(DIR_R_BIT);
-    else
-        MOTOR_PORT &= (uint8_t)~_BV(DIR_R_BIT);
+    STEP_ISR(gen[0], OCR1A, COM1A0, STEP_R_BIT, DIR_R_BIT);
 }
 
 ISR(TIMER1_COMPB_vect)
 {
-    uint8_t level = stepgen_match(&gen[1]);
-    OCR1B += gen[1].delta;
-    if (level)
-        TCCR1A |= _BV(COM1B0);
-    else
-        TCCR1A &= (uint8_t)~_BV(COM1B0);
-    if (gen[1].dir)
-        MOTOR_PORT |= _BV(DIR_L_BIT);
-    else
-        MOTOR_PORT &= (uint8_t)~_BV(DIR_L_BIT);
+    STEP_ISR(gen[1], OCR1B, COM1B0, STEP_L_BIT, DIR_L_BIT);
 }
 
 void board_motor_cutoff(void)       /* in the ms ISR: the other ISRs cannot run */
 {
     MOTOR_PORT |= _BV(EN_BIT);
-    for (uint8_t w = 0; w < 2; w++) {
-        gen[w].next.half = 0;
-        gen[w].next.frac = 0;
-        gen[w].next.dir = gen[w].cur.dir;
-        gen[w].next_new = 1;
-    }
+    gen[0].next.half = 0;
+    gen[0].next.dir = gen[0].cur.dir;
+    gen[0].next_new = 1;
+    gen[1].next.half = 0;
+    gen[1].next.dir = gen[1].cur.dir;
+    gen[1].next_new = 1;
 }
 
 void board_steppers_enable(uint8_t on)
@@ -132,7 +141,7 @@ void board_led(uint8_t on)
 
 void board_adc_start(uint8_t channel)
 {
-    ADMUX = (uint8_t)(_BV(REFS0) | (channel & 0x07));
+    ADMUX = (uint8_t)(_BV(REFS0) | (channel & 0x1F));  /* 0..7, or 0x1E: the 1.1 V bandgap */
     ADCSRA |= _BV(ADSC);
 }
 
@@ -164,6 +173,10 @@ static void twi_abort(uint8_t e)
     }
 }
 
+/* One TWI step. Failure is a status that says so (no acknowledge, arbitration lost, bus
+ * error) or a timeout; any other status is the step's expected progress. Checking for the
+ * exact expected status instead would add nothing on hardware and fails under simavr 1.6,
+ * whose TWI reports some steps with the wrong code (0x28 after an acknowledged SLA+W). */
 static uint8_t twi_step(uint8_t cr, uint8_t want)
 {
     if (!twi_go(cr))
@@ -171,7 +184,17 @@ static uint8_t twi_step(uint8_t cr, uint8_t want)
     uint8_t s = TW_STATUS;
     if (s == want)
         return 0;
-    return s ? s : TWI_ERR_BUS;
+    switch (s) {
+    case TW_BUS_ERROR:
+        return TWI_ERR_BUS;
+    case TW_MT_SLA_NACK:
+    case TW_MT_DATA_NACK:
+    case TW_MT_ARB_LOST:
+    case TW_MR_SLA_NACK:
+        return s;
+    default:
+        return 0;
+    }
 }
 
 static uint8_t twi_begin(uint8_t addr, uint8_t reg)

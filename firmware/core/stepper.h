@@ -12,14 +12,13 @@
  *                                    delta to add to the compare register and the level the
  *                                    output-compare unit drives at that match.
  *
- * The STEP pins are output-compare pins driven by the timer hardware ("set on match" /
- * "clear on match"), so an edge happens exactly at its compare value, whatever the interrupt
- * latency: the ISR only has to finish before the next compare value, at least
- * STEP_MIN_DELTA ticks later. A half period longer than the 16-bit compare range (rates
- * below 31 steps/s at 2 MHz) is split into waits of at most STEP_CHUNK ticks: during a wait
- * the compare unit is set to drive the level the pin already has, so nothing changes on the
- * pin. The same waits let the ISR pick up a new order within STEP_CHUNK ticks (2 ms) at any
- * rate, including standstill.
+ * The STEP pins are output-compare pins toggled by the timer hardware, so an edge happens
+ * exactly at its compare value, whatever the interrupt latency: the ISR only has to finish
+ * before the next compare value, at least STEP_MIN_DELTA ticks later. A half period longer
+ * than STEP_CHUNK (rates below 250 steps/s, and so everything beyond the 16-bit compare
+ * range) is split into waits of at most STEP_CHUNK ticks during which the board disconnects
+ * the compare unit and holds the pin at its level. The same waits let the ISR pick up a new
+ * order within STEP_CHUNK ticks (2 ms) at any rate, including standstill.
  *
  * The duty cycle is 50 %; a step is a rising edge. DIR changes only while STEP is low, at
  * least STEP_MIN_DELTA ticks (40 us) before the next rising edge (drivers need < 1 us).
@@ -90,9 +89,10 @@ void ramp_stop(ramp_t *r);
 void step_order(int32_t rate_msps, step_order_t *o);
 
 /* Called by the timer ISR at each compare match of this generator's channel. Afterwards
- * g->delta is what to add to the compare register, g->dir the DIR level to write, and the
- * return value the STEP level the compare unit drives at the next match (1 = set on match,
- * 0 = clear on match). Worst case about 130 AVR cycles (benchmarks/bench_firmware.py). */
+ * g->delta is what to add to the compare register, g->edge says whether the next match is an
+ * edge (the unit toggles the pin) or a wait (the pin holds g->level), g->dir is the DIR level
+ * to write; the return value is the STEP level after the next match. The worst case of the
+ * whole ISR is printed by benchmarks/bench_firmware.py. */
 static inline uint8_t stepgen_match(stepgen_t *g)
 {
     uint8_t fresh = 0;
