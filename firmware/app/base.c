@@ -195,8 +195,8 @@ int main(void)
         }
         changed |= motion_plan(&motion, now);
         apply_motion(changed);
-        if (!motion.enabled)
-            board_steppers_enable(0);
+        if (!motion.enabled && board_steps_idle())
+            board_steppers_enable(0);       /* after the last pulse: every counted step ran */
         if (motion.enabled && lk.have_exec)
             board_motor_deadline(lk.last_exec_ms + lk.session.watchdog_ms + BACKSTOP_MS);
         else

@@ -62,6 +62,7 @@ void board_led(uint8_t on);
 void board_steppers_enable(uint8_t on);
 void board_step_order(uint8_t wheel, const step_order_t *o);   /* 0 right, 1 left */
 int32_t board_step_count(uint8_t wheel);
+uint8_t board_steps_idle(void);     /* both generators stopped, STEP pins low */
 /* base: backstop of the command watchdog. After board_motor_deadline(t), the ms interrupt
  * disables the drivers and stops the pulses itself once the clock passes t, unless
  * board_motor_deadline() moved t on or board_motor_disarm() was called. */

@@ -122,6 +122,16 @@ void board_step_order(uint8_t wheel, const step_order_t *o)
     }
 }
 
+uint8_t board_steps_idle(void)
+{
+    uint8_t idle;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+        idle = !gen[0].next_new && !gen[0].cur.half && !gen[0].level
+               && !gen[1].next_new && !gen[1].cur.half && !gen[1].level;
+    }
+    return idle;
+}
+
 int32_t board_step_count(uint8_t wheel)
 {
     int32_t n;

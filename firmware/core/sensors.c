@@ -76,10 +76,10 @@ int16_t sensors_take_gyro(sensors_t *s)
         return 0;
     s->gyro_n = 0;
     q = (num >= 0 ? num + den / 2 : num - den / 2) / den;
-    if (q > 0x7FFF)
-        q = 0x7FFF;
-    else if (q < -0x8000)
-        q = -0x8000;
+    if (q > INT16_MAX)              /* not 0x7FFF / -0x8000: on AVR int has 16 bits and */
+        q = INT16_MAX;              /* -0x8000 is the unsigned 32768 */
+    else if (q < INT16_MIN)
+        q = INT16_MIN;
     return (int16_t)q;
 }
 
