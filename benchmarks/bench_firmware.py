@@ -27,6 +27,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 FW = ROOT / 'firmware'
 BUILD = FW / 'build'
@@ -138,7 +140,7 @@ class Disassembly:
             raise ValueError(f'loop at 0x{addr:x}: not bounded by this analysis')
         visiting.add(addr)
         mn, _, comment, size = self.ins[addr]
-        nxt = addr + 2 * size
+        nxt = addr + size                   # size in bytes
         if mn in ('ret', 'reti'):
             c = self.cost(mn)
         elif mn in ('rjmp', 'jmp'):
@@ -150,9 +152,9 @@ class Disassembly:
             c = max(1 + self._walk(nxt, visiting),
                     2 + self._walk(self._target(comment), visiting))
         elif mn in SKIPS:
-            skipped = self.ins[nxt][3]
+            skipped = self.ins[nxt][3]          # skipping a 1- or 2-word instruction
             c = max(1 + self._walk(nxt, visiting),
-                    1 + skipped + self._walk(nxt + 2 * skipped, visiting))
+                    1 + skipped // 2 + self._walk(nxt + skipped, visiting))
         else:
             c = self.cost(mn) + self._walk(nxt, visiting)
         visiting.discard(addr)
@@ -180,14 +182,110 @@ def isr_rates(name: str) -> float:
     return 0.0
 
 
-def jitter_measured(elf: Path) -> str | None:
-    """Step jitter on the simulated ATmega2560, if the simavr harness is in the tree."""
+def _harness():
+    """The simavr harness of firmware/sim (the SIMAVR engineer's), or None if not there."""
     try:
         sys.path.insert(0, str(ROOT))
-        from firmware.sim import client  # noqa: F401
+        from firmware.sim import client
     except ImportError:
         return None
-    return None
+    if client.tools_missing():
+        return None
+    return client
+
+
+def measure_costs(client) -> dict[str, int]:
+    """Cycles of the main loop's work (firmware/test/avr_cost.c under simavr)."""
+    import os
+    import time
+    import tty
+    subprocess.run(['make', '-s', '-C', str(FW), 'cost'], check=True)
+    with client.Harness(BUILD / 'avr_cost.elf', speed=0.0) as sim:
+        fd = os.open(sim.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(fd)
+        buf, t0 = b'', time.monotonic()
+        while b'\n' not in buf and time.monotonic() - t0 < 120:
+            try:
+                buf += os.read(fd, 256)
+            except BlockingIOError:
+                time.sleep(0.01)
+        os.close(fd)
+    line = buf.split(b'\n')[0].decode()
+    return {k: int(v) for k, v in (f.split('=') for f in line.split())}
+
+
+def grid_jitter(t: np.ndarray) -> tuple[float, float, float]:
+    """(half period, peak, rms) [s] of rising STEP edges against the ideal grid t0 + k h.
+
+    Each recorded edge is a compare match of the unit toggling the pin; fitting the times to
+    a grid of half periods makes the figure independent of which level an edge left behind
+    (simavr 1.6 sometimes fires a compare event twice, which inverts its idea of the level:
+    docs/firmware.md §8). Events within 40 us of the previous one are those duplicates and
+    are dropped first (no real edge comes closer than STEP_MIN_DELTA)."""
+    t = np.sort(t)
+    keep = np.concatenate(([True], np.diff(t) > STEP_MIN_DELTA / STEP_TICK_HZ))
+    t = t[keep]
+    h = np.median(np.diff(t)) / 2          # rising edges: a period apart; the grid is halves
+    k = np.round((t - t[0]) / h)
+    h, c = np.polyfit(k, t, 1)
+    res = t - (c + h * k)
+    return h, float(np.max(np.abs(res))), float(np.sqrt(np.mean(res ** 2)))
+
+
+def measure_jitter(client, rate: int) -> str:
+    """Both wheels at `rate` steps/s on the real base_usb image in a real link session."""
+    import os
+    import time
+    import tty
+    sys.path.insert(0, str(ROOT))
+    from chaos_patrol.link import protocol as p
+    from chaos_patrol.link.eeprom import eeprom_bytes, intel_hex
+    from chaos_patrol.link.hostlink import HostLink, SessionRequest
+    import tempfile
+    key = bytes(range(32))
+    with tempfile.TemporaryDirectory() as tmp:
+        image = Path(tmp) / 'ee.hex'
+        image.write_text(intel_hex(eeprom_bytes(key, 77)))
+        with client.Harness(BUILD / 'base_usb.elf', eeprom=image) as sim:
+            fd = os.open(sim.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            tty.setraw(fd)
+            host = HostLink(key, SessionRequest(250, 67, STEP_RATE_MAX, 2000))
+            dec = p.StreamDecoder(p.TO_HOST)
+            t0 = time.monotonic()
+            os.write(fd, b'\x00' + host.hello(0.0))
+            last_cmd = last_hb = -1.0
+            while time.monotonic() - t0 < 4.0:
+                now = time.monotonic() - t0
+                try:
+                    data = os.read(fd, 256)
+                except BlockingIOError:
+                    data = b''
+                for pk in dec.feed(data):
+                    for f in host.receive(pk, now)[0]:
+                        os.write(fd, f)
+                if host.up and now - last_hb > 0.5:
+                    hb = host.heartbeat(now)
+                    if hb:
+                        os.write(fd, hb)
+                        last_hb = now
+                if host.up and now - last_cmd > 0.05:
+                    c = host.command(1, 1000 * rate, -1000 * rate, now)
+                    if c:
+                        os.write(fd, c[0])
+                        last_cmd = now
+                time.sleep(0.004)
+            edges = sim.edges()
+            os.close(fd)
+    if not host.up:
+        return 'no session came up: not measured'
+    out = []
+    for w, name in ((0, 'right'), (1, 'left')):
+        e = edges[edges['wheel'] == w]
+        t = e['t'][e['t'] > e['t'].max() - 1.5]
+        h, peak, rms = grid_jitter(t)
+        out.append(f'{name}: {1 / (2 * h):.1f} steps/s, edge jitter peak {peak * 1e6:.2f} us, '
+                   f'rms {rms * 1e6:.3f} us over {len(t)} edges')
+    return '; '.join(out)
 
 
 def main() -> None:
@@ -205,12 +303,14 @@ def main() -> None:
     print('worst-case ISR time, counted from the disassembly (longest path + interrupt '
           'response + vector jmp)')
     worst_step_isr = 0
+    worst_latency = 0
     for image, mcu in IMAGES.items():
         pc3 = MCUS[mcu]['pc3']
         dis = Disassembly(BUILD / f'{image}.elf', pc3)
         names = vector_names(mcu)
         load = 0.0
         rows = []
+        handler_cycles = {}
         for sym in sorted(dis.symbols):
             m = re.fullmatch(r'__vector_(\d+)', sym)
             if not m:
@@ -218,11 +318,14 @@ def main() -> None:
             vname = names.get(int(m.group(1)), sym)
             cycles = dis.longest(sym) + (5 if pc3 else 4) + 3
             rate = isr_rates(vname)
+            handler_cycles[vname] = cycles
             load += rate * cycles / F_CPU
             if vname.startswith('TIMER1_COMP'):
                 worst_step_isr = max(worst_step_isr, cycles)
             rows.append(f'  {image:9s} {vname:14s} {cycles:4d} cycles = '
                         f'{cycles / 16:6.2f} us   at {rate:6.0f}/s')
+        if image == 'base':
+            worst_latency = sum(c for n, c in handler_cycles.items())
         print('\n'.join(rows))
         print(f'  {image:9s} CPU load of all ISRs at their worst case: {100 * load:.1f} %')
     print()
@@ -231,16 +334,29 @@ def main() -> None:
     # latency (the other handlers that can be running, worst case all of them once) plus its
     # own time must stay under STEP_MIN_DELTA.
     budget = STEP_MIN_DELTA * F_CPU // STEP_TICK_HZ
-    print(f'step-pulse jitter at the maximum rate ({STEP_RATE_MAX} steps/s):')
-    measured = jitter_measured(BUILD / 'base.elf')
-    if measured:
-        print('  measured under simavr: ' + measured)
-    else:
-        print('  FROM THE DESIGN (not measured): edges come from the Timer1 compare units, '
-              'so jitter = 0 while a handler finishes within STEP_MIN_DELTA = '
-              f'{budget} cycles of its match; the worst step handler takes {worst_step_isr} '
-              'cycles; the fractional half period moves single edges by at most 1 timer tick '
-              f'= {1e6 / STEP_TICK_HZ:.1f} us (target < 20 us)')
+    client = _harness()
+    print(f'step-pulse jitter at the maximum rate ({STEP_RATE_MAX} steps/s, target < 20 us):')
+    if client is not None:
+        print('  MEASURED under simavr (firmware/sim harness, base_usb in a link session): '
+              + measure_jitter(client, STEP_RATE_MAX))
+    print('  from the design: edges come from the Timer1 compare units, so an edge moves '
+          f'only if a handler misses the next compare, {budget} cycles after its match; the '
+          f'worst step handler takes {worst_step_isr} cycles and the worst-case latency '
+          f'(every other handler once before it) {worst_latency} cycles; the fractional half '
+          f'period moves single edges by 1 timer tick = {1e6 / STEP_TICK_HZ:.1f} us')
+    print()
+    if client is None:
+        print('main-loop costs: the simavr harness (firmware/sim) is not there: not measured')
+        return
+    cost = measure_costs(client)
+    print('main-loop costs, MEASURED under simavr (firmware/test/avr_cost.c, cycles at 16 MHz):')
+    for name in ('init', 'aes', 'hello', 'config', 'command', 'heartbeat', 'telemetry',
+                 'plan'):
+        print(f'  {name:10s} {cost[name]:8d} cycles = {cost[name] / 16000:7.2f} ms')
+    per_s = (20 * cost['command'] + 15 * cost['telemetry'] + 2 * cost['heartbeat']
+             + 500 * cost['plan'])
+    print(f'  CPU load of the main loop at 20 Hz commands, 15 Hz telemetry, 2 Hz heartbeats '
+          f'and a ramp in progress: {100 * per_s / F_CPU:.1f} % (+ the ISRs above)')
 
 
 if __name__ == '__main__':

@@ -34,6 +34,10 @@ base_usb_MCU := atmega2560
 base_usb_DEFS := -DBASE_RADIO=0
 
 IMAGES := dongle base base_usb
+# not an image: times the main loop's work for benchmarks/bench_firmware.py
+avr_cost_SRC := test/avr_cost.c $(CORE) board/board_avr.c board/board_atmega2560.c
+avr_cost_MCU := atmega2560
+avr_cost_DEFS :=
 
 all: $(foreach i,$(IMAGES),$(BUILD)/$(i).hex $(BUILD)/$(i).lst)
 
@@ -45,7 +49,7 @@ $(BUILD)/obj/$(1)/%.o: %.c $$(wildcard */*.h) Makefile
 $(BUILD)/$(1).elf: $$($(1)_OBJ)
 	$$(CC) -mmcu=$$($(1)_MCU) $$(CFLAGS) $$(LDFLAGS) $$^ -o $$@
 endef
-$(foreach i,$(IMAGES),$(eval $(call image,$(i))))
+$(foreach i,$(IMAGES) avr_cost,$(eval $(call image,$(i))))
 
 $(BUILD)/%.hex: $(BUILD)/%.elf
 	$(OBJCOPY) -O ihex -R .eeprom $< $@
@@ -59,8 +63,10 @@ size: all
 mcu-%:
 	@echo $($*_MCU)
 
+cost: $(BUILD)/avr_cost.elf
+
 clean:
 	rm -rf $(BUILD)
 
-.PHONY: all size clean
+.PHONY: all size cost clean
 .SECONDARY:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -26,8 +27,9 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 FW = ROOT / 'firmware'
 TICK_HZ = 2_000_000
-MIN_DELTA = 80          # ticks: STEP_MIN_DELTA
-PLAN_MS = 2             # STEP_PLAN_MS
+_HEADER = (FW / 'core' / 'stepper.h').read_text()
+MIN_DELTA = int(re.search(r'#define STEP_MIN_DELTA (\d+)u', _HEADER).group(1))    # ticks
+PLAN_MS = int(re.search(r'#define STEP_PLAN_MS (\d+)u', _HEADER).group(1))
 AVR_TOOLS_HINT = ('the AVR tools are missing: sudo apt-get install gcc-avr avr-libc '
                   'simavr libsimavr-dev avrdude')
 

@@ -9,11 +9,15 @@
 #include "board.h"
 #include "board_pins.h"
 
-#define RX_RING 128u        /* 133 ms of input at 9600 baud: a key derivation fits */
+#if defined(__AVR_ATmega2560__)
+#define RX_RING 256u        /* 266 ms of input at 9600 baud: a HELLO's 162 ms key derivation */
+#else
+#define RX_RING 64u         /* the dongle's main loop never blocks */
+#endif
 #define TX_RING 128u        /* four frames of output */
 
 static volatile uint16_t rx_ring[RX_RING];     /* bytes, or BOARD_UART_LOST as 0xFFFE */
-static volatile uint8_t rx_head, rx_tail;
+static volatile uint8_t rx_head, rx_tail;        /* RX_RING <= 256 */
 static volatile uint8_t tx_ring[TX_RING];
 static volatile uint8_t tx_head, tx_tail;
 static volatile uint32_t millis;

@@ -21,7 +21,7 @@
  * order within STEP_CHUNK ticks (2 ms) at any rate, including standstill.
  *
  * The duty cycle is 50 %; a step is a rising edge. DIR changes only while STEP is low, at
- * least STEP_MIN_DELTA ticks (40 us) before the next rising edge (drivers need < 1 us).
+ * least STEP_MIN_DELTA ticks (100 us) before the next rising edge (drivers need < 1 us).
  * The step counter counts rising edges, + while DIR is forward.
  *
  * Portable C99, no AVR headers: the host tests run exactly this code.
@@ -32,13 +32,14 @@
 #include <stdint.h>
 
 #define STEP_TICK_HZ 2000000UL      /* timer ticks per second: 16 MHz / prescaler 8 */
-#define STEP_MIN_DELTA 80u          /* ticks (40 us): closest compare after the previous one */
+#define STEP_MIN_DELTA 200u         /* ticks (100 us): closest compare after the previous one:
+                                     * > every handler once (bench_firmware.py: 1123 cycles) */
 #define STEP_CHUNK 4000u            /* ticks (2 ms): longest wait between two interrupts */
 #define STEP_PLAN_MS 2u             /* main-loop ramp period [ms] */
 #define STEP_PLAN_MAX_DT_MS 4u      /* a late main loop ramps less, never faster */
 
 /* Hard limits of this firmware; a session asks for limits at or below them. */
-#define STEP_RATE_HARD_MAX 4000u    /* [steps/s]: half period 250 ticks > 3 x STEP_MIN_DELTA */
+#define STEP_RATE_HARD_MAX 4000u    /* [steps/s]: half period 250 ticks > STEP_MIN_DELTA */
 #define STEP_ACCEL_HARD_MAX 20000u  /* [steps/s^2] */
 
 /* One wheel's order to the ISR: the half period of the step signal and the direction. */
@@ -93,7 +94,12 @@ void step_order(int32_t rate_msps, step_order_t *o);
  * edge (the unit toggles the pin) or a wait (the pin holds g->level), g->dir is the DIR level
  * to write; the return value is the STEP level after the next match. The worst case of the
  * whole ISR is printed by benchmarks/bench_firmware.py. */
-static inline uint8_t stepgen_match(stepgen_t *g)
+#if defined(__GNUC__)
+#define STEP_ISR_INLINE static inline __attribute__((always_inline))
+#else
+#define STEP_ISR_INLINE static inline
+#endif
+STEP_ISR_INLINE uint8_t stepgen_match(stepgen_t *g)
 {
     uint8_t fresh = 0;
     if (g->edge) {
@@ -106,7 +112,9 @@ static inline uint8_t stepgen_match(stepgen_t *g)
         g->elapsed += g->delta;
     }
     if (g->next_new) {
-        g->cur = g->next;
+        g->cur.half = g->next.half;     /* field by field: a struct copy is a loop on AVR */
+        g->cur.frac = g->next.frac;
+        g->cur.dir = g->next.dir;
         g->next_new = 0;
         fresh = 1;
     }
