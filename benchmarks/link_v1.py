@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import ClassVar, Iterable, Union
 
 from chaos_patrol.link.cobs import CobsError, cobs_decode, cobs_encode
-from chaos_patrol.link.crc import crc16_ccitt
+from link_v1_crc import crc16_ccitt
 
 PROTOCOL_VERSION = 1
 MAX_WIRE_FRAME = 32           # bytes on the wire, delimiter included (one radio payload)

@@ -46,10 +46,11 @@ serial_bridge_node:               # docs/serial.md (port, udev, emulator), docs/
   ros__parameters:
     port: /dev/ttyUSB0            # prefer /dev/serial/by-id/usb-...; robot.launch.py port:=...
     baud: 9600
-    command_rate_hz: 20.0         # 16-byte commands: 33 % of the 960 B/s downlink
-    telemetry_rate_hz: 15.0       # 31-byte telemetry: 48 % of the uplink
+    link_key_file: ''             # chaos_patrol_keygen --link ...: '' = the PUBLIC demo key
+    command_rate_hz: 20.0         # 23-byte commands: 48 % of the 960 B/s downlink
+    telemetry_rate_hz: 15.0       # 32-byte telemetry: 50 % of the uplink
     heartbeat_rate_hz: 2.0
-    watchdog_s: 0.25              # MCU stops the motors 0.25 s after the last valid command
+    watchdog_s: 0.25              # MCU stops the motors 0.25 s after the last executed command
     link_timeout_s: 0.4
     reconnect_period_s: 0.5
     hello_retry_s: 0.5

@@ -1,6 +1,7 @@
 """The real robot: reference_node, controller_node and serial_bridge_node (config/robot.yaml).
 
     ros2 launch chaos_patrol robot.launch.py [port:=/dev/serial/by-id/...] [namespace:=robot1]
+        [link_key_file:=robot1.link.key]
 """
 
 import os
@@ -25,10 +26,15 @@ def generate_launch_description():
                               description='namespace of the whole graph'),
         DeclareLaunchArgument('port', default_value='/dev/ttyUSB0',
                               description='serial port of the base MCU'),
+        DeclareLaunchArgument('link_key_file', default_value='',
+                              description='the robot\'s link key (chaos_patrol_keygen --link); '
+                                          'empty: the PUBLIC demo key'),
         Node(executable='reference_node', name='reference_node', parameters=[params],
              **common),
         Node(executable='controller_node', name='controller_node', parameters=[params],
              **common),
         Node(executable='serial_bridge_node', name='serial_bridge_node',
-             parameters=[params, {'port': LaunchConfiguration('port')}], **common),
+             parameters=[params, {'port': LaunchConfiguration('port'),
+                                  'link_key_file': LaunchConfiguration('link_key_file')}],
+             **common),
     ])

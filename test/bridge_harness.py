@@ -23,6 +23,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import Imu, Range  # noqa: E402
 
+from chaos_patrol.keys import DEMO_LINK_KEY  # noqa: E402
 from chaos_patrol.link.emulator import (EmulatorConfig, LinkFaults,  # noqa: E402
                                         make_emulator)
 from chaos_patrol.nodes.serial_bridge_node import SerialBridgeNode  # noqa: E402
@@ -53,11 +54,13 @@ class BridgeHarness:
 
     def __init__(self, context, tmp_path, faults: LinkFaults | None = None,
                  params: dict | None = None, pose=(1.0, 1.0, 0.0), ranging=None, robot=None,
-                 emulator_config=None, seed: int = 0, start_emulator: bool = True):
-        self.link = str(tmp_path / 'robot_tty')
+                 emulator_config=None, seed: int = 0, start_emulator: bool = True,
+                 mcu_link_key: bytes | None = DEMO_LINK_KEY, link_path=None):
+        self.link = str(link_path or tmp_path / 'robot_tty')
         self.emu = make_emulator(robot_params=robot, ranging_config=ranging,
                                  config=emulator_config or EmulatorConfig(), faults=faults,
-                                 link_path=self.link, seed=seed, pose=pose)
+                                 link_path=self.link, seed=seed, pose=pose,
+                                 link_key=mcu_link_key)
         if start_emulator:
             self.emu.start()
         overrides = [Parameter('port', value=self.link)]

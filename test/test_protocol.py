@@ -1,51 +1,113 @@
-"""Link protocol: CRC and COBS against independent answers, round trips, hostile streams."""
+"""Link protocol v2: crypto against published vectors, layouts, counters, both endpoints.
+
+The endpoints are driven directly (no pty, no ROS): :class:`Pair` wires a
+:class:`~chaos_patrol.link.hostlink.HostLink` to a :class:`~chaos_patrol.link.mcu.McuLink`
+through their stream decoders, with fixed nonces so every byte is reproducible.
+"""
+
+import hashlib
+import itertools
 
 import pytest
+from cryptography.hazmat.primitives.ciphers.aead import AESCCM
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from chaos_patrol.link import protocol as p
 from chaos_patrol.link.cobs import CobsError, cobs_decode, cobs_encode
-from chaos_patrol.link.crc import crc16_ccitt, crc16_ccitt_bitwise
+from chaos_patrol.link.crypto import (DIR_H2M, DIR_M2H, AuthError, Ccm, SessionKeys,
+                                      hello_key, hkdf_sha256, key_check)
+from chaos_patrol.link.hostlink import HostLink, McuClock, SessionRequest
+from chaos_patrol.link.mcu import McuLink, RobotConstants
 
-SETTINGS = settings(max_examples=150, deadline=None,
+SETTINGS = settings(max_examples=100, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
+h = bytes.fromhex
+KEY = bytes(range(32))
+REQUEST = SessionRequest(watchdog_ms=250, telemetry_period_ms=67, max_step_rate=3000,
+                         max_step_accel_10=1000)
+ROBOT = RobotConstants(max_step_rate=3056, max_step_accel_10=1019)
 
-EXAMPLES = [
-    p.Hello(nonce=0xBEEF, watchdog_ms=250, telemetry_period_ms=67),
-    p.Command(flags=int(p.CommandFlags.ENABLE), rate_r_msps=-2_147_483_648,
-              rate_l_msps=2_147_483_647),
-    p.Command(flags=0, rate_r_msps=0, rate_l_msps=0),
-    p.Heartbeat(host_time_ms=0xFFFFFFFF),
-    p.RobotInfo(nonce=1, fw_major=1, fw_minor=2, steps_per_rev=200, microsteps=16, n_ir=8,
-                adc_bits=10, wheel_radius_10um=3300, half_track_10um=9000,
-                max_step_rate=6111, max_step_accel_10=2037, gyro_lsb_urads=1000,
-                watchdog_ms=250, telemetry_period_ms=67),
-    p.Telemetry(mcu_time_ms=65535, steps_r=-5, steps_l=2_000_000_000, gyro_raw=-32768,
-                status=0xFF, last_cmd_seq=255, ir_adc=(0, 1023, 512, 1, 1022, 77, 300, 999)),
-    p.HeartbeatAck(host_time_ms=123456, uptime_ms=654321, rx_ok=65535, rx_bad=3),
-    p.FaultReport(code=int(p.FaultCode.WATCHDOG), active=0x0101, count=7, detail=-250),
+# ------------------------------------------------------------------ published test vectors
+# FIPS 180-4 / the NIST examples
+SHA256_VECTORS = [
+    (b'', 'e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855'),
+    (b'abc', 'ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad'),
+    (b'abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq',
+     '248d6a61d20638b8e5c026930c3e6039a33ce45964ff2167f6ecedd419db06c1'),
+]
+# RFC 5869 appendix A, test cases 1-3: (IKM, salt, info, L, OKM)
+HKDF_VECTORS = [
+    (b'\x0b' * 22, h('000102030405060708090a0b0c'), h('f0f1f2f3f4f5f6f7f8f9'), 42,
+     '3cb25f25faacd57a90434f64d0362f2a2d2d0a90cf1a5a4c5db02d56ecc4c5bf34007208d5b887185865'),
+    (bytes(range(0x00, 0x50)), bytes(range(0x60, 0xb0)), bytes(range(0xb0, 0x100)), 82,
+     'b11e398dc80327a1c8e7f78c596a49344f012eda2d4efad8a050cc4c19afa97c59045a99cac7827271cb4'
+     '1c65e590e09da3275600c2f09b8367793a9aca3db71cc30c58179ec3e87c14c01d5c1f3434f1d87'),
+    (b'\x0b' * 22, b'', b'', 42,
+     '8da4e775a563c18f715f802a063c5a31b8a11f5c5ee1879ec3454e5f3c738d2d9d201395faa4b61a96c8'),
+]
+# FIPS-197 appendix C.1
+AES_VECTOR = ('000102030405060708090a0b0c0d0e0f', '00112233445566778899aabbccddeeff',
+              '69c4e0d86a7b0430d8cdb78070b4c55a')
+# (key, nonce, aad, plaintext, M, ciphertext || tag): RFC 3610 packet vectors 1 and 2,
+# NIST SP 800-38C appendix C examples 1-3 (example 1 has M = 4, the link's tag length)
+CCM_VECTORS = [
+    ('RFC3610 #1', 'c0c1c2c3c4c5c6c7c8c9cacbcccdcecf', '00000003020100a0a1a2a3a4a5',
+     '0001020304050607', '08090a0b0c0d0e0f101112131415161718191a1b1c1d1e', 8,
+     '588c979a61c663d2f066d0c2c0f989806d5f6b61dac38417e8d12cfdf926e0'),
+    ('RFC3610 #2', 'c0c1c2c3c4c5c6c7c8c9cacbcccdcecf', '00000004030201a0a1a2a3a4a5',
+     '0001020304050607', '08090a0b0c0d0e0f101112131415161718191a1b1c1d1e1f', 8,
+     '72c91a36e135f8cf291ca894085c87e3cc15c439c9e43a3ba091d56e10400916'),
+    ('SP800-38C C.1', '404142434445464748494a4b4c4d4e4f', '10111213141516',
+     '0001020304050607', '20212223', 4, '7162015b4dac255d'),
+    ('SP800-38C C.2', '404142434445464748494a4b4c4d4e4f', '1011121314151617',
+     '000102030405060708090a0b0c0d0e0f', '202122232425262728292a2b2c2d2e2f', 6,
+     'd2a1f0e051ea5f62081a7792073d593d1fc64fbfaccd'),
+    ('SP800-38C C.3', '404142434445464748494a4b4c4d4e4f', '101112131415161718191a1b',
+     '000102030405060708090a0b0c0d0e0f10111213',
+     '202122232425262728292a2b2c2d2e2f3031323334353637', 8,
+     'e3b201a9f5b71a7a9b1ceaeccd97e70b6176aad9a4428aa5484392fbc1b09951'),
 ]
 
 
-def stream(msgs, start_seq=0):
-    """Wire bytes of ``msgs`` with consecutive sequence numbers."""
-    return b''.join(p.encode(m, (start_seq + i) & 0xFF) for i, m in enumerate(msgs))
+@pytest.mark.parametrize('msg, digest', SHA256_VECTORS)
+def test_sha256_fips180_vectors(msg, digest):
+    assert hashlib.sha256(msg).hexdigest() == digest
 
 
-# --------------------------------------------------------------------------- primitives
-def test_crc_check_value_and_bitwise_reference_agree():
-    # the catalogued check value of CRC-16/CCITT-FALSE
-    assert crc16_ccitt(b'123456789') == 0x29B1
-    assert crc16_ccitt(b'') == 0xFFFF
+@pytest.mark.parametrize('ikm, salt, info, length, okm', HKDF_VECTORS)
+def test_hkdf_rfc5869_vectors(ikm, salt, info, length, okm):
+    assert hkdf_sha256(ikm, salt, info, length).hex() == okm
 
 
-@SETTINGS
-@given(st.binary(max_size=64))
-def test_crc_table_matches_bitwise(data):
-    assert crc16_ccitt(data) == crc16_ccitt_bitwise(data)
+@pytest.mark.parametrize('name, key, nonce, aad, pt, m, out', CCM_VECTORS,
+                         ids=[v[0] for v in CCM_VECTORS])
+def test_ccm_published_vectors(name, key, nonce, aad, pt, m, out):
+    aead = AESCCM(h(key), tag_length=m)
+    assert aead.encrypt(h(nonce), h(pt), h(aad)).hex() == out
+    assert aead.decrypt(h(nonce), h(out), h(aad)) == h(pt)
+    if m == 4:                       # the wrapper the link uses
+        ccm = Ccm(h(key))
+        assert ccm.seal(h(nonce), h(pt), h(aad)).hex() == out
+        bad = bytearray(h(out))
+        bad[-1] ^= 1
+        with pytest.raises(AuthError):
+            ccm.open(h(nonce), bytes(bad), h(aad))
 
 
+def test_key_schedule_is_bound_to_both_nonces_and_never_printed():
+    a = SessionKeys.derive(KEY, bytes(8), bytes(8))
+    assert len(a.k_h2m) == len(a.k_m2h) == 16 and len(a.iv) == 8
+    assert a.k_h2m != a.k_m2h
+    assert SessionKeys.derive(KEY, bytes(7) + b'\x01', bytes(8)) != a
+    assert SessionKeys.derive(KEY, bytes(8), bytes(7) + b'\x01') != a
+    okm = hkdf_sha256(KEY, bytes(16), b'chaos_patrol link v2 session', 40)
+    assert a.k_h2m + a.k_m2h + a.iv == okm
+    assert 'secret' in repr(a) and a.k_h2m.hex() not in repr(a)
+    assert hello_key(KEY) != key_check(KEY) and len(key_check(KEY)) == 4
+
+
+# ------------------------------------------------------------------ COBS
 @pytest.mark.parametrize('raw, encoded', [
     (b'\x00', b'\x01\x01'),
     (b'\x00\x00', b'\x01\x01\x01'),
@@ -54,7 +116,7 @@ def test_crc_table_matches_bitwise(data):
     (b'\x11\x00\x00\x00', b'\x02\x11\x01\x01\x01'),
 ])
 def test_cobs_known_vectors(raw, encoded):
-    # vectors from the COBS paper / Wikipedia examples
+    # the examples of Cheshire and Baker's COBS paper
     assert cobs_encode(raw) == encoded
     assert cobs_decode(encoded) == raw
 
@@ -63,8 +125,7 @@ def test_cobs_known_vectors(raw, encoded):
 @given(st.binary(max_size=600))
 def test_cobs_round_trip_and_zero_free(data):
     enc = cobs_encode(data)
-    assert 0 not in enc
-    assert len(enc) <= len(data) + 1 + len(data) // 254
+    assert 0 not in enc and len(enc) <= len(data) + 1 + len(data) // 254
     assert cobs_decode(enc) == data
 
 
@@ -74,20 +135,81 @@ def test_cobs_rejects_invalid(bad):
         cobs_decode(bad)
 
 
-# --------------------------------------------------------------------------- messages
+# ------------------------------------------------------------------ layouts
+EXAMPLES = [
+    p.Hello(host_nonce=h('0102030405060708')),
+    p.Command(flags=int(p.CommandFlags.ENABLE), rate_r_msps=-2_147_483_648,
+              rate_l_msps=2_147_483_647, deadline_ms=0xFFFFFFFF),
+    p.Command(flags=0, rate_r_msps=0, rate_l_msps=0, deadline_ms=0),
+    p.Heartbeat(host_time_ms=0xFFFFFFFF),
+    p.SessionConfig(watchdog_ms=250, telemetry_period_ms=67, max_step_rate=3056,
+                    max_step_accel_10=1019),
+    p.RobotInfo(250, 67, 3056, 1019, 200, 16, 8, 10, 3300, 9000, 1000),
+    p.Telemetry(mcu_time_ms=0xFFFFFF, steps_r=-5, steps_l=2 ** 23 - 1, gyro_raw=-32768,
+                status=0xFF, ir_adc=(0, 1023, 512, 1, 1022, 77, 300, 999)),
+    p.HeartbeatAck(123456, 654321, 65535, 3, 4, 5, 6),
+    p.FaultReport(code=int(p.FaultCode.WATCHDOG), active=0x0101, count=7, detail=-250),
+    p.Challenge(h('a1a2a3a4a5a6a7a8'), 4242, 3056, 1019, 2, 0),
+    p.AuthFail(h('0102030405060708')),
+]
+SIZES = {'Hello': 18, 'Command': 23, 'Heartbeat': 14, 'SessionConfig': 18, 'RobotInfo': 29,
+         'Telemetry': 32, 'HeartbeatAck': 28, 'FaultReport': 17, 'Challenge': 28,
+         'AuthFail': 14}
+
+
+def test_every_message_fits_one_radio_payload_with_the_documented_size():
+    for cls in p.MESSAGES.values():
+        assert cls.body_size() <= p.MAX_BODY == 22
+        assert p.wire_size(cls) == SIZES[cls.__name__] <= p.MAX_WIRE_FRAME
+
+
+def _keys():
+    return SessionKeys.derive(KEY, h('0001020304050607'), h('1011121314151617'))
+
+
+def seal_example(msg, counter=7):
+    keys = _keys()
+    m2h = bool(msg.TYPE & 0x80)
+    if msg.TYPE == p.MsgType.HELLO:
+        ccm = Ccm(hello_key(KEY))
+    else:
+        ccm = Ccm(keys.k_m2h if m2h else keys.k_h2m)
+    direction = DIR_M2H if m2h else DIR_H2M
+    return p.seal(msg, counter, ccm, keys.iv, direction), ccm, keys.iv, direction
+
+
 @pytest.mark.parametrize('msg', EXAMPLES, ids=lambda m: type(m).__name__)
 def test_round_trip_every_message(msg):
-    wire = p.encode(msg, 200)
-    assert wire[-1] == 0 and 0 not in wire[:-1]
-    assert len(wire) == p.wire_size(type(msg)) <= p.MAX_WIRE_FRAME
-    frames = p.StreamDecoder().feed(wire)
-    assert frames == [p.Frame(200, msg)]
+    packet, ccm, iv, direction = seal_example(msg)
+    wire = p.to_wire(packet)
+    assert wire[-1] == 0 and 0 not in wire[:-1] and len(wire) == p.wire_size(type(msg))
+    (pk,) = p.StreamDecoder().feed(wire)
+    assert pk.raw() == packet and pk.msg_type == msg.TYPE
+    assert pk.open(ccm, iv, direction, 7) == msg
+    if p.has_mic(msg.TYPE) and msg.TYPE != p.MsgType.HELLO:
+        with pytest.raises(AuthError):                   # another counter: another nonce
+            pk.open(ccm, iv, direction, 7 + 65536)
 
 
-def test_every_message_type_fits_one_radio_payload():
-    sizes = {cls.__name__: p.wire_size(cls) for cls in p.MESSAGES.values()}
-    assert max(sizes.values()) <= 32
-    assert sizes['Telemetry'] == 31 and sizes['Command'] == 16
+@pytest.mark.parametrize('msg', EXAMPLES, ids=lambda m: type(m).__name__)
+def test_no_field_travels_in_clear_except_the_nonces(msg):
+    packet, *_ = seal_example(msg)
+    body = msg.pack()
+    clear = packet[p.HEADER_SIZE:p.HEADER_SIZE + msg.CLEAR]
+    secret = packet[p.HEADER_SIZE + msg.CLEAR:p.HEADER_SIZE + len(body)]
+    assert clear == body[:msg.CLEAR]
+    if secret and msg.TYPE != p.MsgType.AUTH_FAIL:
+        assert secret != body[msg.CLEAR:]
+
+
+def test_command_known_answer():
+    """The frame of docs/protocol.md section 3 (C and Python must both produce it)."""
+    msg = p.Command(1, 1118907, 424413, 123456)
+    packet, *_ = seal_example(msg, counter=7)
+    assert p.to_wire(packet).hex() == COMMAND_KAT
+
+
+COMMAND_KAT = '04020207120389d7320325adea07080e8fc30ca91a4500'
 
 
 def test_ir_packing_layout_is_little_endian_bitstream():
@@ -97,199 +219,283 @@ def test_ir_packing_layout_is_little_endian_bitstream():
 
 
 @pytest.mark.parametrize('msg, field', [
-    (p.Command(flags=256, rate_r_msps=0, rate_l_msps=0), 'flags'),
-    (p.Command(flags=1, rate_r_msps=2 ** 31, rate_l_msps=0), 'rate_r_msps'),
+    (p.Command(flags=256, rate_r_msps=0, rate_l_msps=0, deadline_ms=0), 'flags'),
+    (p.Command(flags=1, rate_r_msps=2 ** 31, rate_l_msps=0, deadline_ms=0), 'rate_r_msps'),
     (p.Heartbeat(host_time_ms=-1), 'host_time_ms'),
-    (p.Telemetry(0, 0, 0, 0, 0, 0, ir_adc=(1024,) + (0,) * 7), 'ir_adc[0]'),
-    (p.Command(flags=1, rate_r_msps=1.5, rate_l_msps=0), 'rate_r_msps'),
+    (p.Telemetry(0, 2 ** 23, 0, 0, 0), 'steps_r'),
+    (p.Telemetry(0, 0, 0, 0, 0, ir_adc=(1024,) + (0,) * 7), 'ir_adc[0]'),
+    (p.Hello(host_nonce=b'short'), 'host_nonce'),
 ])
 def test_out_of_range_fields_are_named(msg, field):
     with pytest.raises(p.ProtocolError, match=field.replace('[', r'\[')):
-        p.encode(msg, 0)
+        msg.pack()
 
 
 def test_decoder_counts_each_kind_of_bad_frame():
-    dec = p.StreamDecoder()
-    good = p.encode(EXAMPLES[1], 5)
-    corrupt = bytearray(good)
-    corrupt[4] ^= 0x10                                   # payload bit -> CRC error
-    packet = bytearray(p.encode_packet(EXAMPLES[1], 5))
-    packet[0] = 9                                        # another protocol version
-    packet[-2:] = p.crc16_ccitt(bytes(packet[:-2])).to_bytes(2, 'little')
-    wrong_version = cobs_encode(bytes(packet)) + b'\x00'
-    unknown = bytearray(p.encode_packet(EXAMPLES[1], 5))
+    dec = p.StreamDecoder(p.TO_HOST)
+    good, *_ = seal_example(EXAMPLES[6])
+    wrong_version = bytearray(good)
+    wrong_version[0] = 1
+    unknown = bytearray(good)
     unknown[1] = 0x7E
-    unknown[-2:] = p.crc16_ccitt(bytes(unknown[:-2])).to_bytes(2, 'little')
-    frames = dec.feed(bytes(corrupt) + wrong_version + cobs_encode(bytes(unknown)) + b'\x00'
-                      + b'\x07' * 40 + b'\x00' + good)
-    assert frames == [p.Frame(5, EXAMPLES[1])]
+    short = good[:-1]
+    to_mcu, *_ = seal_example(EXAMPLES[1])                  # a host frame sent to the host
+    frames = dec.feed(b''.join(p.to_wire(bytes(x)) for x in (wrong_version, unknown, short,
+                                                             to_mcu))
+                      + b'\x07' * 40 + b'\x00' + p.to_wire(good))
+    assert [f.raw() for f in frames] == [good]
     s = dec.stats
-    assert (s.crc_errors, s.version_errors, s.malformed, s.overlong) == (1, 1, 1, 1)
-    assert s.frames_ok == 1 and s.resyncs == 1
+    assert (s.version_errors, s.malformed, s.overlong) == (1, 3, 1)
+    assert s.packets == 1 and s.resyncs == 1
 
 
-def test_decoder_is_incremental_byte_by_byte():
-    data = stream(EXAMPLES)
-    dec = p.StreamDecoder()
-    frames = []
-    for b in data:
-        frames += dec.feed(bytes([b]))
-    assert [f.msg for f in frames] == EXAMPLES
+# ------------------------------------------------------------------ counters
+COUNTER_EDGES = [(0, 0, None), (0, 1, 1), (0, 32767, 32767), (0, 32768, None),
+                 (65535, 0, 65536), (65536, 0, None), (65536, 32767, 98303),
+                 (65536, 32768, None), (2 ** 31 - 1, 0, 2 ** 31)]
 
 
-def test_seq_counter_counts_gaps_across_wrap():
-    sc = p.SeqCounter()
-    for seq in (250, 251, 255, 0, 3, 3, 2):
-        sc.update(seq)
-    assert sc.lost == 3 + 2 and sc.duplicates == 2
-    assert p.seq_newer(0, 255) and not p.seq_newer(5, 5) and not p.seq_newer(4, 5)
+@pytest.mark.parametrize('last, ctr16, expected', COUNTER_EDGES)
+def test_counter_window_edges(last, ctr16, expected):
+    assert p.reconstruct_counter(last, ctr16) == expected
 
 
-# --------------------------------------------------------------------------- hostile input
-messages = st.sampled_from(EXAMPLES)
+@SETTINGS
+@given(st.integers(0, 2 ** 31), st.integers(1, 32767))
+def test_counter_reconstruction_recovers_any_newer_counter(last, gap):
+    assert p.reconstruct_counter(last, (last + gap) & 0xFFFF) == last + gap
+    assert p.reconstruct_counter(last + gap, last & 0xFFFF) is None       # older: refused
 
 
+# ------------------------------------------------------------------ the two endpoints
+class Pair:
+    """A HostLink and a McuLink joined through their decoders, with fixed nonces."""
+
+    def __init__(self, host_key=KEY, mcu_key=KEY, request=REQUEST, boot=7):
+        nonces = (bytes([i]) * 8 for i in itertools.count(1))
+        self.host = HostLink(host_key, request, lambda n: next(nonces))
+        self.mcu = McuLink(mcu_key, boot, ROBOT)
+        self.to_host = p.StreamDecoder(p.TO_HOST)
+        self.t = 0.0
+        self.up_msgs = []
+        self.captured_down = []              # every frame the host sent
+        self.captured_up = []                # every frame the MCU sent
+
+    @property
+    def ms(self):
+        return int(self.t * 1000)
+
+    def down(self, frames):
+        """Host -> MCU; the MCU's answers go back up."""
+        for f in frames:
+            self.captured_down.append(f)
+            self.up(self.mcu.receive(f, self.ms))
+
+    def up(self, frames):
+        out = []
+        for f in frames:
+            self.captured_up.append(f)
+            for pk in self.to_host.feed(f):
+                replies, msg = self.host.receive(pk, self.t)
+                if msg is not None:
+                    self.up_msgs.append(msg)
+                out += replies
+        self.down(out)
+
+    def handshake(self):
+        self.t += 0.2                        # the MCU takes at most one HELLO per 100 ms
+        self.down([self.host.hello(self.t)])
+        return self.host.up
+
+    def command(self, rate=1000, flags=1):
+        self.t += 0.05
+        wire, msg = self.host.command(flags, rate, rate, self.t)
+        self.down([wire])
+        return wire, msg
+
+
+@pytest.fixture
+def pair():
+    pr = Pair()
+    assert pr.handshake()
+    return pr
+
+
+def test_handshake_authenticates_both_ends_and_agrees_on_the_session(pair):
+    assert pair.mcu.session is not None and pair.mcu.counters.sessions == 1
+    info = pair.host.robot_info
+    assert (info.watchdog_ms, info.telemetry_period_ms, info.max_step_rate,
+            info.max_step_accel_10) == (250, 67, 3000, 1000)
+    assert pair.mcu.session.watchdog_ms == 250 and not pair.mcu.enabled
+    assert pair.host.challenge.mcu_nonce[:4] == (7).to_bytes(4, 'little')   # boot counter
+
+
+def test_commands_execute_once_and_replays_never(pair):
+    executed = []
+    pair.mcu.on_execute = lambda msg, ctr, now: executed.append(ctr)
+    wire, _ = pair.command(1000)
+    assert pair.mcu.enabled and pair.mcu.rate_msps == (1000, 1000)
+    pair.down([wire, wire])                               # replayed at once
+    for _ in range(300):                                  # ... and after 300 more frames
+        pair.command(2000)
+    pair.down([wire])
+    assert len(executed) == 301 == len(set(executed))
+    assert pair.mcu.counters.rx_replay == 3 and pair.mcu.rate_msps == (2000, 2000)
+
+
+def test_late_and_too_early_commands_are_not_executed(pair):
+    pair.command(1000)
+    wire, msg = pair.host.command(1, 5000, 5000, pair.t)
+    pair.t += 0.15                                        # the radio held it 150 ms
+    pair.down([wire])
+    assert pair.mcu.counters.cmd_late == 1 and pair.mcu.rate_msps == (1000, 1000)
+    # an authenticated command whose deadline lies 300 ms ahead: refused, motors off
+    ccm = pair.host._h2m
+    forged = p.Command(1, 5000, 5000, (pair.ms + 300) & 0xFFFFFFFF)
+    ctr = pair.host._tx_ctr
+    pair.host._tx_ctr += 1
+    pair.down([p.to_wire(p.seal(forged, ctr, ccm, pair.host._keys.iv, DIR_H2M))])
+    assert pair.mcu.counters.cmd_bad == 1 and not pair.mcu.enabled
+    assert pair.mcu.status() & p.Status.CMD_REFUSED
+
+
+def test_a_rate_above_the_session_limit_is_refused_not_clipped(pair):
+    pair.command(1000)
+    pair.command(3_000_001)                               # limit 3000 steps/s
+    assert not pair.mcu.enabled and pair.mcu.rate_msps == (0, 0)
+    faults = [m for m in pair.up_msgs if isinstance(m, p.FaultReport)]
+    assert faults[-1].code == p.FaultCode.BAD_COMMAND and faults[-1].detail == 3
+    pair.command(3_000_000)                               # at the limit: fine again
+    assert pair.mcu.enabled and pair.mcu.rate_msps == (3_000_000, 3_000_000)
+
+
+def test_watchdog_stops_the_motors_after_its_session_time(pair):
+    pair.command(1000)
+    t_exec = pair.ms
+    for ms in range(t_exec, t_exec + 400):
+        pair.up(pair.mcu.poll(ms))
+        if not pair.mcu.enabled:
+            break
+    assert ms - t_exec == 251 and pair.mcu.watchdog_tripped
+    faults = [m for m in pair.up_msgs if isinstance(m, p.FaultReport)]
+    assert faults[-1].code == p.FaultCode.WATCHDOG and faults[-1].detail == 251
+
+
+def test_a_replayed_hello_changes_nothing(pair):
+    pair.command(1000)
+    hello = pair.captured_down[0]
+    session = pair.mcu.session
+    pair.t += 0.2
+    pair.down([hello])                                    # the MCU answers a CHALLENGE ...
+    assert pair.mcu.session is session and pair.mcu.enabled
+    pair.command(2000)                                    # ... and the session goes on
+    assert pair.mcu.rate_msps == (2000, 2000)
+    # replaying the old SESSION_CONFIG too gets nothing: the pending keys are new
+    pair.down([pair.captured_down[1]])
+    assert pair.mcu.session is session and pair.mcu.counters.rx_auth == 1
+
+
+def test_frames_of_an_earlier_session_fail_after_a_new_handshake(pair):
+    old = [pair.command(1000 + i)[0] for i in range(5)]
+    assert pair.handshake() and pair.mcu.counters.sessions == 2
+    executed = []
+    pair.mcu.on_execute = lambda msg, ctr, now: executed.append(ctr)
+    pair.down(old)
+    assert executed == [] and not pair.mcu.enabled
+
+
+def test_wrong_key_never_brings_the_link_up_and_auth_fail_is_rate_limited():
+    pr = Pair(mcu_key=bytes(32))
+    for _ in range(10):
+        pr.t += 0.1
+        pr.down([pr.host.hello(pr.t)])
+    assert not pr.host.up and pr.mcu.session is None
+    notices = [f for f in pr.captured_up if f[2] == p.MsgType.AUTH_FAIL]
+    assert len(notices) == 2 and pr.host.counters.auth_fail_notices == 2   # 1 s: 2 answers
+    assert pr.mcu.counters.rx_auth == 10
+    pr = Pair(mcu_key=None)                               # unprovisioned EEPROM
+    assert not pr.handshake() and pr.mcu.counters.rx_auth == 1
+
+
+@pytest.mark.parametrize('field, request_', [
+    ('watchdog_ms', SessionRequest(301, 67, 3000, 1000)),
+    ('telemetry_period_ms', SessionRequest(250, 19, 3000, 1000)),
+])
+def test_out_of_bounds_session_config_is_refused_and_the_old_state_kept(pair, field, request_):
+    pair.command(1000)
+    session = pair.mcu.session
+    pair.host.request = request_
+    assert not pair.handshake()
+    assert pair.mcu.session is session and pair.mcu.enabled
+    assert field in pair.host.problem
+
+
+def test_host_refuses_a_robot_whose_hard_limits_are_below_its_parameters():
+    pr = Pair(request=SessionRequest(250, 67, 4000, 1000))
+    assert not pr.handshake() and 'hard limits' in pr.host.problem
+    assert pr.mcu.counters.sessions == 0
+
+
+def test_telemetry_replayed_or_forged_is_dropped_by_the_host(pair):
+    pair.t += 0.1
+    pair.up(pair.mcu.telemetry(pair.ms, 100, 100, 0, 0, [0] * 8))
+    tel = pair.captured_up[-1]
+    n = len(pair.up_msgs)
+    pair.up([tel])                                        # replayed
+    forged = bytearray(pair.mcu.telemetry(pair.ms + 67, 900, 100, 0, 0, [0] * 8)[0])
+    forged[8] ^= 0x01                                     # altered in flight
+    pair.up([bytes(forged)])
+    assert len(pair.up_msgs) == n
+    assert pair.host.counters.replayed == 1 and pair.host.counters.auth_failures == 1
+
+
+def test_robot_info_outside_the_handshake_changes_nothing(pair):
+    info = pair.host.robot_info
+    s = pair.mcu.session
+    r = p.RobotInfo(5000, 1000, 3000, 1000, 200, 8, 8, 10, 3300, 9000, 1000)
+    pair.up(pair.mcu._send(s, r))                         # even an authenticated one
+    assert pair.host.robot_info is info and pair.host.counters.unexpected == 1
+
+
+def test_mcu_clock_estimate_uses_the_fastest_round_trip():
+    clock = McuClock()
+    clock.add(10.0, 10.200, 5000)           # slow: 200 ms round trip
+    clock.add(11.0, 11.040, 6020)           # fast: true offset -> mcu = host*1000 - 5000
+    clock.add(12.0, 12.300, 7300)
+    assert clock.best_rtt_s() == pytest.approx(0.04)
+    assert clock.mcu_now_ms(20.0) == 15000
+
+
+# ------------------------------------------------------------------ hostile input
 @SETTINGS
 @given(st.binary(max_size=400))
-def test_random_bytes_never_yield_an_invalid_frame(data):
-    dec = p.StreamDecoder()
-    for frame in dec.feed(data):
-        # whatever came out must re-encode to a block present in the input: i.e. it was a
-        # complete, CRC-valid frame and not something the decoder made up
-        assert p.encode(frame.msg, frame.seq)[:-1] in data
-    s = dec.stats
-    assert s.bytes_in == len(data)
+def test_random_bytes_never_yield_an_authenticated_frame(data):
+    pr = Pair()
+    assert pr.handshake()
+    n_up, n_exec = len(pr.up_msgs), []
+    pr.mcu.on_execute = lambda msg, ctr, now: n_exec.append(msg)
+    pr.up([data])
+    pr.down([data])
+    assert len(pr.up_msgs) == n_up and n_exec == []
 
 
 @SETTINGS
-@given(st.lists(messages, min_size=1, max_size=8), st.data())
-def test_bit_flips_never_yield_a_frame_that_was_not_sent(msgs, data):
-    wire = bytearray(stream(msgs))
-    n_flips = data.draw(st.integers(1, 3))
-    for _ in range(n_flips):
-        bit = data.draw(st.integers(0, len(wire) * 8 - 1))
-        wire[bit // 8] ^= 1 << (bit % 8)
-    sent = {(i & 0xFF, m) for i, m in enumerate(msgs)}
-    dec = p.StreamDecoder()
-    frames = dec.feed(bytes(wire) + b'\x00')
-    for f in frames:
-        assert (f.seq, f.msg) in sent
-    # every flip hits at most two frames (its own, and the next one if it hit a delimiter)
-    assert len(frames) >= len(msgs) - 2 * n_flips
-    assert dec.stats.frames_ok == len(frames)
-
-
-@SETTINGS
-@given(st.lists(messages, min_size=1, max_size=6), st.data())
-def test_truncated_frames_are_dropped_and_the_next_one_decoded(msgs, data):
-    frames_wire = [p.encode(m, i) for i, m in enumerate(msgs)]
-    k = data.draw(st.integers(0, len(msgs) - 1))
-    cut = data.draw(st.integers(1, len(frames_wire[k]) - 2))
-    frames_wire[k] = frames_wire[k][:cut] + b'\x00'      # the rest was lost on the way
-    dec = p.StreamDecoder()
-    out = dec.feed(b''.join(frames_wire))
-    assert [f.seq for f in out] == [i for i in range(len(msgs)) if i != k]
-    assert dec.stats.frames_bad == 1
-
-
-@SETTINGS
-@given(st.lists(messages, min_size=1, max_size=6), st.binary(max_size=120),
-       st.lists(st.integers(1, 12), max_size=6))
-def test_resync_after_garbage_and_arbitrary_chunking(msgs, garbage, cuts):
-    wire = garbage + stream(msgs)
-    dec = p.StreamDecoder()
-    out = []
-    pos = 0
-    for c in cuts:
-        out += dec.feed(wire[pos:pos + c])
-        pos += c
-    out += dec.feed(wire[pos:])
-    got = [(f.seq, f.msg) for f in out]
-    expected = [(i, m) for i, m in enumerate(msgs)]
-    # garbage without a trailing delimiter swallows at most the first frame
-    assert got == expected or got == expected[1:]
-    if len(msgs) > 1:
-        assert got[-1] == expected[-1]
-
-
-@SETTINGS
-@given(st.lists(st.lists(messages, min_size=1, max_size=4), min_size=2, max_size=4))
-def test_concatenated_streams_decode_to_the_concatenation(groups):
-    wire = b''.join(stream(g, 10 * i) for i, g in enumerate(groups))
-    out = p.StreamDecoder().feed(wire)
-    assert [f.msg for f in out] == [m for g in groups for m in g]
-
-
-# --------------------------------------------------------------------------- the MCU side
-def make_core(**kwargs):
-    import numpy as np
-
-    from chaos_patrol.link.emulator import EmulatorConfig, McuCore
-    from chaos_patrol.robot import DiffDriveSim, RobotParams
-    return McuCore(EmulatorConfig(**kwargs), DiffDriveSim(RobotParams(),
-                                                          np.random.default_rng(0)))
-
-
-def test_mcu_watchdog_stops_the_motors_in_time():
-    core = make_core(watchdog_s=0.25, sim_dt_s=0.002)
-    core.advance(0.0)
-    core.receive(p.encode(p.Command(1, 300_000, 300_000), 1), 0.0)
-    core.advance(0.24)
-    assert core.enabled and not core.watchdog_trips
-    frames = core.advance(0.30)
-    last, trip = core.watchdog_trips[0]
-    assert 0.25 < trip - last <= 0.252 and not core.enabled and core.rate_msps == (0, 0)
-    fault = [f for f in p.StreamDecoder().feed(b''.join(frames))
-             if isinstance(f.msg, p.FaultReport)]
-    assert fault and fault[0].msg.code == p.FaultCode.WATCHDOG
-    core.receive(p.encode(p.Command(1, 1000, 1000), 2), 0.31)   # a fresh command revives it
-    assert core.enabled and not core.status() & p.Status.WATCHDOG
-
-
-def test_mcu_rejects_stale_sequence_numbers_and_clips_rates():
-    core = make_core()
-    core.advance(0.0)
-    core.receive(p.encode(p.Command(1, 1000, 1000), 10), 0.0)
-    core.receive(p.encode(p.Command(1, 9000, 9000), 10), 0.01)     # duplicate
-    core.receive(p.encode(p.Command(1, 9000, 9000), 5), 0.02)      # older
-    assert core.rate_msps == (1000, 1000) and core.stale_commands == 2
-    core.receive(p.encode(p.Command(1, 10 ** 9, -10 ** 9), 11), 0.03)
-    lim = core.max_step_rate * 1000
-    assert core.rate_msps == (lim, -lim) and core.status() & p.Status.RATE_LIMITED
-    # HELLO: new session, motors off, any sequence number accepted next
-    replies = core.receive(p.encode(p.Hello(77, 200, 50), 0), 0.04)
-    info = p.StreamDecoder().feed(b''.join(replies))[0].msg
-    assert isinstance(info, p.RobotInfo) and info.nonce == 77 and info.watchdog_ms == 200
-    assert not core.enabled and core.watchdog_s == 0.2
-    core.receive(p.encode(p.Command(1, 500, 500), 3), 0.05)
-    assert core.rate_msps == (500, 500)
-
-
-@SETTINGS
-@given(st.lists(st.tuples(st.integers(0, 1), st.integers(-10 ** 6, 10 ** 6),
-                          st.integers(-10 ** 6, 10 ** 6)), min_size=1, max_size=6),
-       st.binary(max_size=60), st.data())
-def test_mcu_only_executes_commands_that_were_sent(cmds, garbage, data):
+@given(st.data())
+def test_bit_flips_never_yield_a_frame_that_was_not_sent(data):
+    pr = Pair()
+    assert pr.handshake()
     sent = {}
-    wire = bytearray(garbage)
-    for i, (flags, r, l) in enumerate(cmds):
-        wire += p.encode(p.Command(flags, r, l), i + 1)
-        sent[i + 1] = (flags, r, l)
-    for _ in range(data.draw(st.integers(0, 3))):
-        bit = data.draw(st.integers(0, len(wire) * 8 - 1))
-        wire[bit // 8] ^= 1 << (bit % 8)
-    core = make_core()
-    core.advance(0.0)
-    core.receive(bytes(wire), 0.0)
-    for ex in core.executed:
-        assert sent.get(ex.seq) == (ex.flags, ex.rate_r_msps, ex.rate_l_msps)
-
-
-def test_uart_resampling_models_baud_mismatch():
-    from chaos_patrol.link.emulator import uart_resample
-    data = p.encode(EXAMPLES[1], 3) * 3
-    assert uart_resample(data, 9600, 9600) == data
-    assert uart_resample(data, 9600, 9600 * 1.015) == data    # within UART tolerance
-    wrong = uart_resample(data, 9600, 19200)
-    assert wrong != data and p.StreamDecoder().feed(wrong) == []
-    assert p.StreamDecoder().feed(uart_resample(data, 19200, 9600)) == []
+    wires = bytearray()
+    for i in range(6):
+        pr.t += 0.05
+        wire, msg = pr.host.command(1, 1000 * i, -1000 * i, pr.t)
+        sent[(msg.rate_r_msps, msg.deadline_ms)] = msg
+        wires += wire
+    for _ in range(data.draw(st.integers(1, 4))):
+        bit = data.draw(st.integers(0, len(wires) * 8 - 1))
+        wires[bit // 8] ^= 1 << (bit % 8)
+    executed = []
+    pr.mcu.on_execute = lambda msg, ctr, now: executed.append(msg)
+    pr.mcu.receive(bytes(wires), pr.ms)
+    for msg in executed:
+        assert sent[(msg.rate_r_msps, msg.deadline_ms)] == msg

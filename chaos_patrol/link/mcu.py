@@ -328,6 +328,3 @@ class McuLink:
                           max(-0x8000, min(0x7FFF, int(gyro_raw))), self.status(board_bits),
                           tuple(max(0, min(1023, int(a))) for a in ir_adc))
         return self._send(self.session, msg)
-
-
-

@@ -557,4 +557,3 @@ class StreamDecoder:
             out.append(packet)
             return
         self._in_sync = False
-
