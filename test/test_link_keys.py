@@ -86,8 +86,8 @@ def test_bridge_with_the_wrong_link_key_never_links_and_says_why(rclpy_context, 
         h.close()
 
 
-def test_bridge_with_the_right_link_key_links_without_the_demo_warning(rclpy_context,
-                                                                      tmp_path, key_files):
+def test_bridge_with_the_right_link_key_links_without_the_demo_warning(
+        rclpy_context, tmp_path, key_files):
     robot, _ = key_files
     h = BridgeHarness(rclpy_context, tmp_path, mcu_link_key=keys.load_key(robot),
                       params={'link_key_file': str(robot)})
