@@ -55,15 +55,18 @@ class BridgeHarness:
     def __init__(self, context, tmp_path, faults: LinkFaults | None = None,
                  params: dict | None = None, pose=(1.0, 1.0, 0.0), ranging=None, robot=None,
                  emulator_config=None, seed: int = 0, start_emulator: bool = True,
-                 mcu_link_key: bytes | None = DEMO_LINK_KEY, link_path=None):
-        self.link = str(link_path or tmp_path / 'robot_tty')
+                 mcu_link_key: bytes | None = DEMO_LINK_KEY, between=None):
+        self.link = str(tmp_path / 'robot_tty')
         self.emu = make_emulator(robot_params=robot, ranging_config=ranging,
                                  config=emulator_config or EmulatorConfig(), faults=faults,
                                  link_path=self.link, seed=seed, pose=pose,
                                  link_key=mcu_link_key)
         if start_emulator:
             self.emu.start()
-        overrides = [Parameter('port', value=self.link)]
+        # something between the bridge and the robot (the attack proxy): it gets the robot's
+        # port and returns the one the bridge opens
+        self.port = between(self.link) if between is not None else self.link
+        overrides = [Parameter('port', value=self.port)]
         for name, value in (params or {}).items():
             overrides.append(Parameter(name, value=value))
         self.node = SerialBridgeNode(context=context, parameter_overrides=overrides)
@@ -149,22 +152,51 @@ class BridgeHarness:
         """Check every command the MCU executed against what the bridge sent.
 
         Returns (executed, mismatches): a mismatch is an executed command whose counter and
-        content are not exactly one the bridge sent in the session, or that ran twice (a
-        corrupted, forged or replayed frame acted on).
+        content (deadline included) are not exactly one the bridge sent, or that ran twice in
+        one session (a corrupted, forged or replayed frame acted on).
+        """
+        report = self.execution_report()
+        return report['executed'], report['not_sent'] + report['duplicates']
+
+    def execution_report(self) -> dict:
+        """Executed commands against the bridge's log: counts and the worst send->run delay.
+
+        ``late`` counts commands run more than 100 ms (+ 30 ms for the clock estimate and
+        the 24 ms on the wire) after the bridge sent them.
         """
         sent = {}
-        for _, ctr, msg in list(self.node.core.sent):
-            sent.setdefault(ctr, set()).add((msg.flags, msg.rate_r_msps, msg.rate_l_msps,
-                                             msg.deadline_ms))
-        bad = 0
+        for t, ctr, msg in list(self.node.core.sent):
+            sent[(ctr, msg.flags, msg.rate_r_msps, msg.rate_l_msps, msg.deadline_ms)] = t
         seen = set()
+        not_sent = duplicates = late = 0
+        worst = 0.0
         executed = list(self.emu.core.executed)
         for ex in executed:
-            key = (ex.flags, ex.rate_r_msps, ex.rate_l_msps, ex.deadline_ms)
-            if key not in sent.get(ex.counter, ()) or (ex.counter, key) in seen:
-                bad += 1
-            seen.add((ex.counter, key))
-        return len(executed), bad
+            key = (ex.counter, ex.flags, ex.rate_r_msps, ex.rate_l_msps, ex.deadline_ms)
+            t_sent = sent.get(key)
+            if t_sent is None:
+                not_sent += 1
+                continue
+            if (ex.session, ex.counter) in seen:
+                duplicates += 1
+            seen.add((ex.session, ex.counter))
+            delay = self.emu.core.t0 + ex.t - t_sent
+            worst = max(worst, delay)
+            late += delay > 0.1 + 0.03 + 0.024
+        return {'executed': len(executed), 'not_sent': not_sent, 'duplicates': duplicates,
+                'late': late, 'worst_delay_s': round(worst, 3)}
+
+    def executed_sent_between(self, t0: float, t1: float) -> list:
+        """Executed commands that the bridge had sent between host times t0 and t1."""
+        sent = {(ctr, m.flags, m.rate_r_msps, m.rate_l_msps, m.deadline_ms): t
+                for t, ctr, m in list(self.node.core.sent)}
+        out = []
+        for ex in list(self.emu.core.executed):
+            t = sent.get((ex.counter, ex.flags, ex.rate_r_msps, ex.rate_l_msps,
+                          ex.deadline_ms))
+            if t is not None and t0 <= t <= t1:
+                out.append(ex)
+        return out
 
     def close(self):
         """Stop everything (the bridge is shut down the way run_node does it)."""

@@ -96,6 +96,7 @@ class ExecutedCommand:
     rate_r_msps: int
     rate_l_msps: int
     deadline_ms: int
+    session: int            # number of the MCU's session (1 = the first since boot)
 
 
 def wrap_i32(value: int) -> int:
@@ -263,7 +264,8 @@ class McuCore:
     def _on_execute(self, msg: p.Command, counter: int, now_ms: int) -> None:
         self._last_exec_t = self._exec_t
         self.executed.append(ExecutedCommand(self._exec_t, counter, msg.flags, msg.rate_r_msps,
-                                             msg.rate_l_msps, msg.deadline_ms))
+                                             msg.rate_l_msps, msg.deadline_ms,
+                                             self.link.counters.sessions))
 
     def _apply_rates(self) -> None:
         spr = self.sim.params.steps_per_rad
