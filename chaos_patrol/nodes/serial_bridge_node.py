@@ -148,6 +148,7 @@ class SerialBridgeNode(Node):
     def on_shutdown(self) -> None:
         """Disable the motors (best effort) and close the port."""
         self.link.stop(final=self.core.goodbye_frame())
+        self.diag.publish_final('shut down: motors disabled, port closed')
 
 
 def load_link_key(path: str) -> bytes | None:
