@@ -341,8 +341,8 @@ def main() -> None:
               + measure_jitter(client, STEP_RATE_MAX))
     print('  from the design: edges come from the Timer1 compare units, so an edge moves '
           f'only if a handler misses the next compare, {budget} cycles after its match; the '
-          f'worst step handler takes {worst_step_isr} cycles and the worst-case latency '
-          f'(every other handler once before it) {worst_latency} cycles; the fractional half '
+          f'worst step handler takes {worst_step_isr} cycles and all handlers once '
+          f'{worst_latency} cycles; the fractional half '
           f'period moves single edges by 1 timer tick = {1e6 / STEP_TICK_HZ:.1f} us')
     print()
     if client is None:
