@@ -34,10 +34,8 @@ FW = ROOT / 'firmware'
 BUILD = FW / 'build'
 F_CPU = 16_000_000
 BAUD_BYTES = 960                      # 9600 8N1
-MCUS = {'atmega2560': {'flash': 256 * 1024, 'ram': 8 * 1024, 'pc3': True,
-                       'header': 'iom2560.h'},
-        'atmega328p': {'flash': 32 * 1024, 'ram': 2 * 1024, 'pc3': False,
-                       'header': 'iom328p.h'}}
+MCUS = {'atmega2560': {'flash': 256 * 1024, 'ram': 8 * 1024, 'pc3': True},
+        'atmega328p': {'flash': 32 * 1024, 'ram': 2 * 1024, 'pc3': False}}
 IMAGES = {'dongle': 'atmega328p', 'base': 'atmega2560', 'base_usb': 'atmega2560'}
 
 
@@ -163,11 +161,13 @@ class Disassembly:
 
 
 def vector_names(mcu: str) -> dict[int, str]:
-    header = Path('/usr/lib/avr/include/avr') / MCUS[mcu]['header']
+    """Vector number -> name, from the avr-libc headers as avr-gcc sees them."""
+    out = subprocess.run(['avr-gcc', f'-mmcu={mcu}', '-dM', '-E', '-x', 'c', '-'],
+                         input='#include <avr/io.h>\n', capture_output=True, text=True,
+                         check=True).stdout
     names = {}
-    if header.exists():
-        for m in re.finditer(r'#define (\w+)_vect_num\s+(\d+)', header.read_text()):
-            names.setdefault(int(m.group(2)), m.group(1))
+    for m in re.finditer(r'#define (\w+)_vect_num (\d+)', out):
+        names.setdefault(int(m.group(2)), m.group(1))
     return names
 
 
@@ -295,10 +295,11 @@ def main() -> None:
     for image, mcu in IMAGES.items():
         flash, ram = sizes(BUILD / f'{image}.elf')
         lim = MCUS[mcu]
+        ok_flash = 'ok' if flash < lim['flash'] / 2 else 'MISSED'
+        ok_ram = 'ok' if ram < lim['ram'] / 2 else 'MISSED'
         print(f'{image:9s} {mcu:11s} {flash:7d} / {lim["flash"]:6d} = '
-              f'{100 * flash / lim["flash"]:5.1f} %  {"ok" if flash < lim["flash"] / 2 else "MISSED"}'
-              f'      {ram:5d} / {lim["ram"]:5d} = {100 * ram / lim["ram"]:5.1f} %  '
-              f'{"ok" if ram < lim["ram"] / 2 else "MISSED"}')
+              f'{100 * flash / lim["flash"]:5.1f} %  {ok_flash}'
+              f'      {ram:5d} / {lim["ram"]:5d} = {100 * ram / lim["ram"]:5.1f} %  {ok_ram}')
     print()
     print('worst-case ISR time, counted from the disassembly (longest path + interrupt '
           'response + vector jmp)')
