@@ -109,11 +109,20 @@ uint32_t board_millis(void)
     return t;
 }
 
+/* TCNT1 with interrupts off: its 16-bit read goes through the TEMP register that the step
+ * handlers' OCR1x writes also use, so an interrupt between the two byte reads would corrupt it */
+static uint16_t tcnt1(void)
+{
+    uint16_t t;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { t = TCNT1; }
+    return t;
+}
+
 void board_delay_us(uint16_t us)
 {
-    uint16_t start = TCNT1;
+    uint16_t start = tcnt1();
     uint16_t ticks = (uint16_t)(us * 2u);
-    while ((uint16_t)(TCNT1 - start) < ticks)
+    while ((uint16_t)(tcnt1() - start) < ticks)
         ;
 }
 
