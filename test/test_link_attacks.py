@@ -172,10 +172,12 @@ def test_replay_after_65536_frames():
 
 
 def test_replayed_hello_changes_nothing(attack):
+    """HELLO and SESSION_CONFIG replayed mid-session (the codec tests cover a stopped robot)."""
     h, proxy = attack
     (hello,) = [c.frame for c in proxy.frames(TO_MCU, type_byte=p.MsgType.HELLO)]
     (config,) = [c.frame for c in proxy.frames(TO_MCU, type_byte=p.MsgType.SESSION_CONFIG)]
     sessions = h.emu.core.link.counters.sessions
+    t0 = time.monotonic()
     for _ in range(5):
         proxy.inject(TO_MCU, hello)
         wait_for(lambda: False, 0.15)
@@ -183,9 +185,9 @@ def test_replayed_hello_changes_nothing(attack):
     wait_for(lambda: False, 0.5)
     assert h.emu.core.link.counters.sessions == sessions   # no new session ...
     assert h.moving() and h.link_up()                       # ... and the robot drives on
-    challenges = proxy.frames(TO_HOST, type_byte=p.MsgType.CHALLENGE)
+    assert proxy.frames(TO_HOST, since=t0, type_byte=p.MsgType.CHALLENGE) == []
     fig = verdict(h, proxy, 'replayed HELLO')
-    assert len(challenges) >= 5 and fig['host_unexpected'] >= 4 and fig['watchdog_trips'] == 0
+    assert fig['mcu_replay'] >= 10 and fig['watchdog_trips'] == 0
 
 
 def _forgeries(proxy, rng):

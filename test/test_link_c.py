@@ -260,13 +260,19 @@ def test_hello_replay_wrong_key_and_bad_config_are_byte_identical(driver):
     t = Twins(driver)
     assert t.handshake()
     t.command(1000)
+    t.ms += 200
+    t.rx(t.host.hello(t.ms / 1000), to_host=False)        # motors running: not acted on
+    assert t.frames == 2 and t.py.counters.rx_replay == 1
+    t = Twins(driver)
+    assert t.handshake()
+    t.command(0, flags=0)
     t.ms += 20
     t.rx(t.host.hello(t.ms / 1000), to_host=False)        # within 100 ms of the last HELLO
     hello = t.host.hello(t.ms / 1000)
     t.ms += 200
     t.rx(hello, to_host=False)                            # CHALLENGE, session kept
     t.rx(hello, to_host=False)                            # replay right after: dropped
-    assert t.py.enabled and t.py.counters.hellos == 2
+    assert t.py.session is not None and t.py.counters.hellos == 2
     t.host.request = SessionRequest(301, 67, 3000, 1000)  # out of bounds: FAULT(BAD_CONFIG)
     assert not t.handshake() and 'watchdog_ms' in t.host.problem
     t = Twins(driver, mcu_key=bytes(range(1, 33)))        # another key: AUTH_FAIL, 2 per s

@@ -307,6 +307,10 @@ class Pair:
         self.down([self.host.hello(self.t)])
         return self.host.up
 
+    def stop(self):
+        """A command with ENABLE clear (what the host's silence achieves via the watchdog)."""
+        return self.command(0, flags=0)
+
     def command(self, rate=1000, flags=1):
         self.t += 0.05
         wire, msg = self.host.command(flags, rate, rate, self.t)
@@ -386,9 +390,15 @@ def test_a_replayed_hello_changes_nothing(pair):
     hello = pair.captured_down[0]
     session = pair.mcu.session
     pair.t += 0.2
-    pair.down([hello])                                    # the MCU answers a CHALLENGE ...
+    n_up = len(pair.captured_up)
+    pair.down([hello])                      # while the motors run: not even answered
     assert pair.mcu.session is session and pair.mcu.enabled
-    pair.command(2000)                                    # ... and the session goes on
+    assert len(pair.captured_up) == n_up and pair.mcu.counters.rx_replay == 1
+    pair.stop()
+    pair.t += 0.2
+    pair.down([hello])                      # motors off: a CHALLENGE, the session kept
+    assert pair.captured_up[-1][2] == p.MsgType.CHALLENGE and pair.mcu.session is session
+    pair.command(2000)                      # ... and the session goes on
     assert pair.mcu.rate_msps == (2000, 2000)
     # replaying the old SESSION_CONFIG too gets nothing: the pending keys are new
     pair.down([pair.captured_down[1]])
@@ -397,6 +407,7 @@ def test_a_replayed_hello_changes_nothing(pair):
 
 def test_frames_of_an_earlier_session_fail_after_a_new_handshake(pair):
     old = [pair.command(1000 + i)[0] for i in range(5)]
+    pair.stop()
     assert pair.handshake() and pair.mcu.counters.sessions == 2
     executed = []
     pair.mcu.on_execute = lambda msg, ctr, now: executed.append(ctr)
@@ -422,11 +433,11 @@ def test_wrong_key_never_brings_the_link_up_and_auth_fail_is_rate_limited():
     ('telemetry_period_ms', SessionRequest(250, 19, 3000, 1000)),
 ])
 def test_out_of_bounds_session_config_is_refused_and_the_old_state_kept(pair, field, request_):
-    pair.command(1000)
+    pair.stop()
     session = pair.mcu.session
     pair.host.request = request_
     assert not pair.handshake()
-    assert pair.mcu.session is session and pair.mcu.enabled
+    assert pair.mcu.session is session and pair.mcu.counters.rx_auth == 0
     assert field in pair.host.problem
 
 

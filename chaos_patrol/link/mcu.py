@@ -198,8 +198,11 @@ class McuLink:
                 return []
             self.last_auth_fail_ms = now
             return [p.to_wire(p.seal(p.AuthFail(pk.clear), 0, None, b'', DIR_M2H))]
-        if self.last_hello_ms is not None and \
-                (now - self.last_hello_ms) & 0xFFFFFFFF < HELLO_MIN_INTERVAL_MS:
+        if self.enabled or (self.last_hello_ms is not None and
+                            (now - self.last_hello_ms) & 0xFFFFFFFF < HELLO_MIN_INTERVAL_MS):
+            # while the motors run, a HELLO is not acted on: the key derivation would hold
+            # the main loop (and the watchdog) for 0.15 s on an AVR, and the real host only
+            # sends HELLO when its link is down, when the watchdog has stopped the motors
             self.counters.rx_replay += 1
             return []
         if self.hello_count >= 0xFFFF:         # mcu_nonce space of this boot used up
