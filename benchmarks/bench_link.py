@@ -1,51 +1,74 @@
-"""Achieved command/telemetry rates and latencies at 9600 baud over the emulated robot.
+"""Link protocol v1 against v2 at 9600 baud: rates, latency, line load, host CPU per frame.
 
-Runs the bridge's session logic (``BridgeCore`` + ``SerialLink``, no ROS) against the MCU
-emulator on a pseudo-terminal throttled to the real baud rate, once with the default rates and
-once with rates that saturate the link, and prints what got through.
+Both versions run in the same process against the emulated robot on a pseudo-terminal that
+plays the real 9600-baud wire (``PtyEmulator``): version 2 with the bridge's own session
+logic (``BridgeCore`` + ``SerialLink``, no ROS), version 1 with its codec
+(``benchmarks/link_v1.py``) and its MCU core (``benchmarks/link_v1_mcu.py``), kept only for
+this comparison. Then the host's CPU time per frame (encode a COMMAND, decode a TELEMETRY) of
+each codec, and, if avr-gcc and simavr are installed, the AVR cycles of the v2 crypto
+(``benchmarks/avr/link_cycles.c`` on an ATmega2560 at 16 MHz).
 
-    scripts/dev.sh python benchmarks/bench_link.py [--seconds 6]
+    nice -n 19 scripts/dev.sh python benchmarks/bench_link.py [--seconds 6]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
+import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+import serial
 
-from chaos_patrol.link import protocol as p
-from chaos_patrol.link.emulator import EmulatorConfig, make_emulator
-from chaos_patrol.link.host import BridgeConfig, BridgeCore, SerialLink
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import link_v1 as v1  # noqa: E402
+from link_v1_mcu import EmulatorConfigV1, McuCoreV1  # noqa: E402
+
+from chaos_patrol.keys import DEMO_LINK_KEY  # noqa: E402
+from chaos_patrol.link import protocol as p  # noqa: E402
+from chaos_patrol.link.emulator import PtyEmulator, make_emulator  # noqa: E402
+from chaos_patrol.link.host import BridgeConfig, BridgeCore, SerialLink  # noqa: E402
+from chaos_patrol.link.hostlink import HostLink, SessionRequest  # noqa: E402
+from chaos_patrol.link.mcu import McuLink, RobotConstants  # noqa: E402
+
+BYTE_S = 960.0
 
 
-def run(seconds: float, command_hz: float, telemetry_hz: float, baud: int = 9600) -> dict:
-    """Drive the emulated robot for ``seconds`` and return the figures."""
+def _stats(values):
+    return (1000 * float(np.median(values)), 1000 * float(np.max(values))) if values else \
+        (float('nan'), float('nan'))
+
+
+def run_v2(seconds: float, command_hz: float, telemetry_hz: float) -> dict:
+    """Drive the emulated robot with protocol v2 for ``seconds``; return the figures."""
     with tempfile.TemporaryDirectory() as tmp:
         link_path = str(Path(tmp) / 'robot_tty')
-        emu = make_emulator(config=EmulatorConfig(baud=baud), link_path=link_path, seed=7)
-        emu.start()
-        config = dataclasses.replace(BridgeConfig(), port=link_path, baud=baud,
-                                     command_rate_hz=command_hz,
+        emu = make_emulator(link_path=link_path, seed=7).start()
+        config = dataclasses.replace(BridgeConfig(), port=link_path, command_rate_hz=command_hz,
                                      telemetry_rate_hz=telemetry_hz)
-        link = SerialLink(link_path, baud).start()
-        core = BridgeCore(config, link)
-        rtts, tel_lat, tel_times = [], [], []
-        next_cmd = next_poll = next_hb = time.monotonic()
+        link = SerialLink(link_path, 9600).start()
+        core = BridgeCore(config, link, DEMO_LINK_KEY)
+        tel_times, tel_lat = [], []
         t_start = time.monotonic()
+        next_cmd = next_poll = next_hb = t_start
         t_up = None
+        cpu0 = time.process_time()
         while time.monotonic() - t_start < seconds + 0.5:
             now = time.monotonic()
             if now >= next_poll:
                 next_poll += 0.01
                 for s in core.poll():
                     tel_times.append(s.t)
-                    # MCU time stamp (ms, 16 bit) -> host clock through the emulator's epoch
                     t_mcu = emu.core.t0 + s.mcu_time_ms / 1000.0
-                    t_mcu += 65.536 * round((s.t - t_mcu) / 65.536)
+                    t_mcu += 16777.216 * round((s.t - t_mcu) / 16777.216)
                     tel_lat.append(s.t - t_mcu)
                 if core.link_up and t_up is None:
                     t_up = now
@@ -56,68 +79,204 @@ def run(seconds: float, command_hz: float, telemetry_hz: float, baud: int = 9600
             if now >= next_hb:
                 next_hb += 0.5
                 core.heartbeat()
-                if core.rtt_s == core.rtt_s:
-                    rtts.append(core.rtt_s)
             time.sleep(0.0005)
+        cpu = time.process_time() - cpu0
         t_end = time.monotonic()
         link.stop()
         emu.stop()
-    window = (t_up or t_start) + 0.5, t_end
-    span = window[1] - window[0]
-    sent = {seq: t for t, seq, _ in core.sent if window[0] <= t <= window[1]}
-    lat = []
-    executed = 0
-    for ex in emu.core.executed:
-        t_exec = emu.core.t0 + ex.t
-        if window[0] <= t_exec <= window[1] + 0.2 and ex.seq in sent:
-            executed += 1
-            lat.append(t_exec - sent[ex.seq])
-    tel = [t for t in tel_times if window[0] <= t <= window[1]]
-    tel_period = np.diff(tel) if len(tel) > 1 else np.array([np.nan])
+    sent = {(ctr, m.deadline_ms): t for t, ctr, m in core.sent}
+    executed = [emu.core.t0 + e.t - sent[(e.counter, e.deadline_ms)]
+                for e in emu.core.executed if (e.counter, e.deadline_ms) in sent]
+    return _figures(t_start, t_up, t_end, [t for t, _, _ in core.sent], executed, tel_times,
+                    tel_lat, core.rtt_history, emu, cpu,
+                    {'late': emu.core.link.counters.cmd_late,
+                     'auth': core.hostlink.counters.auth_failures})
+
+
+def run_v1(seconds: float, command_hz: float, telemetry_hz: float) -> dict:
+    """The same drive with protocol v1 (CRC, 8-bit sequence numbers, no keys)."""
+    from chaos_patrol.ranging import IRArray, RangingConfig
+    from chaos_patrol.robot import DiffDriveSim, RobotParams
+    with tempfile.TemporaryDirectory() as tmp:
+        link_path = str(Path(tmp) / 'robot_tty')
+        rng = np.random.default_rng(7)
+        sim = DiffDriveSim(RobotParams(), rng, pose=(1.0, 1.0, 0.0))
+        core = McuCoreV1(EmulatorConfigV1(), sim, IRArray(RangingConfig(), rng), rng)
+        emu = PtyEmulator(core, None, link_path, seed=3).start()
+        ser = serial.Serial(link_path, 9600, timeout=0)
+        dec = v1.StreamDecoder()
+        seq = 0
+        sent, tel_times, tel_lat, rtts = {}, [], [], []
+        t_start = time.monotonic()
+        next_cmd = next_hb = next_hello = t_start
+        t_up = None
+        cpu0 = time.process_time()
+        k = 1000 * core.sim.params.steps_per_rad
+        while time.monotonic() - t_start < seconds + 0.5:
+            now = time.monotonic()
+            for f in dec.feed(ser.read(4096)):
+                if isinstance(f.msg, v1.RobotInfo) and t_up is None:
+                    t_up = now
+                elif isinstance(f.msg, v1.Telemetry):
+                    tel_times.append(now)
+                    t_mcu = emu.core.t0 + f.msg.mcu_time_ms / 1000.0
+                    t_mcu += 65.536 * round((now - t_mcu) / 65.536)
+                    tel_lat.append(now - t_mcu)
+                elif isinstance(f.msg, v1.HeartbeatAck):
+                    rtts.append(((int(now * 1000) - f.msg.host_time_ms) & 0xFFFFFFFF) * 1e-3)
+            frames = []
+            if t_up is None and now >= next_hello:
+                next_hello += 0.5
+                frames.append(v1.Hello(1, 250, round(1000 / telemetry_hz)))
+            if t_up is not None and now >= next_cmd:
+                next_cmd += 1.0 / command_hz
+                r = round((0.1 + 0.2 * 0.09) / 0.033 * k)
+                left = round((0.1 - 0.2 * 0.09) / 0.033 * k)
+                frames.append(v1.Command(1, r, left))
+                sent[seq] = now
+            if t_up is not None and now >= next_hb:
+                next_hb += 0.5
+                frames.append(v1.Heartbeat(int(now * 1000) & 0xFFFFFFFF))
+            for msg in frames:
+                ser.write(v1.encode(msg, seq))
+                seq = (seq + 1) & 0xFF
+            time.sleep(0.0005)
+        cpu = time.process_time() - cpu0
+        t_end = time.monotonic()
+        ser.close()
+        emu.stop()
+    executed = [emu.core.t0 + e.t - sent[e.seq] for e in emu.core.executed if e.seq in sent]
+    return _figures(t_start, t_up, t_end, list(sent.values()), executed, tel_times, tel_lat,
+                    rtts, emu, cpu, {'late': 0, 'auth': dec.stats.crc_errors})
+
+
+def _figures(t_start, t_up, t_end, sent_times, exec_delays, tel_times, tel_lat, rtts, emu, cpu,
+             extra) -> dict:
+    lo = t_up or t_start
+    span = t_end - lo
+    sent = [t for t in sent_times if t >= lo]
+    tel = [t for t in tel_times if t >= lo]
     return {
-        'command_hz': command_hz, 'telemetry_hz': telemetry_hz,
         'commands_sent_per_s': len(sent) / span,
-        'commands_executed_per_s': executed / span,
-        'command_latency_ms': (1000 * np.median(lat), 1000 * np.max(lat)) if lat else
-        (np.nan, np.nan),
+        'commands_executed_per_s': len(exec_delays) / span,
+        'command_latency_ms': _stats([d for d in exec_delays if d < 1.0]),
         'telemetry_per_s': len(tel) / span,
-        'telemetry_jitter_ms': 1000 * float(np.std(tel_period)),
-        'telemetry_latency_ms': (1000 * np.median(tel_lat), 1000 * np.max(tel_lat)) if tel_lat
-        else (np.nan, np.nan),
-        'rtt_ms': (1000 * np.median(rtts), 1000 * np.max(rtts)) if rtts else (np.nan, np.nan),
+        'telemetry_latency_ms': _stats(tel_lat),
+        'rtt_ms': _stats(list(rtts)),
         'uplink_bytes_per_s': emu.stats.bytes_to_host / (t_end - t_start),
         'downlink_bytes_per_s': emu.stats.bytes_from_host / (t_end - t_start),
         'mcu_tx_overflow_frames': emu.stats.tx_overflow_frames,
-        'crc_errors': link.decoder.stats.crc_errors,
+        'handshake_s': (t_up - t_start) if t_up else float('nan'),
+        'host_cpu_percent': 100.0 * cpu / (t_end - t_start),
+        **extra,
     }
 
 
+def codec_cpu(reps: int = 3000) -> dict:
+    """Host CPU per frame [us]: seal+frame a COMMAND, deframe+open a TELEMETRY, v1 and v2."""
+    out = {}
+    cmd1 = v1.Command(1, 1118907, 424413)
+    tel1 = v1.encode(v1.Telemetry(1234, 5, 6, 7, 0x11, 3, (500,) * 8), 9)
+    t = time.perf_counter()
+    for i in range(reps):
+        v1.encode(cmd1, i & 0xFF)
+    out['v1_command_encode_us'] = 1e6 * (time.perf_counter() - t) / reps
+    dec = v1.StreamDecoder()
+    t = time.perf_counter()
+    for _ in range(reps):
+        dec.feed(tel1)
+    out['v1_telemetry_decode_us'] = 1e6 * (time.perf_counter() - t) / reps
+    host = HostLink(DEMO_LINK_KEY, SessionRequest(250, 67, 3000, 1000))
+    mcu = McuLink(DEMO_LINK_KEY, 1, RobotConstants())
+    to_host = p.StreamDecoder(p.TO_HOST)
+    frames = mcu.receive(host.hello(0.0), 1000)
+    for pk in to_host.feed(b''.join(frames)):
+        replies, _ = host.receive(pk, 0.02)
+        for r in replies:
+            for pk2 in to_host.feed(b''.join(mcu.receive(r, 1030))):
+                host.receive(pk2, 0.05)
+    assert host.up
+    t = time.perf_counter()
+    for i in range(reps):
+        host.command(1, 1118907, 424413, 0.06)
+    out['v2_command_encode_us'] = 1e6 * (time.perf_counter() - t) / reps
+    tels = [mcu.telemetry(2000 + i, i, -i, 3, 0, (500,) * 8)[0] for i in range(reps)]
+    t = time.perf_counter()
+    for f in tels:
+        for pk in to_host.feed(f):
+            host.receive(pk, 1.0)
+    out['v2_telemetry_decode_us'] = 1e6 * (time.perf_counter() - t) / reps
+    assert host.counters.accepted >= reps
+    return out
+
+
+def avr_cycles() -> dict | None:
+    """AVR cycles of the v2 crypto under simavr (None if the tools are missing)."""
+    if not (shutil.which('avr-gcc') and shutil.which('simavr')):
+        return None
+    core = HERE.parent / 'firmware' / 'core'
+    with tempfile.TemporaryDirectory() as tmp:
+        elf = Path(tmp) / 'link_cycles.elf'
+        subprocess.run(['avr-gcc', '-mmcu=atmega2560', '-DF_CPU=16000000UL', '-std=gnu99', '-Os',
+                        f'-I{core}', *map(str, sorted(core.glob('*.c'))),
+                        str(HERE / 'avr' / 'link_cycles.c'), '-o', str(elf)], check=True)
+        size = subprocess.run(['avr-size', str(elf)], capture_output=True, text=True).stdout
+        run = subprocess.run(['timeout', '60', 'simavr', '-m', 'atmega2560', '-f', '16000000',
+                              str(elf)], capture_output=True, text=True)
+    text = re.sub(r'\x1b\[[0-9;]*m', '', run.stdout + run.stderr)
+    out = {m.group(1): int(m.group(2)) for m in re.finditer(r'(\w+) (\d+)', text)}
+    text_bytes, data_bytes, bss_bytes = map(int, size.splitlines()[1].split()[:3])
+    out.update(text_bytes=text_bytes, data_bytes=data_bytes, bss_bytes=bss_bytes)
+    return out
+
+
 def main(argv=None) -> None:
-    """Print the figures for the default and a saturating configuration."""
+    """Print v1 and v2 side by side."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--seconds', type=float, default=6.0)
     args = ap.parse_args(argv)
-    byte_s = 9600 / 10
-    print(f'9600 baud 8N1 = {byte_s:.0f} B/s each way; frames: command '
-          f'{p.wire_size(p.Command)} B, telemetry {p.wire_size(p.Telemetry)} B, heartbeat '
-          f'{p.wire_size(p.Heartbeat)}/{p.wire_size(p.HeartbeatAck)} B')
+    print('9600 baud 8N1 = 960 B/s each way; wire bytes v1 / v2: command '
+          f'{v1.wire_size(v1.Command)} / {p.wire_size(p.Command)}, telemetry '
+          f'{v1.wire_size(v1.Telemetry)} / {p.wire_size(p.Telemetry)}, heartbeat '
+          f'{v1.wire_size(v1.Heartbeat)}+{v1.wire_size(v1.HeartbeatAck)} / '
+          f'{p.wire_size(p.Heartbeat)}+{p.wire_size(p.HeartbeatAck)}')
     for cmd_hz, tel_hz, label in ((20.0, 15.0, 'defaults'), (40.0, 30.0, 'saturating')):
-        r = run(args.seconds, cmd_hz, tel_hz)
-        print(f'\n[{label}] command {cmd_hz:.0f} Hz, telemetry {tel_hz:.0f} Hz, '
-              f'{args.seconds:.0f} s')
-        print(f'  commands: sent {r["commands_sent_per_s"]:.1f}/s, executed by the MCU '
-              f'{r["commands_executed_per_s"]:.1f}/s, latency host->MCU median '
-              f'{r["command_latency_ms"][0]:.1f} ms, max {r["command_latency_ms"][1]:.1f} ms')
-        print(f'  telemetry: received {r["telemetry_per_s"]:.1f}/s, latency MCU->host median '
-              f'{r["telemetry_latency_ms"][0]:.1f} ms, max {r["telemetry_latency_ms"][1]:.1f} ms,'
-              f' period jitter {r["telemetry_jitter_ms"]:.1f} ms, MCU tx overflow '
-              f'{r["mcu_tx_overflow_frames"]} frames')
-        print(f'  heartbeat round trip: median {r["rtt_ms"][0]:.1f} ms, max '
-              f'{r["rtt_ms"][1]:.1f} ms')
-        print(f'  line use: downlink {r["downlink_bytes_per_s"]:.0f} B/s '
-              f'({100 * r["downlink_bytes_per_s"] / byte_s:.0f} %), uplink '
-              f'{r["uplink_bytes_per_s"]:.0f} B/s ({100 * r["uplink_bytes_per_s"] / byte_s:.0f} %)'
-              f', CRC errors {r["crc_errors"]}')
+        for name, run in (('v1', run_v1), ('v2', run_v2)):
+            r = run(args.seconds, cmd_hz, tel_hz)
+            print(f'\n[{label} {name}] command {cmd_hz:.0f} Hz, telemetry {tel_hz:.0f} Hz, '
+                  f'{args.seconds:.0f} s; link up after {r["handshake_s"]:.3f} s')
+            print(f'  commands: sent {r["commands_sent_per_s"]:.1f}/s, executed '
+                  f'{r["commands_executed_per_s"]:.1f}/s, latency host->MCU median '
+                  f'{r["command_latency_ms"][0]:.1f} ms, max {r["command_latency_ms"][1]:.1f} '
+                  f'ms, late (not executed) {r["late"]}')
+            print(f'  telemetry: {r["telemetry_per_s"]:.1f}/s, latency MCU->host median '
+                  f'{r["telemetry_latency_ms"][0]:.1f} ms, max '
+                  f'{r["telemetry_latency_ms"][1]:.1f} ms, MCU tx overflow '
+                  f'{r["mcu_tx_overflow_frames"]} frames')
+            print(f'  heartbeat round trip median {r["rtt_ms"][0]:.1f} ms, max '
+                  f'{r["rtt_ms"][1]:.1f} ms; line: down {r["downlink_bytes_per_s"]:.0f} B/s '
+                  f'({100 * r["downlink_bytes_per_s"] / BYTE_S:.0f} %), up '
+                  f'{r["uplink_bytes_per_s"]:.0f} B/s '
+                  f'({100 * r["uplink_bytes_per_s"] / BYTE_S:.0f} %); host process CPU '
+                  f'{r["host_cpu_percent"]:.0f} % (bridge loop + emulator + wire threads)')
+    c = codec_cpu()
+    print(f'\nhost CPU per frame: COMMAND encode v1 {c["v1_command_encode_us"]:.1f} us, v2 '
+          f'{c["v2_command_encode_us"]:.1f} us; TELEMETRY decode v1 '
+          f'{c["v1_telemetry_decode_us"]:.1f} us, v2 {c["v2_telemetry_decode_us"]:.1f} us')
+    a = avr_cycles()
+    if a is None:
+        print('\nAVR: avr-gcc or simavr missing (apt-get install gcc-avr avr-libc simavr)')
+        return
+    ms = 1000.0 / 16e6
+    print(f'\nAVR ATmega2560 @ 16 MHz (avr-gcc -Os, simavr): AES block {a["aes128_block"]} '
+          f'cycles; CCM seal/open COMMAND {a["ccm_seal_command"]}/{a["ccm_open_command"]} '
+          f'cycles ({a["ccm_open_command"] * ms:.2f} ms), TELEMETRY '
+          f'{a["ccm_seal_telemetry"]}/{a["ccm_open_telemetry"]} cycles '
+          f'({a["ccm_seal_telemetry"] * ms:.2f} ms); HKDF session keys '
+          f'{a["hkdf_session_keys"]} ({a["hkdf_session_keys"] * ms:.0f} ms), K_hello at boot '
+          f'{a["hkdf_hello_key"]} ({a["hkdf_hello_key"] * ms:.0f} ms); sizeof(link_t) '
+          f'{a["sizeof_link_t"]} B; benchmark image text {a["text_bytes"]} B, data '
+          f'{a["data_bytes"]} B, bss {a["bss_bytes"]} B')
 
 
 if __name__ == '__main__':
