@@ -201,7 +201,7 @@ class McuLink:
         if self.enabled or (self.last_hello_ms is not None and
                             (now - self.last_hello_ms) & 0xFFFFFFFF < HELLO_MIN_INTERVAL_MS):
             # while the motors run, a HELLO is not acted on: the key derivation would hold
-            # the main loop (and the watchdog) for 0.15 s on an AVR, and the real host only
+            # the main loop (and the watchdog) for 72 ms on an AVR, and the real host only
             # sends HELLO when its link is down, when the watchdog has stopped the motors
             self.counters.rx_replay += 1
             return []

@@ -227,7 +227,7 @@ static void on_hello(link_t *l, const uint8_t *pk, uint32_t now)
         return;
     }
     /* while the motors run a HELLO is not acted on: HKDF holds the main loop (and the
-     * watchdog) for 0.15 s on an AVR, and the real host only says HELLO with its link down */
+     * watchdog) for 72 ms on an AVR, and the real host only says HELLO with its link down */
     if (l->enabled ||
         (l->have_hello_time && (uint32_t)(now - l->last_hello_ms) < HELLO_MIN_INTERVAL_MS)) {
         sat_inc(&l->counters.rx_replay);

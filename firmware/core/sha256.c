@@ -19,7 +19,42 @@ static const SHA256_ROM uint32_t k256[64] = {
     0x90befffaul, 0xa4506cebul, 0xbef9a3f7ul, 0xc67178f2ul,
 };
 
-#define ROTR(x, n) (((x) >> (n)) | ((x) << (32 - (n))))
+/* 32-bit rotations on an 8-bit CPU: whole bytes by moving them, the rest bit by bit (a
+ * plain (x >> n) | (x << (32 - n)) costs two n-step shift loops with avr-gcc). */
+static uint32_t rotr8(uint32_t x)
+{
+    return (x >> 8) | (x << 24);
+}
+
+static uint32_t rotr1(uint32_t x)
+{
+    return (x >> 1) | (x << 31);
+}
+
+static uint32_t rotl1(uint32_t x)
+{
+    return (x << 1) | (x >> 31);
+}
+
+static uint32_t rotr(uint32_t x, uint8_t n)
+{
+    uint8_t bits;
+    while (n >= 8) {
+        x = rotr8(x);
+        n = (uint8_t)(n - 8);
+    }
+    if (n > 4) {                      /* 5..7 right = one byte right, 3..1 left */
+        x = rotr8(x);
+        for (bits = (uint8_t)(8 - n); bits; bits--)
+            x = rotl1(x);
+    } else {
+        for (bits = n; bits; bits--)
+            x = rotr1(x);
+    }
+    return x;
+}
+
+#define ROTR(x, n) rotr((x), (n))
 
 static void sha256_block(sha256_ctx_t *ctx)
 {
