@@ -200,3 +200,16 @@ def test_robot_yaml_bridge_block_is_valid_and_matches_the_controller(config_dir)
     assert rim == pytest.approx(ctrl['control']['limits']['wheel_speed_max_mps'], rel=0.02)
     ref = ros_section(data, 'reference_node')['reference']
     assert (c.initial_x_m, c.initial_y_m) == (ref['start_x_m'], ref['start_y_m'])
+
+
+def test_robot_constants_that_differ_from_the_parameters_drop_the_session(harness_factory):
+    """The host checks what the MCU reports: other microsteps -> no link, named on diag."""
+    h = harness_factory(robot=RobotParams(microsteps=16))
+    h.cmd = (0.1, 0.0)
+    assert wait_for(lambda: h.last_diag() is not None and 'microsteps' in h.last_diag()[2],
+                    4.0)
+    t, level, message, values = h.last_diag()
+    print(f'\n[constants] {message}')
+    assert values['link_up'] == 'False' and 'microsteps 16 != 8' in message
+    assert not h.node.core.link_up and len(h.emu.core.executed) == 0
+    assert h.node.core.counters.constants_mismatch >= 1
