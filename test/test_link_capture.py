@@ -149,3 +149,22 @@ def test_sixty_seconds_of_traffic_leak_no_field_and_no_nonce_twice():
               if len(f) > 1 and f[2] == p.MsgType.HELLO]
     assert len(set(hellos)) == len(hellos) >= 2
     assert len(nonces) + len(hellos) == len([f for f in frames if len(f) > 1])
+
+
+def test_authenticated_but_implausible_telemetry_never_moves_the_odometry():
+    """A frame with a valid MIC whose step counters jump: rejected, counted, pose untouched."""
+    wire, bridge, core, sealed, nonces = run_capture(seconds=3.0)
+    assert bridge.link_up
+    pose = bridge.odometry.pose.copy()
+    t = wire.clock()
+    ms = int((t - core.t0) * 1000) + 30
+    steps = core.sim.step_counts
+    jump = core.link.telemetry(ms, int(steps[0]) + 20000, int(steps[1]), 0, 0, (500,) * 8)
+    gyro = core.link.telemetry(ms + 1, int(steps[0]), int(steps[1]), 30000, 0, (500,) * 8)
+    for frame in jump + gyro:
+        wire._put('up', frame)
+    wire.deliver(core, t + 0.1)
+    assert bridge.poll() == []
+    assert bridge.counters.telemetry_rejected == 2
+    assert 'step jump' in bridge.last_rejection or 'yaw rate' in bridge.last_rejection
+    assert (bridge.odometry.pose == pose).all()
