@@ -114,3 +114,14 @@ def test_an_unreadable_link_key_file_is_a_clear_startup_error(rclpy_context, tmp
                 Parameter('port', value=str(tmp_path / 'none')),
                 Parameter('link_key_file', value=str(path))])
         assert why in str(err.value)
+
+
+def test_emulator_takes_a_link_key_file_and_names_a_bad_one(tmp_path, capsys):
+    from chaos_patrol.link.emulator_cli import main
+    assert main(['--link-key-file', str(tmp_path / 'missing.key'), '--duration', '0.1']) == 2
+    assert 'missing.key' in capsys.readouterr().err
+    good = tmp_path / 'robot.link.key'
+    keys.write_new_key(good)
+    assert main(['--link-key-file', str(good), '--link', str(tmp_path / 'tty'), '--duration',
+                 '0.2', '--status-period', '0']) == 0
+    assert keys.load_key(good).hex() not in capsys.readouterr().out
