@@ -218,6 +218,7 @@ class McuCore:
         self.executed: deque[ExecutedCommand] = deque(maxlen=100000)
         self.watchdog_trips: list[tuple[float, float]] = []   # (last executed command, trip)
         self._last_exec_t: float | None = None
+        self._exec_t = 0.0                  # receive time of the bytes being handled
         self._gyro_sum = 0.0
         self._gyro_n = 0
 
