@@ -202,6 +202,27 @@ def test_no_field_travels_in_clear_except_the_nonces(msg):
         assert secret != body[msg.CLEAR:]
 
 
+ZERO_COUNTER = (p.MsgType.HELLO, p.MsgType.SESSION_CONFIG, p.MsgType.CHALLENGE,
+                p.MsgType.AUTH_FAIL)
+
+
+def vector(msg) -> str:
+    """Wire bytes of an example under the known-answer keys (docs/protocol.md section 6)."""
+    packet, *_ = seal_example(msg, 0 if msg.TYPE in ZERO_COUNTER else 7)
+    return p.to_wire(packet).hex()
+
+
+def test_the_documented_vectors_are_what_the_codec_sends():
+    import re
+    from pathlib import Path
+    doc = (Path(__file__).resolve().parent.parent / 'docs' / 'protocol.md').read_text()
+    table = dict(re.findall(r'^\| (\w+) \| [^|]+ \| `([0-9a-f]+)` \|$', doc, re.M))
+    first = {}
+    for msg in EXAMPLES:
+        first.setdefault(type(msg).__name__, msg)
+    assert {name: vector(msg) for name, msg in first.items()} == table
+
+
 def test_command_known_answer():
     """The frame of docs/protocol.md section 3 (C and Python must both produce it)."""
     msg = p.Command(1, 1118907, 424413, 123456)
