@@ -202,6 +202,27 @@ def test_no_field_travels_in_clear_except_the_nonces(msg):
         assert secret != body[msg.CLEAR:]
 
 
+ZERO_COUNTER = (p.MsgType.HELLO, p.MsgType.SESSION_CONFIG, p.MsgType.CHALLENGE,
+                p.MsgType.AUTH_FAIL)
+
+
+def vector(msg) -> str:
+    """Wire bytes of an example under the known-answer keys (docs/protocol.md section 6)."""
+    packet, *_ = seal_example(msg, 0 if msg.TYPE in ZERO_COUNTER else 7)
+    return p.to_wire(packet).hex()
+
+
+def test_the_documented_vectors_are_what_the_codec_sends():
+    import re
+    from pathlib import Path
+    doc = (Path(__file__).resolve().parent.parent / 'docs' / 'protocol.md').read_text()
+    table = dict(re.findall(r'^\| (\w+) \| [^|]+ \| `([0-9a-f]+)` \|$', doc, re.M))
+    first = {}
+    for msg in EXAMPLES:
+        first.setdefault(type(msg).__name__, msg)
+    assert {name: vector(msg) for name, msg in first.items()} == table
+
+
 def test_command_known_answer():
     """The frame of docs/protocol.md section 3 (C and Python must both produce it)."""
     msg = p.Command(1, 1118907, 424413, 123456)
@@ -307,6 +328,10 @@ class Pair:
         self.down([self.host.hello(self.t)])
         return self.host.up
 
+    def stop(self):
+        """A command with ENABLE clear (what the host's silence achieves via the watchdog)."""
+        return self.command(0, flags=0)
+
     def command(self, rate=1000, flags=1):
         self.t += 0.05
         wire, msg = self.host.command(flags, rate, rate, self.t)
@@ -386,9 +411,15 @@ def test_a_replayed_hello_changes_nothing(pair):
     hello = pair.captured_down[0]
     session = pair.mcu.session
     pair.t += 0.2
-    pair.down([hello])                                    # the MCU answers a CHALLENGE ...
+    n_up = len(pair.captured_up)
+    pair.down([hello])                      # while the motors run: not even answered
     assert pair.mcu.session is session and pair.mcu.enabled
-    pair.command(2000)                                    # ... and the session goes on
+    assert len(pair.captured_up) == n_up and pair.mcu.counters.rx_replay == 1
+    pair.stop()
+    pair.t += 0.2
+    pair.down([hello])                      # motors off: a CHALLENGE, the session kept
+    assert pair.captured_up[-1][2] == p.MsgType.CHALLENGE and pair.mcu.session is session
+    pair.command(2000)                      # ... and the session goes on
     assert pair.mcu.rate_msps == (2000, 2000)
     # replaying the old SESSION_CONFIG too gets nothing: the pending keys are new
     pair.down([pair.captured_down[1]])
@@ -397,6 +428,7 @@ def test_a_replayed_hello_changes_nothing(pair):
 
 def test_frames_of_an_earlier_session_fail_after_a_new_handshake(pair):
     old = [pair.command(1000 + i)[0] for i in range(5)]
+    pair.stop()
     assert pair.handshake() and pair.mcu.counters.sessions == 2
     executed = []
     pair.mcu.on_execute = lambda msg, ctr, now: executed.append(ctr)
@@ -422,11 +454,11 @@ def test_wrong_key_never_brings_the_link_up_and_auth_fail_is_rate_limited():
     ('telemetry_period_ms', SessionRequest(250, 19, 3000, 1000)),
 ])
 def test_out_of_bounds_session_config_is_refused_and_the_old_state_kept(pair, field, request_):
-    pair.command(1000)
+    pair.stop()
     session = pair.mcu.session
     pair.host.request = request_
     assert not pair.handshake()
-    assert pair.mcu.session is session and pair.mcu.enabled
+    assert pair.mcu.session is session and pair.mcu.counters.rx_auth == 0
     assert field in pair.host.problem
 
 
