@@ -10,7 +10,7 @@
 #include "board_pins.h"
 
 #if defined(__AVR_ATmega2560__)
-#define RX_RING 256u        /* 266 ms of input at 9600 baud: a HELLO's 162 ms key derivation */
+#define RX_RING 256u        /* 266 ms of input at 9600 baud: more than a HELLO's 78 ms */
 #else
 #define RX_RING 64u         /* the dongle's main loop never blocks */
 #endif
