@@ -234,6 +234,11 @@ class McuCore:
         return self.link.rate_msps
 
     @property
+    def hellos(self) -> int:
+        """HELLOs that verified (the host tried to start a session)."""
+        return self.link.counters.hellos
+
+    @property
     def max_step_rate(self) -> int:
         """The hard step-rate limit [steps/s]."""
         return self.robot.max_step_rate
