@@ -2,7 +2,7 @@
 and robot_state_publisher with the robot's URDF (base_link -> ir_* and imu_link).
 
     ros2 launch chaos_patrol robot.launch.py [port:=/dev/serial/by-id/...] [namespace:=robot1]
-        [frame_prefix:=robot1/] [params:=/path/to/robot.yaml]
+        [link_key_file:=robot1.link.key] [frame_prefix:=robot1/] [params:=/path/to/robot.yaml]
 
 The patrol area is in ``map``: run a localisation that publishes the robot's pose in map on
 ``pose`` (remap AMCL's ``amcl_pose``), or set ``frame_id: odom`` for reference_node in the
@@ -36,12 +36,17 @@ def generate_launch_description():
                               description='prefix of this robot\'s frames, e.g. robot1/'),
         DeclareLaunchArgument('port', default_value='/dev/ttyUSB0',
                               description='serial port of the base MCU'),
+        DeclareLaunchArgument('link_key_file', default_value='',
+                              description='the robot\'s link key (chaos_patrol_keygen --link); '
+                                          'empty: the PUBLIC demo key'),
         Node(executable='reference_node', name='reference_node',
              parameters=[params, prefix], **common),
         Node(executable='controller_node', name='controller_node',
              parameters=[params, prefix], **common),
         Node(executable='serial_bridge_node', name='serial_bridge_node',
-             parameters=[params, {'port': LaunchConfiguration('port')}, prefix], **common),
+             parameters=[params, {'port': LaunchConfiguration('port'),
+                                  'link_key_file': LaunchConfiguration('link_key_file')},
+                         prefix], **common),
         Node(package='robot_state_publisher', executable='robot_state_publisher',
              name='robot_state_publisher', namespace=LaunchConfiguration('namespace'),
              parameters=[{'robot_description': urdf,

@@ -15,7 +15,8 @@ lets velocity commands enable the motors (the first fresh ``cmd_vel`` after acti
 The node is a thin adapter: the serial port lives in the I/O thread of
 :class:`chaos_patrol.link.host.SerialLink` and the session logic in
 :class:`chaos_patrol.link.host.BridgeCore`; the timers here only move data between them and
-ROS messages, so no callback ever waits for the port. The protocol is docs/protocol.md.
+ROS messages, so no callback ever waits for the port. The protocol is docs/protocol.md
+(version 2: encrypted and authenticated under the robot's link key, ``link_key_file``).
 """
 
 from __future__ import annotations
@@ -30,12 +31,12 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.time import Duration
 from sensor_msgs.msg import Imu, Range
 
-from chaos_patrol.link import protocol as p
+from chaos_patrol import keys
 from chaos_patrol.link.host import BridgeConfig, BridgeCore, SerialLink, TelemetrySample
 from chaos_patrol.frames import prefixed
-from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, autostart,
-                                       cmd_vel_type, imu_msg, lifecycle_state, odometry_msg,
-                                       range_msgs, run_node, twist_from_msg)
+from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, StartupError,
+                                       autostart, cmd_vel_type, imu_msg, lifecycle_state,
+                                       odometry_msg, range_msgs, run_node, twist_from_msg)
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS
 
 _LEVELS = {'ok': Diagnostics.OK, 'warn': Diagnostics.WARN, 'error': Diagnostics.ERROR}
@@ -67,6 +68,9 @@ class SerialBridgeNode(LifecycleNode):
         super().__init__('serial_bridge_node', **kwargs)
         self.params = ConfigParameters(self, BridgeConfig, on_change=self.on_config)
         c = self.params.config
+        self.link_key = load_link_key(c.link_key_file)     # a bad file: a start-up error
+        if self.link_key is None:
+            self.get_logger().warning(keys.DEMO_LINK_KEY_WARNING)
         self.link: SerialLink | None = None
         self.core: BridgeCore | None = None
         self.active = False
@@ -95,7 +99,8 @@ class SerialBridgeNode(LifecycleNode):
         """Open the port (the I/O thread keeps reconnecting) and start the session logic."""
         c = self.params.config
         self.link = SerialLink(c.port, c.baud, c.reconnect_period_s)
-        self.core = BridgeCore(c, self.link, SENSOR_YAWS)
+        self.core = BridgeCore(c, self.link, self.link_key or keys.DEMO_LINK_KEY, SENSOR_YAWS,
+                               demo_key=self.link_key is None)
         self.core.disable_motors()
         self.link.start()
         self.get_logger().info(f'serial bridge on {c.port} at {c.baud} baud')
@@ -123,8 +128,7 @@ class SerialBridgeNode(LifecycleNode):
     def _close(self) -> None:
         if self.link is None:
             return
-        frame = p.encode(p.Command(0, 0, 0), self.core.tx_seq)
-        self.link.stop(final=frame)
+        self.link.stop(final=self.core.goodbye_frame())
         self.link, self.core = None, None
 
     def on_config(self, config: BridgeConfig) -> None:
@@ -209,6 +213,16 @@ class SerialBridgeNode(LifecycleNode):
         """Disable the motors (best effort) and close the port."""
         self._close()
         self.diag.publish_final('shut down: motors disabled, port closed')
+
+
+def load_link_key(path: str) -> bytes | None:
+    """The link key of ``link_key_file`` (None if empty: the demo key); StartupError if bad."""
+    if not path:
+        return None
+    try:
+        return keys.load_key(path)
+    except keys.KeyFileError as exc:
+        raise StartupError(f'parameter \'link_key_file\': {exc}') from None
 
 
 def main(args=None) -> int:
