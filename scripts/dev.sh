@@ -27,6 +27,28 @@ if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; 
   echo "$want" > "$stamp"
 fi
 
+# The AVR tool chain and simavr (firmware/ and its tests): from apt when missing. Under CI=true
+# a missing tool fails the run; on a desk without root the firmware tests skip and say how.
+avr_apt="gcc-avr avr-libc simavr libsimavr-dev avrdude make gcc"
+avr_missing() {
+  for t in avr-gcc avrdude simavr make gcc; do command -v "$t" >/dev/null || return 0; done
+  [ -f "$(pkg-config --variable=includedir simavr 2>/dev/null || echo /usr/include)/simavr/sim_avr.h" ] && return 1
+  return 0
+}
+if avr_missing; then
+  sudo=""
+  [ "$(id -u)" -eq 0 ] || { command -v sudo >/dev/null && sudo -n true 2>/dev/null && sudo="sudo -n"; }
+  if [ "$(id -u)" -eq 0 ] || [ -n "$sudo" ]; then
+    echo "[dev] installing the AVR tools from apt: $avr_apt" >&2
+    { $sudo apt-get update -q && DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q $avr_apt; } \
+      > "$venv/.apt.log" 2>&1 || { tail -20 "$venv/.apt.log" >&2; echo "[dev] apt-get failed" >&2; }
+  fi
+  if avr_missing; then
+    echo "[dev] the AVR tools are missing: sudo apt-get install $avr_apt (firmware tests skip)" >&2
+    case "${CI:-}" in true|1|yes) echo "[dev] CI=true: the AVR tools are required" >&2; exit 1 ;; esac
+  fi
+fi
+
 export PATH="$venv/bin:$PATH"
 export PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
