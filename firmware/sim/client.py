@@ -84,7 +84,7 @@ class Harness:
     """One cp_simavr process: a base (and optionally a dongle) AVR running .elf images."""
 
     def __init__(self, base_elf, dongle_elf=None, *, speed: float = 1.0, seed: int = 1,
-                 eeprom=None, eeprom_out=None, binary=None):
+                 eeprom=None, eeprom_out=None, link=None, binary=None):
         self.binary = Path(binary) if binary else build_harness()
         cmd = [str(self.binary), '--base', str(base_elf), '--speed', repr(float(speed)),
                '--seed', str(int(seed))]
@@ -94,6 +94,8 @@ class Harness:
             cmd += ['--eeprom', str(eeprom)]
         if eeprom_out is not None:
             cmd += ['--eeprom-out', str(eeprom_out)]
+        if link is not None:
+            cmd += ['--link', str(link)]
         self._lock = threading.Lock()
         self.stderr_lines: list[str] = []
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -223,6 +225,22 @@ class Harness:
             out[k] = float(v)
         return out
 
+    def watch(self, address: int, length: int) -> int:
+        """Watch `length` bytes of the base's RAM (data address): every change is logged with
+        its simulated time (sampled every 100 us). Returns the watch's index."""
+        return int(self.ctl(f'watch {int(address)} {int(length)}'))
+
+    def watchlog(self) -> list[tuple[float, int, bytes]]:
+        """Changes of the watched RAM since the last call: (t [s], index, new bytes)."""
+        head, lines = self.ctl('watchlog', extra_lines=True)
+        if int(head.split()[1]):
+            raise HarnessError('watch log overflowed (read it more often)')
+        out = []
+        for ln in lines:
+            t, idx, value = ln.split()
+            out.append((int(t) * 1e-9, int(idx), bytes.fromhex(value)))
+        return out
+
     def eeprom(self, offset: int = 0, length: int = 64) -> bytes:
         return bytes.fromhex(self.ctl(f'eeprom {int(offset)} {int(length)}'))
 
@@ -239,6 +257,38 @@ class Harness:
     def run_for(self, seconds: float) -> float:
         """While paused: runs `seconds` of simulated time; returns the simulated time."""
         return float(self.ctl(f'run {float(seconds) * 1e9:.0f}')) * 1e-9
+
+
+def data_symbol(elf, name: str) -> tuple[int, int]:
+    """(RAM address, size) of a variable of an AVR .elf (avr-nm; data lives at 0x800000)."""
+    out = subprocess.run(['avr-nm', '-S', str(elf)], capture_output=True, text=True, check=True)
+    for line in out.stdout.splitlines():
+        f = line.split()
+        if len(f) == 4 and f[3] == name:
+            return int(f[0], 16) - 0x800000, int(f[1], 16)
+    raise KeyError(f'{name} is not a sized symbol of {elf}')
+
+
+def struct_offsets(mcu: str, include_dirs, header: str, struct: str, fields) -> dict[str, int]:
+    """offsetof() of `fields` in `struct` as avr-gcc lays it out for `mcu`."""
+    src = [f'#include <stddef.h>', f'#include "{header}"']
+    src += [f'const unsigned short off_{f} = offsetof({struct}, {f});' for f in fields]
+    cmd = ['avr-gcc', f'-mmcu={mcu}', '-std=c99', '-Os', '-S', '-o', '-', '-x', 'c', '-']
+    cmd += [f'-I{d}' for d in include_dirs]
+    out = subprocess.run(cmd, input='\n'.join(src) + '\n', capture_output=True, text=True,
+                         check=True).stdout
+    offsets, current = {}, None
+    for line in out.splitlines():
+        line = line.strip()
+        if line.startswith('off_') and line.endswith(':'):
+            current = line[4:-1]
+        elif current and line.startswith('.word'):
+            offsets[current] = int(line.split()[1], 0)
+            current = None
+    missing = set(fields) - set(offsets)
+    if missing:
+        raise RuntimeError(f'no offsets for {sorted(missing)}')
+    return offsets
 
 
 def step_rate(edges: np.ndarray, wheel: int, t0: float, t1: float) -> float:

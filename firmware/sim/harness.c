@@ -52,6 +52,8 @@
 #define HOST_BITS 10.0                 /* 8N1 */
 #define EDGE_RING (1u << 20)
 #define QBYTES 8192
+#define WATCH_LOG 16384
+#define DOUBLE_FIRE_CYCLES 64          /* 4 us: no real STEP edge follows another that fast */
 
 /* Sharp GP2Y0A21 curve, the same as chaos_patrol.ranging.sharp_voltage */
 #define SHARP_K_VM 0.33895
@@ -91,6 +93,9 @@ static struct {
 	/* steppers */
 	avr_irq_t *step_pin[2], *step_comp[2], *dir_pin[2], *en_pin, *led_pin;
 	int step_level[2];
+	uint64_t comp_last[2];
+	int comp_seen[2];
+	uint64_t double_fires;
 	uint64_t steps[2][2];               /* [wheel][dir] rising edges while enabled */
 	uint64_t steps_disabled[2];
 	edge_t *edges;
@@ -102,6 +107,10 @@ static struct {
 	int paused;
 	uint64_t run_until;                 /* cycles, while paused: run to this then pause */
 	int running;
+	/* RAM watches of the base: sampled every 100 us of simulated time, changes logged */
+	struct { uint16_t addr, len; uint8_t last[32]; int used; } watch[4];
+	struct { uint64_t t; uint8_t idx, len; uint8_t v[32]; } wlog[WATCH_LOG];
+	uint32_t wlog_w, wlog_r, wlog_lost;
 	/* control */
 	char line[8192];
 	size_t line_n;
@@ -381,8 +390,25 @@ static void step_comp_hook(avr_irq_t *irq, uint32_t value, void *param)
 {
 	(void)irq;
 	int wheel = (int)(intptr_t)param;
-	if (timer_drives(wheel))
+	int com = timer_drives(wheel);
+	if (!com)
+		return;
+	if (com != 1) {                     /* clear / set on match: the level is the value */
 		step_edge(wheel, value & 1);
+		return;
+	}
+	/* toggle on match: each compare event is one toggle. simavr 1.6 sometimes fires one
+	   compare event twice a few cycles apart (when the other channel's handler writes its
+	   OCR1x at the match); the chip toggles once, so a second event that close is dropped
+	   and the harness keeps the chip's level, not simavr's */
+	uint64_t now = H.base.avr->cycle;
+	if (H.comp_seen[wheel] && now - H.comp_last[wheel] < DOUBLE_FIRE_CYCLES) {
+		H.double_fires++;
+		return;
+	}
+	H.comp_seen[wheel] = 1;
+	H.comp_last[wheel] = now;
+	step_edge(wheel, !H.step_level[wheel]);
 }
 
 static void set_distances(const double *d)
@@ -420,6 +446,29 @@ static void wire_base(void)
 		far[i] = 0.8;
 	set_distances(far);
 	mpu6050_attach(&H.mpu, avr, 0x68);
+}
+
+/* ---- RAM watches ------------------------------------------------------------------------- */
+
+static void watch_sample(uint64_t now)
+{
+	for (int i = 0; i < 4; i++) {
+		if (!H.watch[i].used)
+			continue;
+		const uint8_t *v = H.base.avr->data + H.watch[i].addr;
+		if (!memcmp(v, H.watch[i].last, H.watch[i].len))
+			continue;
+		memcpy(H.watch[i].last, v, H.watch[i].len);
+		if (H.wlog_w - H.wlog_r == WATCH_LOG) {
+			H.wlog_r++;
+			H.wlog_lost++;
+		}
+		uint32_t k = H.wlog_w++ % WATCH_LOG;
+		H.wlog[k].t = now;
+		H.wlog[k].idx = (uint8_t)i;
+		H.wlog[k].len = (uint8_t)H.watch[i].len;
+		memcpy(H.wlog[k].v, v, H.watch[i].len);
+	}
 }
 
 /* ---- EEPROM ------------------------------------------------------------------------------ */
@@ -580,13 +629,13 @@ static void command(char *line)
 		reply("ok");
 	} else if (!strcmp(c, "stats")) {
 		printf("ok t_ns=%.0f lag_max_ns=%.0f host_in=%llu host_out=%llu host_dropped=%llu"
-		       " uart_baud=%.1f mpu.reads=%u mpu.writes=%u mpu.nacks=%u",
+		       " uart_baud=%.1f mpu.reads=%u mpu.writes=%u mpu.nacks=%u step_double_fires=%llu",
 		       cycles_to_ns(now), H.lag_max_ns, (unsigned long long)H.bytes_in,
 		       (unsigned long long)H.bytes_out, (unsigned long long)H.bytes_dropped,
 		       H.host->uart0->cycles_per_byte
 		           ? (double)H.host->avr->frequency * HOST_BITS / (double)H.host->uart0->cycles_per_byte
 		           : 0.0,
-		       H.mpu.reads, H.mpu.writes, H.mpu.nacks);
+		       H.mpu.reads, H.mpu.writes, H.mpu.nacks, (unsigned long long)H.double_fires);
 		if (H.two) {
 			print_nrf_stats("base", H.base.nrf);
 			print_nrf_stats("dongle", H.dongle.nrf);
@@ -606,6 +655,30 @@ static void command(char *line)
 		double ns = strtod(argv[1], NULL);
 		H.run_until = now + (uint64_t)(ns * 1e-9 * (double)H.base.avr->frequency);
 		/* answered when reached */
+	} else if (!strcmp(c, "watch")) {
+		unsigned addr = argc == 3 ? (unsigned)strtoul(argv[1], NULL, 0) : 0;
+		unsigned len = argc == 3 ? (unsigned)strtoul(argv[2], NULL, 0) : 0;
+		int i = 0;
+		while (i < 4 && H.watch[i].used)
+			i++;
+		if (!len || len > 32 || addr + len > H.base.avr->ramend + 1u || i == 4)
+			return reply("err watch wants a RAM address and 1..32 bytes (4 watches at most)");
+		H.watch[i].addr = (uint16_t)addr;
+		H.watch[i].len = (uint16_t)len;
+		H.watch[i].used = 1;
+		memcpy(H.watch[i].last, H.base.avr->data + addr, len);
+		reply("ok %d", i);
+	} else if (!strcmp(c, "watchlog")) {
+		printf("ok %u %u\n", H.wlog_w - H.wlog_r, H.wlog_lost);
+		for (; H.wlog_r != H.wlog_w; H.wlog_r++) {
+			uint32_t k = H.wlog_r % WATCH_LOG;
+			printf("%.0f %d ", cycles_to_ns(H.wlog[k].t), H.wlog[k].idx);
+			for (int j = 0; j < H.wlog[k].len; j++)
+				printf("%02x", H.wlog[k].v[j]);
+			printf("\n");
+		}
+		H.wlog_lost = 0;
+		fflush(stdout);
 	} else if (!strcmp(c, "reset")) {
 		board_t *b = argc == 2 && !strcmp(argv[1], "base") ? &H.base
 		           : argc == 2 && !strcmp(argv[1], "dongle") && H.two ? &H.dongle : NULL;
@@ -719,6 +792,7 @@ static void run(void)
 		uint64_t now = now_cycles();
 		next_service = now + service;
 		host_tx_flush(now);
+		watch_sample(now);
 		if (H.run_until && now >= H.run_until) {
 			H.run_until = 0;
 			reply("ok %.0f", cycles_to_ns(now));
