@@ -293,3 +293,175 @@ def test_telemetry_rate_ir_distances_and_gyro(rig):
         odo = h.node.core.odometry
         z = odo.yaw_rate + odo.gyro_bias
         assert z == pytest.approx(rate, abs=0.01 + 0.01 * abs(rate)), (rate, z)
+
+
+class SimClockHost:
+    """The bridge's link endpoint (HostLink) on the dongle's pty, timed by the SIMULATED clock.
+
+    Two AVRs in one process run slower than the wall clock on a loaded 2-core machine; the
+    bridge node times everything by the wall clock, so over the radio topology the host side
+    is driven here at simulated time instead: handshake, 20 Hz commands, 2 Hz heartbeats,
+    exactly as the bridge does, and the same pass criteria on the pins.
+    """
+
+    def __init__(self, sim, request):
+        import os
+        import tty
+        from chaos_patrol.link import protocol as p
+        from chaos_patrol.link.hostlink import HostLink
+        self.os, self.p, self.sim = os, p, sim
+        self.fd = os.open(sim.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(self.fd)
+        self.host = HostLink(DEMO_LINK_KEY, request)
+        self.decoder = p.StreamDecoder(p.TO_HOST)
+        self.rates = None                         # (flags, r, l) at 20 Hz while up
+        self.sent = []                            # (ctr, Command)
+        self.telemetry = []                       # (sim t, Telemetry)
+        self._hello = self._hb = self._cmd = -math.inf
+
+    def run(self, seconds):
+        t_end = self.sim.time() + seconds
+        while True:
+            now = self.sim.time()
+            if now >= t_end:
+                return
+            try:
+                data = self.os.read(self.fd, 512)
+            except BlockingIOError:
+                data = b''
+            for packet in self.decoder.feed(data):
+                replies, msg = self.host.receive(packet, now)
+                for frame in replies:
+                    self.os.write(self.fd, frame)
+                if isinstance(msg, self.p.Telemetry):
+                    self.telemetry.append((now, msg))
+            if not self.host.up and now - self._hello > 0.6:
+                self.os.write(self.fd, b'\x00' + self.host.hello(now))
+                self._hello = now
+            if self.host.up and now - self._hb >= 0.5:
+                hb = self.host.heartbeat(now)
+                if hb:
+                    self.os.write(self.fd, hb)
+                self._hb = now
+            if self.host.up and self.rates and now - self._cmd >= 0.05:
+                ctr = self.host.tx_counter
+                out = self.host.command(*self.rates, now)
+                if out:
+                    self.os.write(self.fd, out[0])
+                    self.sent.append((ctr, out[1]))
+                self._cmd = now
+            time.sleep(0.003)
+
+    def close(self):
+        self.os.close(self.fd)
+
+
+def test_radio_topology_dongle_air_base(images, tmp_path):
+    """dongle.elf <-> modelled NRF24L01 air <-> base.elf: handshake, rates within 1 %, loss
+    recovered by the radios' retransmits, injected (sniffed and replayed) payloads and jamming:
+    no foreign command executed, the pulses stop <= 0.3 s after the last executed command."""
+    from chaos_patrol.link.hostlink import SessionRequest
+    robot = FirmwareRobot(images, tmp_path, radio=True)
+    sim = robot.sim
+    host = SimClockHost(sim, SessionRequest(250, 67, 3000, 1000))
+    try:
+        host.run(2.5)
+        assert host.host.up, sim.stderr_lines[-10:]
+        host.rates = (1, 1_500_000, -800_000)
+        sim.edges()
+        host.run(1.5)
+        t0 = sim.time()
+        host.run(1.0)
+        edges = sim.edges()
+        assert step_rate(edges, 0, t0, sim.time()) == pytest.approx(1500.0, rel=0.01)
+        assert step_rate(edges, 1, t0, sim.time()) == pytest.approx(-800.0, rel=0.01)
+        # 20 % of the packets (and acks) lost: the radios retransmit, the robot keeps going
+        sim.set_air(loss=0.2)
+        t0 = sim.time()
+        host.run(1.5)
+        edges = sim.edges()
+        st = sim.stats()
+        assert st['dongle.retx'] > 10 and st['dongle.lost'] + st['base.lost'] > 10
+        assert step_rate(edges, 0, t0 + 0.2, sim.time()) == pytest.approx(1500.0, rel=0.01)
+        sim.set_air(loss=0.0)
+        # an attacker replays sniffed dongle -> base payloads (commands among them)
+        sniffed = [data for _, who, data in sim.airlog() if who == 'dongle']
+        for data in sniffed[-30:]:
+            sim.inject('base', data)
+            host.run(0.02)
+        host.run(0.5)
+        # jamming: nothing gets through; the base must stop on its own
+        t_jam = sim.time()
+        sim.set_air(loss=1.0)
+        host.run(1.0)
+        edges = sim.edges()
+        stop = pulses_stop_after_last_command(robot, edges, t_jam - 0.5)
+        assert 0.0 < stop <= STOP_S, stop
+        sent = {(c, m.flags & 1, m.rate_r_msps if m.flags & 1 else 0,
+                 m.rate_l_msps if m.flags & 1 else 0): m.deadline_ms for c, m in host.sent}
+        executed = robot.executed()
+        foreign = [ex for ex in executed
+                   if (ex.ctr, ex.enabled, ex.rate_r, ex.rate_l) not in sent]
+        late = [ex for ex in executed if (ex.ctr, ex.enabled, ex.rate_r, ex.rate_l) in sent
+                and not 0 <= (sent[(ex.ctr, ex.enabled, ex.rate_r, ex.rate_l)] - ex.mcu_ms)
+                & 0xFFFFFFFF <= 250]
+        seen = [(ex.ctr, ex.mcu_ms) for ex in executed]
+        print(f'\n[radio] executed {len(executed)}, foreign {len(foreign)}, late {len(late)}, '
+              f'stop {stop * 1e3:.0f} ms, sim/wall lag max {st["lag_max_ns"] * 1e-6:.0f} ms, '
+              f'retransmits {st["dongle.retx"]:.0f}+{st["base.retx"]:.0f}')
+        assert executed and not foreign and not late and len(seen) == len(set(seen))
+        # telemetry at its period, in the base's own clock
+        times = np.array([m.mcu_time_ms for _, m in host.telemetry[-20:]])
+        assert np.median(np.diff(times)) == pytest.approx(67, abs=1)
+    finally:
+        host.close()
+        robot.close()
+
+
+SCRIPT = (((0.10, 0.0), 1.5), ((0.05, 0.6), 1.5), ((0.0, -0.8), 1.5), ((0.0, 0.0), 1.0))
+
+
+def run_script(h, executed, set_yaw):
+    """The scripted cmd_vel session; per segment: the last executed (enabled, r, l) and the
+    bridge's telemetry-derived twist and yaw rate at its end."""
+    out = []
+    for cmd, seconds in SCRIPT:
+        set_yaw(cmd[1])
+        h.cmd = cmd
+        wait_for(lambda: False, seconds)
+        odo = h.node.core.odometry
+        out.append((executed()[-1], tuple(odo.twist), odo.yaw_rate + odo.gyro_bias))
+    return out
+
+
+def test_same_session_same_telemetry_and_executed_commands_as_the_emulator(
+        rclpy_context, tmp_path, images):
+    """One scripted session against the Python emulator and against the firmware: the same
+    executed commands (each segment's steady command exactly), the same telemetry (twist
+    from the step counters and the gyro) within the timing of two different clocks."""
+    (tmp_path / 'emu').mkdir()
+    h = BridgeHarness(rclpy_context, tmp_path / 'emu')
+    try:
+        assert h.wait_link(True, 5.0)
+        emulated = run_script(
+            h, lambda: [(e.flags & 1, e.rate_r_msps if e.flags & 1 else 0,
+                         e.rate_l_msps if e.flags & 1 else 0) for e in h.emu.core.executed],
+            lambda w: None)
+    finally:
+        h.close()
+    (tmp_path / 'fw').mkdir()
+    robot = FirmwareRobot(images, tmp_path / 'fw')
+    h = BridgeHarness(rclpy_context, tmp_path / 'fw', start_emulator=False)
+    try:
+        assert h.wait_link(True, 10.0)
+        firmware = run_script(
+            h, lambda: [(e.enabled, e.rate_r, e.rate_l) for e in robot.executed()],
+            robot.sim.set_yaw_rate)
+    finally:
+        h.close()
+        robot.close()
+    for (cmd, _), emu, fw in zip(SCRIPT, emulated, firmware):
+        print(f'\n[{cmd}] emulator {emu}\n{" " * len(str(cmd))}   firmware {fw}')
+        assert emu[0] == fw[0]                                # the same executed command
+        assert fw[1] == pytest.approx(emu[1], abs=0.003 + 0.02 * abs(cmd[0]) + 0.02 * abs(cmd[1]))
+        assert fw[2] == pytest.approx(emu[2], abs=0.02 + 0.03 * abs(cmd[1]))
