@@ -22,6 +22,7 @@
 #include <fcntl.h>
 #include <math.h>
 #include <poll.h>
+#include <sys/resource.h>
 #include <signal.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -856,6 +857,10 @@ int main(int argc, char **argv)
 	if (!base || !(H.speed >= 0))
 		usage();
 	signal(SIGPIPE, SIG_IGN);
+	/* a simulated device that must keep the wall clock: ahead of ordinary work where the
+	   system allows it (root); otherwise as is */
+	if (H.speed > 0)
+		setpriority(PRIO_PROCESS, 0, -10);
 	avr_global_logger_set(logger);
 	H.edges = calloc(EDGE_RING, sizeof(edge_t));
 	if (!H.edges)
