@@ -209,6 +209,30 @@ static void uart_timing_hook(avr_t *avr, avr_io_addr_t addr, uint8_t v, void *pa
 	p->cycles_per_byte = per_bit * (uint32_t)bits;
 }
 
+/* avr_reset (a watchdog reset of the firmware, or `reset`) drops every cycle timer:
+   re-arm the harness's own (sleep bound, host RX pacing, the radio chip's events) */
+static void (*core_reset[2])(avr_t *avr);
+static board_t *reset_board[2];
+
+static void host_rx_kick(void);
+
+static void on_reset(avr_t *avr)
+{
+	for (int i = 0; i < 2; i++) {
+		if (!reset_board[i] || reset_board[i]->avr != avr)
+			continue;
+		if (core_reset[i])
+			core_reset[i](avr);
+		avr_cycle_timer_register_usec(avr, 20, bound_sleep, NULL);
+		if (H.host == reset_board[i]) {
+			H.rx_pumping = 0;
+			host_rx_kick();
+		}
+		if (reset_board[i]->nrf)
+			nrf_rearm(reset_board[i]->nrf);
+	}
+}
+
 static void load(board_t *b, const char *name, const char *elf, const char *mcu)
 {
 	elf_firmware_t f;
@@ -239,6 +263,10 @@ static void load(board_t *b, const char *name, const char *elf, const char *mcu)
 	avr_register_io_write(b->avr, b->uart0->ubrrl.reg, uart_timing_hook, b->uart0);
 	avr_register_io_write(b->avr, b->uart0->ucsz.reg, uart_timing_hook, b->uart0);
 	avr_cycle_timer_register_usec(b->avr, 20, bound_sleep, NULL);
+	int slot = reset_board[0] ? 1 : 0;
+	reset_board[slot] = b;
+	core_reset[slot] = b->avr->reset;
+	b->avr->reset = on_reset;
 }
 
 /* ---- the host serial port --------------------------------------------------------------- */

@@ -19,6 +19,15 @@ enum { RX_DR = 0x40, TX_DS = 0x20, MAX_RT = 0x10 };
 enum { PRIM_RX = 0x01, PWR_UP = 0x02, CRCO = 0x04, EN_CRC = 0x08 };
 enum { EV_TX_START = 1, EV_TX_END, EV_ACK, EV_ACK_TIMEOUT, EV_DELIVER };
 
+typedef struct spi_hook spi_hook_t;
+struct spi_hook {
+	avr_spi_t *spi;
+	nrf_chip_t *chip;
+	uint8_t mosi;
+};
+static spi_hook_t hooks[NRF_MAX_CHIPS];
+static void spdr_write(avr_t *avr, avr_io_addr_t addr, uint8_t v, void *param);
+
 /* ---- small helpers ------------------------------------------------------------------ */
 
 static uint64_t us(nrf_air_t *air, double microseconds)
@@ -443,6 +452,21 @@ static void process(nrf_chip_t *c, nrf_event_t *e)
 	}
 }
 
+void nrf_rearm(nrf_chip_t *c)
+{
+	/* the AVR was reset: its cycle timers are gone, the chip's pending events are not */
+	uint64_t next = UINT64_MAX;
+	for (int i = 0; i < c->nev; i++)
+		if (c->ev[i].when < next)
+			next = c->ev[i].when;
+	if (next != UINT64_MAX)
+		avr_cycle_timer_register(c->avr, next > c->avr->cycle ? next - c->avr->cycle : 0,
+		                         chip_timer, c);
+	for (int i = 0; i < NRF_MAX_CHIPS; i++)
+		if (hooks[i].chip == c)
+			c->avr->io[AVR_DATA_TO_IO(hooks[i].spi->r_spdr)].w.c = spdr_write;
+}
+
 int nrf_inject(nrf_air_t *air, int to, const uint8_t *data, int len)
 {
 	if (to < 0 || to >= air->nchips || len < 0 || len > 32)
@@ -599,14 +623,6 @@ static void spi_end(nrf_chip_t *c)
 }
 
 /* ---- wiring to the AVR ------------------------------------------------------------------ */
-
-typedef struct spi_hook {
-	avr_spi_t *spi;
-	nrf_chip_t *chip;
-	uint8_t mosi;
-} spi_hook_t;
-
-static spi_hook_t hooks[NRF_MAX_CHIPS];
 
 static avr_cycle_count_t spi_done(avr_t *avr, avr_cycle_count_t when, void *param)
 {

@@ -93,6 +93,8 @@ void nrf_air_init(nrf_air_t *air, uint64_t seed);
 nrf_chip_t *nrf_attach(nrf_air_t *air, avr_t *avr, const char *name,
                        char csn_port, int csn_bit, char ce_port, int ce_bit,
                        char irq_port, int irq_bit);
+/* after a reset of the chip's AVR (which drops its cycle timers) */
+void nrf_rearm(nrf_chip_t *c);
 /* put a payload on the air as an attacker would: addressed to what `to` listens on
    pipe 0 or 1 (the first enabled), no ack requested */
 int nrf_inject(nrf_air_t *air, int to, const uint8_t *data, int len);
