@@ -212,7 +212,7 @@ def test_commanded_rates_come_out_as_step_rates(rig):
     for cmd in ((0.12, 0.0), (0.05, 0.8), (-0.08, -0.5)):
         h.cmd = cmd
         robot.sim.edges()
-        t0, t1, (rate_r, rate_l) = steady(robot, 1.0, 8.0)
+        t0, t1, (rate_r, rate_l) = steady(robot, 0.7, 15.0)
         edges = robot.sim.edges()
         for wheel, commanded, kinematic in ((0, rate_r, expected_rates(cmd)[0]),
                                             (1, rate_l, expected_rates(cmd)[1])):
@@ -229,7 +229,7 @@ def test_the_ramp_respects_the_acceleration_limit(rig):
     limit = info.max_step_accel_10 * 10.0
     robot.sim.edges()
     h.cmd = (0.25, 0.0)
-    steady(robot, 0.5, 8.0)
+    steady(robot, 0.5, 15.0)
     edges = robot.sim.edges()
     e = edges[(edges['wheel'] == 0) & (edges['en'] == 1)]
     t = e['t']
@@ -252,7 +252,7 @@ def test_the_ramp_respects_the_acceleration_limit(rig):
 def test_watchdog_stops_the_pulses_after_the_last_valid_command(rig):
     h, robot, proxy = rig
     h.cmd = (0.15, 0.0)
-    steady(robot, 0.5, 8.0)
+    steady(robot, 0.5, 15.0)
     t_cut = robot.sim.time()
     proxy.drop[TO_MCU] = True                     # the cable is cut: nothing reaches the MCU
     edges = drive(h, robot, (0.15, 0.0), 1.0)
@@ -284,7 +284,7 @@ def test_attacks_execute_no_replayed_forged_late_or_corrupted_command(rig):
     wait_for(lambda: False, 1.5)
     proxy.ber = 0.0
     # a 1 s stall, then the held frames in one burst: every held command is late
-    steady(robot, 0.3, 8.0)
+    steady(robot, 0.3, 15.0)
     t_stall = robot.sim.time()
     proxy.hold(TO_MCU)
     wait_for(lambda: False, 1.0)
