@@ -28,7 +28,8 @@ from chaos_patrol.keys import DEMO_LINK_KEY
 from chaos_patrol.link.eeprom import eeprom_bytes, intel_hex
 from chaos_patrol.link.host import DriveConfig
 from chaos_patrol.ranging import SHARP_D0_M, SHARP_K_VM, sharp_voltage
-from firmware.sim.client import ROOT, Harness, data_symbol, step_rate, struct_offsets
+from firmware.sim.client import (ROOT, Harness, SimulatedHost, data_symbol, measure_step_jitter,
+                                 step_rate, struct_offsets)
 from mitm_proxy import TO_HOST, TO_MCU, MitmProxy
 from simavr_support import require_avr_tools
 
@@ -146,8 +147,9 @@ def steady(robot, min_s: float, timeout_s: float, poll=None, max_gap: float = 0.
             if ex[-1].t - start >= min_s:
                 return start, ex[-1].t, key
         if time.monotonic() > deadline:
+            lag = robot.sim.stats()['lag_max_ns'] * 1e-9
             raise AssertionError(f'no steady run of {min_s} s of executed commands in '
-                                 f'{timeout_s} s (lag: {robot.sim.stats()["lag_max_ns"] * 1e-9:.2f} s)')
+                                 f'{timeout_s} s (lag: {lag:.2f} s)')
         if poll:
             poll(0.1)
         else:
@@ -330,66 +332,15 @@ def test_telemetry_rate_ir_distances_and_gyro(rig):
         assert z == pytest.approx(rate, abs=0.01 + 0.01 * abs(rate)), (rate, z)
 
 
-class SimClockHost:
-    """The bridge's link endpoint (HostLink) on the dongle's pty, timed by the SIMULATED clock.
-
-    Two AVRs in one process run slower than the wall clock on a loaded 2-core machine, and the
-    bridge node times everything by the wall clock; over the radio topology the host side is
-    therefore driven in simulated time: the simulation is paused and advanced 5 ms at a time
-    between the host's steps (handshake, 20 Hz commands, 2 Hz heartbeats, as the bridge does),
-    so the outcome does not depend on the machine's load. The pass criteria are the same.
-    """
-
-    def __init__(self, sim, request):
-        import os
-        import tty
-        from chaos_patrol.link import protocol as p
-        from chaos_patrol.link.hostlink import HostLink
-        self.os, self.p, self.sim = os, p, sim
-        self.fd = os.open(sim.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        tty.setraw(self.fd)
-        self.host = HostLink(DEMO_LINK_KEY, request)
-        self.decoder = p.StreamDecoder(p.TO_HOST)
-        self.rates = None                         # (flags, r, l) at 20 Hz while up
-        self.sent = []                            # (ctr, Command)
-        self.telemetry = []                       # (sim t, Telemetry)
-        self._hello = self._hb = self._cmd = -math.inf
-        sim.pause()
-        self.now = sim.time()
-
-    def run(self, seconds):
-        t_end = self.now + seconds
-        while self.now < t_end:
-            now = self.now
-            try:
-                data = self.os.read(self.fd, 512)
-            except BlockingIOError:
-                data = b''
-            for packet in self.decoder.feed(data):
-                replies, msg = self.host.receive(packet, now)
-                for frame in replies:
-                    self.os.write(self.fd, frame)
-                if isinstance(msg, self.p.Telemetry):
-                    self.telemetry.append((now, msg))
-            if not self.host.up and now - self._hello > 0.6:
-                self.os.write(self.fd, b'\x00' + self.host.hello(now))
-                self._hello = now
-            if self.host.up and now - self._hb >= 0.5:
-                hb = self.host.heartbeat(now)
-                if hb:
-                    self.os.write(self.fd, hb)
-                self._hb = now
-            if self.host.up and self.rates and now - self._cmd >= 0.05:
-                ctr = self.host.tx_counter
-                out = self.host.command(*self.rates, now)
-                if out:
-                    self.os.write(self.fd, out[0])
-                    self.sent.append((ctr, out[1]))
-                self._cmd = now
-            self.now = self.sim.run_for(0.005)
-
-    def close(self):
-        self.os.close(self.fd)
+def test_step_pulse_jitter_at_the_maximum_rate(images):
+    """The brief's target (< 20 us at the maximum step rate), on base_usb in a session."""
+    jitter = measure_step_jitter(images[1]['base_usb'], 4000, binary=images[0])
+    print('\n[jitter at 4000 steps/s] ' + ', '.join(
+        f"{k}: period {v['period_s'] * 1e6:.2f} us, peak {v['peak_s'] * 1e6:.2f} us, "
+        f"rms {v['rms_s'] * 1e6:.3f} us over {v['edges']} edges" for k, v in jitter.items()))
+    for v in jitter.values():
+        assert v['period_s'] == pytest.approx(250e-6, rel=1e-3)
+        assert v['peak_s'] < 20e-6
 
 
 def test_radio_topology_dongle_air_base(images, tmp_path):
@@ -399,7 +350,7 @@ def test_radio_topology_dongle_air_base(images, tmp_path):
     from chaos_patrol.link.hostlink import SessionRequest
     robot = FirmwareRobot(images, tmp_path, radio=True)
     sim = robot.sim
-    host = SimClockHost(sim, SessionRequest(250, 67, 3000, 1000))
+    host = SimulatedHost(sim, DEMO_LINK_KEY, SessionRequest(250, 67, 3000, 1000))
     try:
         host.run(2.5)
         assert host.host.up, sim.stderr_lines[-10:]
@@ -416,8 +367,8 @@ def test_radio_topology_dongle_air_base(images, tmp_path):
         n0 = len(robot.executed())
         t0, t1, _ = steady(robot, 0.6, 10.0, poll=host.run, max_gap=0.2)
         gaps = np.diff([ex.t for ex in robot.executed()[n0:]])
-        print(f'\n[radio, 20 % loss] executed command gaps: median {np.median(gaps) * 1e3:.0f} ms, '
-              f'max {gaps.max() * 1e3:.0f} ms')
+        print(f'\n[radio, 20 % loss] executed command gaps: median '
+              f'{np.median(gaps) * 1e3:.0f} ms, max {gaps.max() * 1e3:.0f} ms')
         edges = sim.edges()
         st = sim.stats()
         assert st['dongle.retx'] > 10 and st['dongle.lost'] + st['base.lost'] > 10

@@ -271,7 +271,7 @@ def data_symbol(elf, name: str) -> tuple[int, int]:
 
 def struct_offsets(mcu: str, include_dirs, header: str, struct: str, fields) -> dict[str, int]:
     """offsetof() of `fields` in `struct` as avr-gcc lays it out for `mcu`."""
-    src = [f'#include <stddef.h>', f'#include "{header}"']
+    src = ['#include <stddef.h>', f'#include "{header}"']
     src += [f'const unsigned short off_{f} = offsetof({struct}, {f});' for f in fields]
     cmd = ['avr-gcc', f'-mmcu={mcu}', '-std=c99', '-Os', '-S', '-o', '-', '-x', 'c', '-']
     cmd += [f'-I{d}' for d in include_dirs]
@@ -312,6 +312,93 @@ def step_jitter(edges: np.ndarray, wheel: int) -> dict:
     dev = dt - dt.mean()
     return {'period_s': float(dt.mean()), 'peak_s': float(np.max(np.abs(dev))),
             'rms_s': float(np.sqrt(np.mean(dev ** 2))), 'edges': int(len(t))}
+
+
+class SimulatedHost:
+    """The host's link endpoint (chaos_patrol.link.hostlink.HostLink) on the harness's serial
+    port, timed by the SIMULATED clock: the harness is paused and advanced `dt` at a time
+    between the host's steps (HELLO until up, commands at 20 Hz, heartbeats at 2 Hz, as the
+    bridge does). Nothing then depends on how fast the machine is."""
+
+    def __init__(self, sim: Harness, link_key: bytes, request, dt: float = 0.005):
+        import tty
+        from chaos_patrol.link import protocol as p
+        from chaos_patrol.link.hostlink import HostLink
+        self._p, self.sim, self.dt = p, sim, dt
+        self.fd = os.open(sim.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(self.fd)
+        self.host = HostLink(link_key, request)
+        self.decoder = p.StreamDecoder(p.TO_HOST)
+        self.rates = None                         # (flags, r, l) [msps] at 20 Hz while up
+        self.sent = []                            # (counter, Command)
+        self.telemetry = []                       # (simulated t, Telemetry)
+        self._hello = self._hb = self._cmd = -float('inf')
+        sim.pause()
+        self.now = sim.time()
+
+    def run(self, seconds: float) -> None:
+        """Advance host and simulation together by `seconds` of simulated time."""
+        t_end = self.now + seconds
+        while self.now < t_end:
+            now = self.now
+            try:
+                data = os.read(self.fd, 512)
+            except BlockingIOError:
+                data = b''
+            for packet in self.decoder.feed(data):
+                replies, msg = self.host.receive(packet, now)
+                for frame in replies:
+                    os.write(self.fd, frame)
+                if isinstance(msg, self._p.Telemetry):
+                    self.telemetry.append((now, msg))
+            if not self.host.up and now - self._hello > 0.6:
+                os.write(self.fd, b'\x00' + self.host.hello(now))
+                self._hello = now
+            if self.host.up and now - self._hb >= 0.5:
+                hb = self.host.heartbeat(now)
+                if hb:
+                    os.write(self.fd, hb)
+                self._hb = now
+            if self.host.up and self.rates and now - self._cmd >= 0.05:
+                ctr = self.host.tx_counter
+                out = self.host.command(*self.rates, now)
+                if out:
+                    os.write(self.fd, out[0])
+                    self.sent.append((ctr, out[1]))
+                self._cmd = now
+            self.now = self.sim.run_for(self.dt)
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def measure_step_jitter(base_usb_elf, rate: int, accel_10: int = 2000, seconds: float = 1.5,
+                        binary=None) -> dict:
+    """Both wheels of `base_usb_elf` at `rate` steps/s (right forward, left backward) in a
+    real link session on the simulated clock; the STEP edges of the last `seconds` (after a
+    1 s ramp) against their mean period. Returns {'right': step_jitter(...), 'left': ...}."""
+    import tempfile
+    from chaos_patrol.link.eeprom import eeprom_bytes, intel_hex
+    from chaos_patrol.link.hostlink import SessionRequest
+    key = bytes(range(32))
+    with tempfile.TemporaryDirectory() as tmp:
+        image = Path(tmp) / 'robot.eeprom.hex'
+        image.write_text(intel_hex(eeprom_bytes(key, 77)))
+        with Harness(base_usb_elf, eeprom=image, binary=binary) as sim:
+            host = SimulatedHost(sim, key, SessionRequest(250, 67, rate, accel_10))
+            try:
+                host.run(1.5)
+                if not host.host.up:
+                    raise HarnessError('no link session came up')
+                host.rates = (1, 1000 * rate, -1000 * rate)
+                host.run(1.0)
+                sim.edges()
+                host.run(seconds)
+                edges = sim.edges()
+            finally:
+                host.close()
+    return {name: step_jitter(edges[edges['en'] == 1], wheel)
+            for wheel, name in ((0, 'right'), (1, 'left'))}
 
 
 def env_ci() -> bool:
