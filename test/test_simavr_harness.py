@@ -58,6 +58,15 @@ def test_throttle_keeps_simulated_time_at_wall_clock(base):
         time.sleep(0.05)
         # never ahead of the wall clock (it may lag on a loaded machine)
         assert sim.time() - s0 <= time.monotonic() - w0 + 0.005
+    # paused, then stepped as fast as it goes, then resumed: the wall clock restarts there
+    sim.pause()
+    s1 = sim.run_for(0.5)
+    assert s1 == pytest.approx(sim.time(), abs=1e-4)
+    sim.resume()
+    w1 = time.monotonic()
+    time.sleep(0.3)
+    advanced = sim.time() - s1
+    assert 0.0 < advanced <= time.monotonic() - w1 + 0.005
 
 
 def test_adc_gives_the_sharp_voltages(base):

@@ -798,8 +798,11 @@ static void run(void)
 			io_wait(-1);
 			continue;
 		}
-		if (pause_wall) {
-			H.wall_offset_ns += wall_ns() - pause_wall;
+		if (pause_wall && !H.paused) {
+			/* resumed: the wall clock restarts from the simulated time reached (stepped
+			   runs while paused go as fast as they can, ahead of or behind the wall) */
+			double target = H.speed > 0 ? cycles_to_ns(now_cycles()) / H.speed : 0.0;
+			H.wall_offset_ns = wall_ns() - (uint64_t)target;
 			pause_wall = 0;
 		}
 		if (b) {
