@@ -218,6 +218,7 @@ class McuCore:
         self.executed: deque[ExecutedCommand] = deque(maxlen=100000)
         self.watchdog_trips: list[tuple[float, float]] = []   # (last executed command, trip)
         self._last_exec_t: float | None = None
+        self._exec_t = 0.0                  # receive time of the bytes being handled
         self._gyro_sum = 0.0
         self._gyro_n = 0
 
@@ -231,6 +232,11 @@ class McuCore:
     def rate_msps(self) -> tuple[int, int]:
         """Commanded step rates [milli-steps/s]."""
         return self.link.rate_msps
+
+    @property
+    def hellos(self) -> int:
+        """HELLOs that verified (the host tried to start a session)."""
+        return self.link.counters.hellos
 
     @property
     def max_step_rate(self) -> int:

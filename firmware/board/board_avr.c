@@ -10,7 +10,7 @@
 #include "board_pins.h"
 
 #if defined(__AVR_ATmega2560__)
-#define RX_RING 256u        /* 266 ms of input at 9600 baud: a HELLO's 162 ms key derivation */
+#define RX_RING 256u        /* 266 ms of input at 9600 baud: more than a HELLO's 78 ms */
 #else
 #define RX_RING 64u         /* the dongle's main loop never blocks */
 #endif
@@ -109,11 +109,20 @@ uint32_t board_millis(void)
     return t;
 }
 
+/* TCNT1 with interrupts off: its 16-bit read goes through the TEMP register that the step
+ * handlers' OCR1x writes also use, so an interrupt between the two byte reads would corrupt it */
+static uint16_t tcnt1(void)
+{
+    uint16_t t;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { t = TCNT1; }
+    return t;
+}
+
 void board_delay_us(uint16_t us)
 {
-    uint16_t start = TCNT1;
+    uint16_t start = tcnt1();
     uint16_t ticks = (uint16_t)(us * 2u);
-    while ((uint16_t)(TCNT1 - start) < ticks)
+    while ((uint16_t)(tcnt1() - start) < ticks)
         ;
 }
 
