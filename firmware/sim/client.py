@@ -169,11 +169,20 @@ class Harness:
         return float(self.ctl('time')) * 1e-9
 
     def set_distances(self, distances_m) -> None:
-        """The 8 Sharp sensors' distances [m] (order of chaos_patrol.ranging.SENSOR_NAMES)."""
-        d = [float(x) for x in distances_m]
-        if len(d) != 8:
+        """The 8 Sharp sensors' distances [m] (order of chaos_patrol.ranging.SENSOR_NAMES),
+        as their output voltages from chaos_patrol.ranging.sharp_voltage."""
+        from chaos_patrol.ranging import sharp_voltage
+        d = np.asarray(distances_m, dtype=float)
+        if d.shape != (8,):
             raise ValueError('set_distances wants 8 distances')
-        self.ctl('ir ' + ' '.join(repr(x) for x in d))
+        self.set_voltages(sharp_voltage(d))
+
+    def set_voltages(self, volts) -> None:
+        """The 8 ADC inputs [V] (clipped to 0..5 V, AVCC)."""
+        v = [float(x) for x in volts]
+        if len(v) != 8:
+            raise ValueError('set_voltages wants 8 voltages')
+        self.ctl('adc ' + ' '.join(repr(x) for x in v))
 
     def set_yaw_rate(self, rate_rad_s: float) -> int:
         """The MPU-6050's yaw rate (+ counter-clockwise from above); returns the raw GYRO_ZOUT."""

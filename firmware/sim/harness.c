@@ -11,7 +11,8 @@
  *
  * Around the base: STEP edges (Timer1 OC1A = PB5 right, OC1B = PB6 left) counted per DIR
  * level (PA1 right, PA3 left) and time-stamped, with the EN level (PA4, active low); the
- * 8 Sharp GP2Y0A21 voltages on ADC0..7 for set distances; an MPU-6050 at TWI address 0x68
+ * 8 Sharp GP2Y0A21 output voltages on ADC0..7 (the Python client turns distances into them with
+ * chaos_patrol.ranging.sharp_voltage, the one definition of the curve); an MPU-6050 at 0x68
  * with a set yaw rate.
  *
  * Control: lines on stdin, one answer on stdout for each (see README.md next to this file).
@@ -56,9 +57,6 @@
 #define WATCH_LOG 16384
 #define DOUBLE_FIRE_CYCLES 64          /* 4 us: no real STEP edge follows another that fast */
 
-/* Sharp GP2Y0A21 curve, the same as chaos_patrol.ranging.sharp_voltage */
-#define SHARP_K_VM 0.33895
-#define SHARP_D0_M 0.04737
 
 typedef struct board {
 	const char *name;
@@ -440,16 +438,16 @@ static void step_comp_hook(avr_irq_t *irq, uint32_t value, void *param)
 	step_edge(wheel, !H.step_level[wheel]);
 }
 
-static void set_distances(const double *d)
+static void set_voltages(const double *v)
 {
 	for (int i = 0; i < 8; i++) {
-		double v = isfinite(d[i]) ? SHARP_K_VM / (d[i] + SHARP_D0_M) : 0.0;
-		if (v > 5.0)
-			v = 5.0;
-		if (v < 0.0)
-			v = 0.0;
+		double u = isfinite(v[i]) ? v[i] : 0.0;
+		if (u > 5.0)
+			u = 5.0;
+		if (u < 0.0)
+			u = 0.0;
 		avr_raise_irq(avr_io_getirq(H.base.avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + i),
-		              (uint32_t)lround(v * 1000.0));
+		              (uint32_t)lround(u * 1000.0));
 	}
 }
 
@@ -470,10 +468,8 @@ static void wire_base(void)
 			die("%s has no Timer1 compare output %c", avr->mmcu, 'A' + w);
 		avr_irq_register_notify(H.step_comp[w], step_comp_hook, (void *)(intptr_t)w);
 	}
-	double far[8];
-	for (int i = 0; i < 8; i++)
-		far[i] = 0.8;
-	set_distances(far);
+	double nothing[8] = { 0 };          /* no reflection: 0 V until the controller sets them */
+	set_voltages(nothing);
 	mpu6050_attach(&H.mpu, avr, 0x68);
 }
 
@@ -586,13 +582,13 @@ static void command(char *line)
 	uint64_t now = now_cycles();
 	if (!strcmp(c, "time")) {
 		reply("ok %.0f", cycles_to_ns(now));
-	} else if (!strcmp(c, "ir")) {
+	} else if (!strcmp(c, "adc")) {
 		if (argc != 9)
-			return reply("err ir wants 8 distances in metres");
-		double d[8];
+			return reply("err adc wants 8 voltages in volts");
+		double v[8];
 		for (int i = 0; i < 8; i++)
-			d[i] = strtod(argv[i + 1], NULL);
-		set_distances(d);
+			v[i] = strtod(argv[i + 1], NULL);
+		set_voltages(v);
 		reply("ok");
 	} else if (!strcmp(c, "yaw")) {
 		if (argc != 2)
