@@ -21,8 +21,10 @@ def binary():
 
 @pytest.fixture
 def base(binary):
-    sim = Harness(BUILD_DIR / 'simtest_base.elf', binary=binary)
+    # paused until the port is open: pyserial flushes its input when it opens it
+    sim = Harness(BUILD_DIR / 'simtest_base.elf', binary=binary, paused=True)
     line = LineSerial(sim.port)
+    sim.resume()
     assert line.readline() == 'hello'
     yield sim, line
     line.close()
@@ -32,8 +34,9 @@ def base(binary):
 @pytest.fixture
 def pair(binary):
     sim = Harness(BUILD_DIR / 'simtest_base.elf', BUILD_DIR / 'simtest_dongle.elf',
-                  binary=binary, seed=7)
+                  binary=binary, seed=7, paused=True)
     line = LineSerial(sim.port)
+    sim.resume()
     assert line.readline() == 'hello'
     yield sim, line
     line.close()
@@ -159,8 +162,9 @@ def test_eeprom_image_and_reset(binary, tmp_path):
     image = tmp_path / 'e.bin'
     image.write_bytes(b'CPL2' + bytes(range(32)))
     with Harness(BUILD_DIR / 'simtest_base.elf', binary=binary, eeprom=image,
-                 eeprom_out=tmp_path / 'out.bin') as sim:
+                 eeprom_out=tmp_path / 'out.bin', paused=True) as sim:
         line = LineSerial(sim.port)
+        sim.resume()
         assert line.readline() == 'hello'
         assert sim.eeprom(0, 36) == b'CPL2' + bytes(range(32))
         sim.reset('base')

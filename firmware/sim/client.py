@@ -84,7 +84,7 @@ class Harness:
     """One cp_simavr process: a base (and optionally a dongle) AVR running .elf images."""
 
     def __init__(self, base_elf, dongle_elf=None, *, speed: float = 1.0, seed: int = 1,
-                 eeprom=None, eeprom_out=None, link=None, binary=None):
+                 eeprom=None, eeprom_out=None, link=None, paused: bool = False, binary=None):
         self.binary = Path(binary) if binary else build_harness()
         cmd = [str(self.binary), '--base', str(base_elf), '--speed', repr(float(speed)),
                '--seed', str(int(seed))]
@@ -96,6 +96,8 @@ class Harness:
             cmd += ['--eeprom-out', str(eeprom_out)]
         if link is not None:
             cmd += ['--link', str(link)]
+        if paused:                   # resume() once the serial port is open
+            cmd += ['--paused']
         self._lock = threading.Lock()
         self.stderr_lines: list[str] = []
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,

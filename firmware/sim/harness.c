@@ -846,13 +846,15 @@ static void usage(void)
 {
 	fprintf(stderr,
 	        "usage: cp_simavr --base BASE.elf [--dongle DONGLE.elf] [--link PATH] [--speed X]"
-	        " [--seed N] [--eeprom FILE] [--eeprom-out FILE]\n"
+	        " [--seed N] [--paused] [--eeprom FILE] [--eeprom-out FILE]\n"
 	        "  --base    the base image (ATmega2560); alone, its USART0 is the host serial port\n"
 	        "  --dongle  the dongle image (ATmega328P): its USART0 is the host port, NRF24L01\n"
 	        "            models join it to the base\n"
 	        "  --link    also make PATH a symlink to the pty\n"
 	        "  --speed   simulated seconds per wall-clock second (default 1; 0 = unthrottled)\n"
 	        "  --seed    seed of the air's loss draws (default 1)\n"
+	        "  --paused  start paused (resume / run on the control channel): open the serial\n"
+	        "            port first, as a serial client flushes its input when it opens\n"
 	        "  --eeprom  the base's EEPROM contents (.hex Intel-HEX, else raw binary)\n"
 	        "  --eeprom-out  write the base's EEPROM (raw) there on quit\n");
 	exit(2);
@@ -872,6 +874,8 @@ int main(int argc, char **argv)
 			H.link_path = argv[++i];
 		else if (!strcmp(argv[i], "--speed") && i + 1 < argc)
 			H.speed = strtod(argv[++i], NULL);
+		else if (!strcmp(argv[i], "--paused"))
+			H.paused = 1;
 		else if (!strcmp(argv[i], "--eeprom") && i + 1 < argc)
 			eeprom = argv[++i];
 		else if (!strcmp(argv[i], "--eeprom-out") && i + 1 < argc)
