@@ -29,6 +29,17 @@ os.environ['ROS_DOMAIN_ID'] = str(free_domain_id())  # reserved for this test pr
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('MPLBACKEND', 'Agg')
 
+try:
+    from hypothesis import settings
+except ImportError:  # the property tests skip themselves without hypothesis
+    settings = None
+if settings is not None:
+    # CI (CI=true) runs the same examples every time: a property test that finds a case fails
+    # on a desk (random examples, saved in .hypothesis/) and never at random on a submission
+    settings.register_profile('ci', derandomize=True, database=None, print_blob=True)
+    if os.environ.get('CI', '').lower() in ('1', 'true', 'yes'):
+        settings.load_profile('ci')
+
 
 @pytest.fixture
 def rclpy_context():

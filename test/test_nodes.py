@@ -91,7 +91,12 @@ def test_non_finite_odometry_gives_zero_command_and_a_warning(controller):
     h.spin_until(lambda: h.peer.count_subscribers('odom') >= 1)
     _feed(h, (0.0, 0.0, 0.0))
     h.cmds.clear()
-    _feed(h, (math.nan, 0.0, 0.0), seconds=0.3)
+    # keep the odometry non-finite until five commands went out after it (commands in flight
+    # when it turned NaN may still arrive first on a loaded machine)
+    end = time.monotonic() + 10.0
+    while time.monotonic() < end and not (
+            len(h.cmds) >= 5 and all(c == (0.0, 0.0) for c in h.cmds[-5:])):
+        _feed(h, (math.nan, 0.0, 0.0), seconds=0.1)
     assert h.node.stop_reason == 'odometry not finite'
     assert h.cmds and all(c == (0.0, 0.0) for c in h.cmds[-5:])
     assert all(math.isfinite(v) for c in h.cmds for v in c)

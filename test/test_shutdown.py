@@ -153,6 +153,9 @@ def test_controller_node_sends_a_zero_command_on_a_signal(probe, domain, config_
                                 feed), 'controller_node never drove'
     finally:
         out = stop(proc, sig, probe, 'controller_node', feed)
+    # the zero was acknowledged before the node's final status: it is in the probe's queue, but
+    # the probe may have taken the status first
+    probe.spin_until(lambda: bool(cmds) and cmds[-1] == (0.0, 0.0), 2.0)
     assert cmds[-1] == (0.0, 0.0), cmds[-5:]
     assert_clean_exit(proc, out, probe, 'controller_node')
 
