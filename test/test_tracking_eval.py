@@ -98,6 +98,12 @@ def test_the_recovery_after_a_jump_is_scored_apart():
     n = math.ceil((math.hypot(1.5, 0.1 * dt) / v_max + 1.0) / dt)
     assert mask.sum() == n and mask[200] and mask[200 + n - 1] and not mask[200 + n]
     assert not mask[:200].any()
+    # a jump sampled between two path samples spans two steps: one jump, its whole length
+    split = ref.copy()
+    split[200, 1] = 1.1
+    mask2, jumps2 = metrics.recovery_mask(split, dt, v_max, 1.0)
+    assert jumps2 == 1
+    assert mask2.sum() == n + 1 and mask2[200] and mask2[201 + n - 1] and not mask2[201 + n]
 
 
 def test_the_governor_keeps_a_weak_robot_on_a_path_it_cannot_follow_at_full_speed():

@@ -73,8 +73,10 @@ def recovery_mask(ref: np.ndarray, dt: float, v_max_mps: float, recovery_s: floa
                   ) -> tuple[np.ndarray, int]:
     """Steps in the recovery after a jump of the reference, and the number of jumps.
 
-    A jump is a reference step longer than 2 v_max dt (twice what the robot can drive in a
-    period). The recovery after a jump of length D lasts D / v_max + ``recovery_s``.
+    A jump is a run of consecutive reference steps each longer than 2 v_max dt (twice what
+    the robot can drive in a period; a jump sampled between two path samples spans two
+    steps); its length D is the distance from the point before to the point after it. The
+    recovery covers the points inside the jump and D / v_max + ``recovery_s`` after it.
     """
     ref = np.asarray(ref, dtype=float)
     n = len(ref)
@@ -82,11 +84,16 @@ def recovery_mask(ref: np.ndarray, dt: float, v_max_mps: float, recovery_s: floa
     if n < 2:
         return mask, 0
     step = np.hypot(*np.diff(ref, axis=0).T)
-    jumps = np.nonzero(step > 2.0 * v_max_mps * dt)[0]
-    for k in jumps:
-        length = int(math.ceil((step[k] / v_max_mps + recovery_s) / dt))
-        mask[k + 1:k + 1 + length] = True
-    return mask, int(len(jumps))
+    fast = step > 2.0 * v_max_mps * dt
+    starts = np.nonzero(fast & ~np.concatenate([[False], fast[:-1]]))[0]
+    for k in starts:
+        end = k
+        while end + 1 < len(fast) and fast[end + 1]:
+            end += 1
+        jump = float(np.hypot(*(ref[end + 1] - ref[k])))
+        length = int(math.ceil((jump / v_max_mps + recovery_s) / dt))
+        mask[k + 1:end + 1 + length] = True
+    return mask, int(len(starts))
 
 
 def run_metrics(record: RunRecord, settle_s: float, divergence_error_m: float,
