@@ -27,6 +27,7 @@
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-pil</exec_depend>
   <!-- Optional, from PyPI (no rosdep key): rosbags writes the demo's MCAP record. -->
 
   <test_depend>python3-pytest</test_depend>

@@ -25,7 +25,14 @@ It subscribes ``odom`` and, for a path in ``map``, the localised ``pose``
 (:class:`chaos_patrol.nodes.common.RobotPose`): the path starts where the robot is, so a
 restarted reference_node continues from the robot's position instead of snapping back to the
 dock. Every start draws a fresh start nonce (``os.urandom``) into the key derivation, so no two
-starts with one key share a path.
+starts with one key share a path. With mapped guidance every later pose tells the path whether
+the robot follows or is blocked; ``/diagnostics`` then says ``blocked`` and ``re-planned``
+(docs/maps.md).
+
+The patrol map of mapped guidance is ``reference.map.yaml_file`` or, with
+``reference.map.use_map_topic``, the ``map`` topic (nav_msgs/OccupancyGrid, transient local, as
+map_server and SLAM nodes publish it); the path starts once map and pose are known, and a new
+map applies from the next start.
 
 With ``governor.enabled`` (default) the path's clock is the progress governor's
 (:mod:`chaos_patrol.governor`): when the robot falls behind (a weak wheel, a slope, a blocked
@@ -44,8 +51,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
-from nav_msgs.msg import Path
+from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64, Int32
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
@@ -54,11 +62,14 @@ from chaos_patrol import keys
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.frames import prefixed
 from chaos_patrol.governor import GovernorConfig, ProgressGovernor, buffer_path
+from chaos_patrol.maps import OccupancyMap
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, RobotPose, StartupError,
                                        autostart, lifecycle_state, line_marker, path_msg,
-                                       run_node)
+                                       quaternion_to_yaw, run_node)
 from chaos_patrol.patrol import PatrolState
-from chaos_patrol.reference import ReferenceBuffer, ReferenceConfig, SecureReference
+from chaos_patrol.planning import PlanningGrid
+from chaos_patrol.reference import (ReferenceBuffer, ReferenceConfig, SecureReference,
+                                    calibrate, load_patrol_map)
 
 #: Longest preview the node publishes: a controller needs a horizon, not the future path.
 MAX_PREVIEW_S = 2.0
@@ -125,6 +136,15 @@ class ReferenceNode(LifecycleNode):
         self.diag = Diagnostics(self)
         self.published = 0
         self.last_mode = -1
+        self.last_state: str | None = None
+        self.grid: OccupancyMap | None = None
+        self.prepared: PlanningGrid | None = None
+        r = c.reference
+        if r.guidance == 'mapped' and r.map.use_map_topic:
+            # as Nav2's map_server publishes it: latched (transient local), reliable
+            latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                                 reliability=ReliabilityPolicy.RELIABLE)
+            self.sub_map = self.create_subscription(OccupancyGrid, 'map', self.on_map, latched)
         self.robot = RobotPose(self, prefixed(c.frame_prefix, c.odom_frame_id),
                                c.map_frame_id, self.on_robot_pose)
         for name in ('start', 'pause', 'resume', 'stop'):
@@ -142,7 +162,14 @@ class ReferenceNode(LifecycleNode):
         try:
             self._key = self._load_key(c)
             t0 = time.monotonic()
-            SecureReference(c.reference, self._key)   # checks; warms the calibration cache
+            r = c.reference
+            if r.guidance != 'mapped':
+                SecureReference(r, self._key)   # checks; warms the calibration cache
+            else:
+                for name in r.systems:
+                    calibrate(name)
+                if not r.map.use_map_topic:
+                    self.set_map(load_patrol_map(r))
         except (StartupError, ConfigError) as exc:
             self.startup_error = str(exc) if isinstance(exc, StartupError) else \
                 f'reference: {exc}'
@@ -151,7 +178,8 @@ class ReferenceNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.get_logger().info(f'reference generator ready in {time.monotonic() - t0:.2f} s '
                                f'({len(c.reference.systems)} systems, '
-                               f'{c.reference.n_modes} modes)')
+                               f'{c.reference.n_modes} modes, {c.reference.guidance} '
+                               'guidance)')
         if c.publish_switching_signal and self.demo_key:
             self.pub_switch = self.create_publisher(Float64, 'reference/switching_signal', 10)
         elif c.publish_switching_signal:
@@ -228,13 +256,52 @@ class ReferenceNode(LifecycleNode):
         """Node clock [s]."""
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def begin(self, position) -> None:
-        """Start a new path at ``position`` (x, y) now, from a fresh start nonce."""
+    def set_map(self, grid: OccupancyMap) -> None:
+        """Use ``grid`` (zones and keep-out applied) as the patrol map from the next start."""
+        r = self.params.config.reference
+        self.grid = grid
+        self.prepared = PlanningGrid(grid, r.map.inflation_m, r.mapped.lattice_m)
+        self.get_logger().info(f'patrol map {grid.name!r}: {grid.shape[1]} x {grid.shape[0]} '
+                               f'cells of {grid.resolution} m, {len(grid.targets)} targets')
+
+    def on_map(self, msg: OccupancyGrid) -> None:
+        """A map from the ``map`` topic (map_server, SLAM): the patrol area from now on."""
+        if msg.header.frame_id and msg.header.frame_id != self.frame_id:
+            self.get_logger().warning(f'map is in frame {msg.header.frame_id!r}, the path in '
+                                      f'{self.frame_id!r}: ignored', throttle_duration_sec=5.0)
+            return
+        info, o = msg.info, msg.info.origin
+        try:
+            grid = OccupancyMap.from_grid(info.width, info.height, info.resolution,
+                                          (o.position.x, o.position.y,
+                                           quaternion_to_yaw(o.orientation)), msg.data,
+                                          name='map topic')
+            self.set_map(load_patrol_map(self.params.config.reference, grid))
+        except ConfigError as exc:
+            self.get_logger().error(f'map topic: {exc}', throttle_duration_sec=5.0)
+            return
+        if self.buffer is None and self.patrol.state == 'patrolling':
+            if self.params.config.start_at_robot_pose:
+                self.on_robot_pose()
+            else:
+                r = self.params.config.reference
+                self.begin((r.start_x_m, r.start_y_m))
+
+    def begin(self, pose) -> None:
+        """Start a new path at ``pose`` (x, y[, yaw]) now, from a fresh start nonce."""
         c = self.params.config
-        self.buffer = ReferenceBuffer(SecureReference(c.reference, self._key,
-                                                      keys.new_start_nonce(),
-                                                      (float(position[0]), float(position[1]))),
+        if c.reference.guidance == 'mapped' and self.grid is None:
+            return   # the map has not come yet: on_map starts the path
+        try:
+            generator = SecureReference(c.reference, self._key, keys.new_start_nonce(),
+                                        tuple(float(v) for v in pose), grid=self.grid,
+                                        prepared=self.prepared)
+        except ConfigError as exc:
+            self.get_logger().error(f'cannot start the path: {exc}', throttle_duration_sec=5.0)
+            return
+        self.buffer = ReferenceBuffer(generator,
                                       keep_s=c.governor.search_back_s + MAX_PREVIEW_S + 1.0)
+        position = pose
         self.start = self.now_s()
         self.governor = ProgressGovernor(c.governor)
         self.last_tick = None
@@ -242,13 +309,24 @@ class ReferenceNode(LifecycleNode):
                                f'in {self.frame_id}')
 
     def on_robot_pose(self) -> None:
-        """A new robot pose: it starts a path that waits for it."""
-        if self.buffer is not None or self.patrol.state != 'patrolling' or \
-                not self.params.config.start_at_robot_pose:
+        """A new robot pose: it starts a path that waits for it, then tells the path how
+        the robot follows (mapped guidance holds and re-plans for a blocked robot)."""
+        if self.patrol.state != 'patrolling' or self.paused_at is not None:
             return
         pose, _ = self.robot.in_frame(self.frame_id)
-        if pose is not None and np.all(np.isfinite(pose)):
-            self.begin(pose[:2])
+        if pose is None or not np.all(np.isfinite(pose)):
+            return
+        if self.buffer is None:
+            if self.params.config.start_at_robot_pose:
+                self.begin(pose)
+            return
+        now = self.now_s()
+        _, pts = self.buffer.window(self.path_time(now), 0.0, 1.0)
+        lag = float(np.hypot(pts[0, 0] - pose[0], pts[0, 1] - pose[1]))
+        # the governor slows the path for a robot that lags, so a blocked robot shows as a
+        # held-back path rather than as distance
+        held_back = self.params.config.governor.enabled and self.governor.target_rate < 0.5
+        self.buffer.generator.observe(now - self.start, pose, lag, held_back=held_back)
 
     def on_timer(self) -> None:
         """Publish the preview, the current point and the mode."""
@@ -295,6 +373,12 @@ class ReferenceNode(LifecycleNode):
             self.last_mode = mode
         self.pub_mode.publish(Int32(data=mode))
         self.published += 1
+        state = self.buffer.generator.guidance.status().get('guidance_state')
+        if state != self.last_state:   # say blocked / re-planned at once, not within 1 s
+            self.last_state = state
+            if state is not None:
+                self.get_logger().info(f'path {state} at t = {t:.1f} s')
+                self.on_diagnostics()
 
     def path_time(self, now: float) -> float:
         """The path time at node time ``now``: governed, or the time since the start [s]."""
@@ -324,9 +408,18 @@ class ReferenceNode(LifecycleNode):
         state = self.patrol.state if self.active else lifecycle_state(self)
         level = Diagnostics.OK
         message = state
+        guidance = {} if self.buffer is None else self.buffer.generator.guidance.status()
+        path_state = guidance.get('guidance_state', 'patrolling')
         if self.active and state == 'patrolling' and self.buffer is None:
             _, why = self.robot.in_frame(self.frame_id)
             level, message = Diagnostics.WARN, f"waiting for the robot's pose: {why}"
+            if self.params.config.reference.guidance == 'mapped' and self.grid is None:
+                message = 'waiting for the map on map'
+        elif state == 'patrolling' and path_state == 'blocked':
+            level, message = Diagnostics.WARN, 'blocked: the path holds for the robot'
+        elif state == 'patrolling' and path_state == 're-planned':
+            level, message = (Diagnostics.WARN, 're-planned: a new route from the robot '
+                              'around the blocked cells')
         elif state != 'patrolling':
             level = Diagnostics.WARN
             message = {'paused': 'paused by the operator: holding',
@@ -340,7 +433,8 @@ class ReferenceNode(LifecycleNode):
                                            'messages_published': self.published,
                                            'frame_id': self.frame_id,
                                            'path_rate': round(self.governor.rate, 3),
-                                           'robot_lag_s': round(self.governor.lag_s, 3)})
+                                           'robot_lag_s': round(self.governor.lag_s, 3),
+                                           **guidance})
 
     def on_exit(self) -> None:
         """Say that the reference ends: the controller stops when its preview goes stale."""

@@ -11,11 +11,15 @@ Subscribes ``cmd_vel`` (TwistStamped, or Twist); publishes
   ``ground_truth`` (nav_msgs/Odometry in ``map``, noise-free) and ``/diagnostics``;
 * ``obstacles/markers`` (visualization_msgs/MarkerArray, 1 Hz): the simulated world's
   obstacles in ``map``;
+* with ``publish_map``, ``map`` (nav_msgs/OccupancyGrid, transient local, as map_server
+  publishes it): the world of ``ranging.map_yaml``;
 * on ``/tf`` (when tf2_ros is installed) ``map -> odom`` from the localisation and
   ``odom -> base_link``.
 
 The robot starts at ``initial_*`` in ``map``. Frame ids other than ``map`` get
-``frame_prefix``. Velocity commands older than ``cmd_timeout_s`` stop the wheels.
+``frame_prefix``. Velocity commands older than ``cmd_timeout_s`` stop the wheels. The IR
+sensors are ray-cast on the map (``ranging.map_yaml``) and on the configured obstacles; a
+footprint touching either is a collision, logged and counted on ``/diagnostics``.
 """
 
 from __future__ import annotations
@@ -25,9 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from geometry_msgs.msg import PoseWithCovarianceStamped
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, Range
 from visualization_msgs.msg import MarkerArray
 
@@ -35,7 +39,8 @@ from chaos_patrol.config import param
 from chaos_patrol.frames import DeadReckoning, compose, inverse, prefixed
 from chaos_patrol.guard import GuardConfig, SafetyGuard
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, cmd_vel_type,
-                                       imu_msg, obstacle_markers, odometry_msg, pose_msg,
+                                       imu_msg, obstacle_markers, occupancy_grid_msg,
+                                       odometry_msg, pose_msg,
                                        range_msgs, run_node, twist_from_msg)
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS, IRArray, RangingConfig
 from chaos_patrol.robot import DiffDriveSim, RobotParams
@@ -77,6 +82,9 @@ class SimBaseConfig:
                                read_only=True)
     publish_tf: bool = param(True, 'broadcast map -> odom and odom -> base_link on /tf (when '
                              'tf2_ros is installed)', read_only=True)
+    publish_map: bool = param(False, 'publish the simulated world (ranging.map_yaml) on "map" '
+                              'as map_server does (latched); off when a real map_server runs',
+                              read_only=True)
     robot: RobotParams = field(default_factory=RobotParams)
     ranging: RangingConfig = field(default_factory=RangingConfig)
     guard: GuardConfig = field(default_factory=GuardConfig)
@@ -104,6 +112,8 @@ class SimBaseNode(Node):
         self.timed_out = True
         self.timeouts = 0
         self.rejected = 0
+        self.collisions = 0
+        self.in_collision = False
         qos = QoSProfile(depth=1)
         self.create_subscription(cmd_vel_type(c.use_stamped_cmd_vel), 'cmd_vel', self.on_cmd,
                                  qos)
@@ -115,6 +125,12 @@ class SimBaseNode(Node):
         self.pub_ir = [self.create_publisher(Range, f'ir/{name}', 10) for name in SENSOR_NAMES]
         self.diag = Diagnostics(self)
         self.tf = OdomTf(self, c.publish_tf)
+        if c.publish_map and self.ir.grid is not None:
+            latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                                 reliability=ReliabilityPolicy.RELIABLE)
+            self.pub_map = self.create_publisher(OccupancyGrid, 'map', latched)
+            self.pub_map.publish(occupancy_grid_msg(self.get_clock().now().to_msg(),
+                                                    c.map_frame_id, self.ir.grid))
         self.last_tick = self.now_s()
         self.create_timer(1.0 / c.rate_hz, self.on_sim)
         self.create_timer(1.0 / c.odom_rate_hz, self.on_odom)
@@ -158,6 +174,13 @@ class SimBaseNode(Node):
             self.sim.step(dt)
             twist = self.sim.twist
             self.odometry.step(float(twist[0]), float(twist[1]), dt)
+        hit = self.ir.collides(self.sim.pose)
+        if hit and not self.in_collision:
+            self.collisions += 1
+            self.get_logger().error(f'collision at ({self.sim.pose[0]:.2f}, '
+                                    f'{self.sim.pose[1]:.2f}): the footprint touches an '
+                                    'obstacle')
+        self.in_collision = hit
 
     def on_odom(self) -> None:
         """Publish odometry, IMU and ground truth."""
@@ -208,8 +231,12 @@ class SimBaseNode(Node):
     def on_diagnostics(self) -> None:
         """Report command health and the guard state."""
         values = {'cmd_timeouts': self.timeouts, 'rejected_cmds': self.rejected,
-                  'guard': self.guard.state, 'sim_time_s': self.sim.t}
-        if self.timed_out:
+                  'guard': self.guard.state, 'sim_time_s': self.sim.t,
+                  'collisions': self.collisions}
+        if self.in_collision:
+            self.diag.publish(Diagnostics.ERROR, 'collision: the footprint touches an '
+                              'obstacle', values)
+        elif self.timed_out:
             self.diag.publish(Diagnostics.WARN, 'no fresh cmd_vel: wheels stopped', values)
         elif self.guard.state != 'clear':
             self.diag.publish(Diagnostics.WARN, f'safety guard {self.guard.state}', values)

@@ -41,7 +41,7 @@ references:
   - example1
   - example2
   # stress: Example 1 with the paper's jumps
-  - {name: example1_jumps, base: example1, config: {switching: jump}, stress: true}
+  - {name: example1_jumps, base: example1, config: {track: {switching: jump}}, stress: true}
 robot:
   delay_s: 0.02
   fault_wheel: none
