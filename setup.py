@@ -15,6 +15,8 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/config/scenarios', glob('config/scenarios/*.yaml')),
+        ('share/' + package_name + '/config/maps', glob('config/maps/*.yaml') +
+         glob('config/maps/*.pgm')),
         ('share/' + package_name + '/launch', glob('launch/*.py')),
     ],
     install_requires=['setuptools', 'numpy', 'scipy', 'pyserial', 'PyYAML', 'matplotlib'],
@@ -35,6 +37,7 @@ setup(
             'chaos_patrol_keygen = chaos_patrol.keygen:main',
             'chaos_patrol_eval = chaos_patrol.evaluation.cli:main',
             'chaos_patrol_security_eval = chaos_patrol.evaluation.security_cli:main',
+            'chaos_patrol_patrol = chaos_patrol.evaluation.patrol_cli:main',
             'robot_emulator = chaos_patrol.link.emulator_cli:main',
         ],
     },
