@@ -270,6 +270,8 @@ def lanes(space: Space, spacing_m: float, sample_m: float = 0.1
     for axis in (0, 1):
         other = 1 - axis
         across = np.arange(space.low[other], space.high[other] + 1e-9, spacing_m)
+        if space.high[other] - across[-1] > 0.25 * spacing_m:
+            across = np.append(across, space.high[other])      # a last lane along the edge
         along = np.arange(space.low[axis], space.high[axis] + 1e-9, sample_m)
         runs = []
         for i, c in enumerate(across):

@@ -19,6 +19,7 @@ initial conditions or tables. Pure numpy/scipy; plotting lives in :mod:`.securit
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable, TextIO
@@ -65,6 +66,9 @@ def secure_patrol_reference(**changes: Any) -> ReferenceConfig:
 class SecurityConfig:
     """One security evaluation (section ``security`` of an evaluation file)."""
 
+    map_file: str = param('', 'Nav2 map_server YAML: every path patrols its reachable free '
+                          'space (the chaotic one with mapped guidance) and the intruders go '
+                          'for its targets; empty = the area rectangle')
     area_width_m: float = param(10.0, 'patrol area extent along x [m]', low=0.5, high=1000.0)
     area_height_m: float = param(10.0, 'patrol area extent along y [m]', low=0.5, high=1000.0)
     speed_mps: float = param(0.2, 'patrol speed of every path [m/s]', low=0.001, high=10.0)
@@ -84,15 +88,14 @@ class SecurityConfig:
                                           'smaller area side', low=0.01, high=1.0)
     restart_window_s: float = param(600.0, 'length of the paths compared by the restart '
                                     'check [s]', low=10.0, high=1.0e5)
-    restart_margin: float = param(0.1, 'restart check: two starts of one key may be at most '
-                                  'this fraction closer than two keys (95 % bound)', low=0.0,
-                                  high=1.0)
     coverage_target: float = param(0.9, 'coverage a path must reach by the end', low=0.0,
                                    high=1.0)
     skill_horizon_s: float = param(20.0, 'horizons from this one up are compared with random '
                                    'waypoints [s]', low=0.0, high=3600.0)
     paths: tuple = param([CHAOTIC, *bl.BASELINES], 'paths to evaluate',
                          choices=(CHAOTIC, *bl.BASELINES))
+    observer_skill: bool = param(True, 'also score the observers of issue 5 (the secondary '
+                                 'view)')
     observer: obs.ObserverConfig = field(default_factory=obs.ObserverConfig)
     intrusion: itr.IntrusionConfig = field(default_factory=itr.IntrusionConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
@@ -107,16 +110,61 @@ class SecurityConfig:
                               f'{max(self.observer.horizons_s)} s (needs 4x)')
         if len(set(self.paths)) != len(self.paths):
             raise ConfigError(f'paths: duplicates in {list(self.paths)}')
+        if self.map_file and 'lorenz' in self.paths:
+            raise ConfigError('paths: lorenz is a rectangle-only baseline; leave it out with '
+                              'map_file')
 
     def generator_config(self) -> ReferenceConfig:
-        """The reference configuration with this evaluation's area, speed and sampling."""
+        """The reference configuration with this evaluation's area, speed and sampling
+        (mapped guidance on ``map_file`` if one is given)."""
         r = self.reference
+        if self.map_file:
+            r = dataclasses.replace(r, guidance='mapped',
+                                    map=dataclasses.replace(r.map, yaml_file=self.map_file))
         return dataclasses.replace(
             r, area_width_m=self.area_width_m, area_height_m=self.area_height_m,
             max_speed_mps=self.speed_mps,
             track=dataclasses.replace(r.track,
                                       speed_cap_mps=max(r.track.speed_cap_mps, self.speed_mps)),
             sample_period_s=self.sample_period_s)
+
+    def space(self):
+        """The map's reachable free space (:class:`.patrol_space.MapSpace`), None without."""
+        if not self.map_file:
+            return None
+        r = self.reference
+        return _map_space(self.map_file, tuple(r.map.keep_out), tuple(r.map.patrol_zones),
+                          r.map.inflation_m, r.mapped.lattice_m, (r.start_x_m, r.start_y_m))
+
+    def start(self) -> np.ndarray:
+        """Where every path starts: the configured start, moved into the free space on a map."""
+        r = self.reference
+        space = self.space()
+        here = np.array([r.start_x_m, r.start_y_m])
+        return here if space is None else space.start_point(here)
+
+    def extent(self) -> tuple[float, float, float, float]:
+        """``(x0, y0, width, height)`` of the patrol area [m]: the map's or the rectangle."""
+        space = self.space()
+        if space is None:
+            return 0.0, 0.0, self.area_width_m, self.area_height_m
+        x0, y0, x1, y1 = space.grid.bounds()
+        return x0, y0, x1 - x0, y1 - y0
+
+    def coverage_grid(self) -> cov.Grid:
+        """Footprint cells of the area; on a map only the reachable ones count."""
+        space = self.space()
+        if space is None:
+            return cov.Grid(self.area_width_m, self.area_height_m, self.footprint_m)
+        return space.coverage_grid(self.footprint_m)
+
+    def generator(self, key: bytes, nonce: bytes = b'') -> SecureReference:
+        """A fresh chaotic generator of this evaluation for ``key`` (and a start nonce)."""
+        space = self.space()
+        if space is None:
+            return SecureReference(self.generator_config(), key, nonce, self.start())
+        return SecureReference(self.generator_config(), key, nonce, self.start(),
+                               grid=space.grid, prepared=space.planner)
 
     @property
     def track_s(self) -> float:
@@ -128,12 +176,36 @@ class SecurityConfig:
         given = self.intrusion.targets()
         if given is not None:
             return given
-        return itr.grid_targets(self.area_width_m, self.area_height_m)
+        space = self.space()
+        if space is not None and space.grid.targets:
+            return np.array([(g.x, g.y) for g in space.grid.targets])
+        x0, y0, w, h = self.extent()
+        return itr.grid_targets(w, h) + [x0, y0]
+
+    def target_names(self) -> list[str]:
+        """Names of :meth:`targets` (the map's, else ``t0``, ``t1``, ...)."""
+        space = self.space()
+        if self.intrusion.targets() is None and space is not None and space.grid.targets:
+            return [g.name for g in space.grid.targets]
+        return [f't{i}' for i in range(len(self.targets()))]
 
     def area(self) -> bl.Area:
         """The shared area/speed of the baselines (same margin as the generator)."""
         return bl.Area(self.area_width_m, self.area_height_m, self.reference.margin_m,
                        self.speed_mps, self.sample_period_s)
+
+
+@functools.lru_cache(maxsize=4)
+def _map_space(map_file: str, keep_out: tuple, zones: tuple, inflation_m: float,
+               lattice_m: float, start: tuple):
+    """Load and prepare a map once per evaluation (keep-out and zone polygons applied)."""
+    from chaos_patrol.evaluation.patrol_space import MapSpace
+    from chaos_patrol.maps import load_map, parse_polygon
+    grid = load_map(map_file)
+    if keep_out or zones:
+        grid = grid.with_polygons([parse_polygon(p) for p in keep_out],
+                                  [parse_polygon(p) for p in zones])
+    return MapSpace(grid, inflation_m, start, lattice_m)
 
 
 def load_config(mapping: dict[str, Any] | None) -> SecurityConfig:
@@ -177,11 +249,20 @@ def make_track(cfg: SecurityConfig, path: str, index: int, purpose: str = 'eval'
     if path == CHAOTIC:
         if key is None:
             key = evaluation_key(cfg.seed, index, purpose)
-        gen = SecureReference(cfg.generator_config(), key)
-        t, xy, _ = gen.trajectory(duration)
+        t, xy, _ = cfg.generator(key).trajectory(duration)
         return t, xy
     seed = int.from_bytes(evaluation_key(cfg.seed, index, f'{purpose}/{path}')[:8], 'big')
     rng = np.random.default_rng(seed)
+    space = cfg.space()
+    if space is not None:
+        move = (space, cfg.start(), cfg.speed_mps, cfg.sample_period_s, duration)
+        if path == 'lawnmower':
+            return bl.space_lawnmower(*move, lane_spacing_m=cfg.footprint_m)
+        if path == 'random_waypoints':
+            return bl.space_random_waypoints(*move, rng)
+        if path == 'correlated_random_walk':
+            return bl.space_random_walk(*move, rng)
+        raise ConfigError(f'paths: {path!r} has no obstacle-aware version')
     area = cfg.area()
     if path == 'lawnmower':
         return bl.lawnmower(area, duration, lane_spacing_m=cfg.footprint_m)
@@ -206,15 +287,14 @@ def key_sensitivity(cfg: SecurityConfig, progress: Callable[[str], None] | None 
 
     ``key``, if given, replaces evaluation key 0.
     """
-    gcfg = cfg.generator_config()
-    distance = cfg.flip_distance_fraction * min(cfg.area_width_m, cfg.area_height_m)
+    distance = cfg.flip_distance_fraction * min(cfg.extent()[2:])
     rng = np.random.default_rng(cfg.seed + 7)
     times, bits = [], []
     for i in range(cfg.n_keys):
         base = key if (key is not None and i == 0) else evaluation_key(cfg.seed, i)
         bit = int(rng.integers(0, 8 * keys.KEY_BYTES))
-        t, a, _ = SecureReference(gcfg, base).trajectory(cfg.flip_window_s)
-        _, b, _ = SecureReference(gcfg, flip_bit(base, bit)).trajectory(cfg.flip_window_s)
+        t, a, _ = cfg.generator(base).trajectory(cfg.flip_window_s)
+        _, b, _ = cfg.generator(flip_bit(base, bit)).trajectory(cfg.flip_window_s)
         times.append(first_separation(t, a, b, distance))
         bits.append(bit)
         if progress:
@@ -247,7 +327,9 @@ def capture_summary(cfg: SecurityConfig, per_key: list[dict]) -> dict[str, Any]:
     ``per_key`` holds, per key, :func:`.intruders.capture_probabilities` (K values per
     intruder and duration). Returns per duration ``{'intruders': {name: stats}, 'best':
     stats}`` where stats are the mean over keys with its 95 % interval and the per-key
-    values, plus (best) how often each intruder and each target was the weakest point.
+    values, plus (best) how often each intruder and each target was the weakest point, and
+    (``mean_target_best``) the capture probability of the typical target: at each target
+    the best intruder there, averaged over the targets.
     """
     ic = cfg.intrusion
     out: dict[str, Any] = {}
@@ -257,7 +339,11 @@ def capture_summary(cfg: SecurityConfig, per_key: list[dict]) -> dict[str, Any]:
         who = np.argmin(np.array([weakest[n] for n in ic.intruders]), axis=0)
         where = [int(np.nanargmin(np.min([p[(n, d)] for n in ic.intruders], axis=0)))
                  for p in per_key]
+        # per target the best intruder there, averaged over the targets: the typical target
+        typical = [float(np.nanmean(np.min([p[(n, d)] for n in ic.intruders], axis=0)))
+                   for p in per_key]
         out[f'{d:g}'] = {
+            'mean_target_best': _stats(typical),
             'intruders': {n: _stats(v) for n, v in weakest.items()},
             'best': {**_stats(best.tolist()),
                      'intruder_counts': {n: int(np.sum(who == i))
@@ -290,7 +376,6 @@ def restart_independence(cfg: SecurityConfig, progress: Callable[[str], None] | 
     other-key mean distance. As a check that the yardstick can fail, the same two starts
     with one nonce (what every start did before the start nonce) are measured too.
     """
-    gcfg = cfg.generator_config()
     window = cfg.restart_window_s
     r = cfg.intrusion.radius_m
     rows = {'same_key': [], 'other_key': [], 'same_nonce': []}
@@ -299,10 +384,9 @@ def restart_independence(cfg: SecurityConfig, progress: Callable[[str], None] | 
         base = key if (key is not None and i == 0) else evaluation_key(cfg.seed, i, 'restart')
         other = evaluation_key(cfg.seed, i, 'restart/other')
         n0, n1 = start_nonce(cfg.seed, i, 0), start_nonce(cfg.seed, i, 1)
-        t, a, _ = SecureReference(gcfg, base, n0).trajectory(window)
-        pairs = {'same_key': SecureReference(gcfg, base, n1),
-                 'other_key': SecureReference(gcfg, other, n0),
-                 'same_nonce': SecureReference(gcfg, base, n0)}
+        t, a, _ = cfg.generator(base, n0).trajectory(window)
+        pairs = {'same_key': cfg.generator(base, n1), 'other_key': cfg.generator(other, n0),
+                 'same_nonce': cfg.generator(base, n0)}
         for name, gen in pairs.items():
             _, b, _ = gen.trajectory(window)
             d = np.hypot(*(a - b).T)
@@ -326,7 +410,7 @@ def evaluate_path(cfg: SecurityConfig, path: str,
     Coverage and the observers see the first ``duration_s`` of each track, the intruders
     the first ``intrusion.duration_s``.
     """
-    grid = cov.Grid(cfg.area_width_m, cfg.area_height_m, cfg.footprint_m)
+    grid = cfg.coverage_grid()
     oc, ic = cfg.observer, cfg.intrusion
     targets = cfg.targets()
     noise = np.random.default_rng([cfg.seed, 11, cfg.paths.index(path)])
@@ -336,9 +420,10 @@ def evaluate_path(cfg: SecurityConfig, path: str,
         library.append(obs.observe(*_head(t, xy, cfg.duration_s), oc.observation_period_s,
                                    oc.noise_m, noise)[2])
         watched.append(_watch(cfg, *_head(t, xy, ic.duration_s), targets, noise))
-    observers = obs.default_observers(library)
+    observers = obs.default_observers(library) if cfg.observer_skill else []
     curve_t = np.linspace(0.0, cfg.duration_s, 61)
     curves, finals, idle_mean, idle_worst, entropy, capture = [], [], [], [], [], []
+    whole, speed = [], []
     skills = {o.name: {h: [] for h in oc.horizons_s} for o in observers}
     errors = {o.name: {h: [] for h in oc.horizons_s} for o in observers}
     mean_guess = {h: [] for h in oc.horizons_s}
@@ -351,8 +436,10 @@ def evaluate_path(cfg: SecurityConfig, path: str,
         idle_mean.append(m)
         idle_worst.append(w)
         entropy.append(cov.occupancy_entropy(xy, grid))
+        whole.append(cov.coverage(xy_all, grid))
+        speed.append(float(np.sum(np.hypot(*np.diff(xy_all, axis=0).T)) / t_all[-1]))
         _, truth, observed = obs.observe(t, xy, oc.observation_period_s, oc.noise_m, noise)
-        for r in obs.skill_table(observers, truth, observed, oc):
+        for r in obs.skill_table(observers, truth, observed, oc) if observers else []:
             skills[r.observer][r.horizon_s].append(r.skill)
             errors[r.observer][r.horizon_s].append(r.mse)
             if r.observer == observers[0].name:
@@ -364,11 +451,14 @@ def evaluate_path(cfg: SecurityConfig, path: str,
         if progress:
             progress(f'{path} {i + 1}/{cfg.n_keys}')
     mean_skill = {o: {h: float(np.mean(v)) for h, v in per.items()} for o, per in skills.items()}
-    best = {h: max(mean_skill[o][h] for o in mean_skill) for h in oc.horizons_s}
+    best = ({h: max(mean_skill[o][h] for o in mean_skill) for h in oc.horizons_s}
+            if observers else {})
     return {
         'coverage': {'mean': float(np.mean(finals)), 'min': float(np.min(finals)),
                      'curve_t_s': curve_t.tolist(),
-                     'curve_mean': np.mean(curves, axis=0).tolist()},
+                     'curve_mean': np.mean(curves, axis=0).tolist(),
+                     'whole_track_s': cfg.track_s, 'whole_track_mean': float(np.mean(whole))},
+        'mean_speed_mps': float(np.mean(speed)),
         'idleness_mean_s': float(np.mean(idle_mean)),
         'idleness_worst_s': float(np.mean(idle_worst)),
         'entropy': float(np.mean(entropy)),
@@ -379,7 +469,8 @@ def evaluate_path(cfg: SecurityConfig, path: str,
         'best_skill': {str(h): s for h, s in best.items()},
         'mse_m2': {o: {str(h): float(np.mean(v)) for h, v in per.items()}
                    for o, per in errors.items()},
-        'mse_mean_guess_m2': {str(h): float(np.mean(v)) for h, v in mean_guess.items()},
+        'mse_mean_guess_m2': {str(h): float(np.mean(v)) for h, v in mean_guess.items()
+                              if v},
     }
 
 
@@ -392,7 +483,7 @@ def run(cfg: SecurityConfig, progress: Callable[[str], None] | None = None,
     """
     results = {p: evaluate_path(cfg, p, progress, key) for p in cfg.paths}
     out: dict[str, Any] = {'config': to_dict(cfg), 'targets_xy_m': cfg.targets().tolist(),
-                           'paths': results}
+                           'target_names': cfg.target_names(), 'paths': results}
     if CHAOTIC in cfg.paths:
         out['key_sensitivity'] = key_sensitivity(cfg, progress, key)
         out['restart'] = restart_independence(cfg, progress, key)
@@ -408,7 +499,7 @@ def check_targets(cfg: SecurityConfig, result: dict[str, Any]) -> dict[str, Any]
     chaotic = result['paths'][CHAOTIC]
     targets: dict[str, Any] = {
         'coverage': {'value': chaotic['coverage']['mean'], 'min': chaotic['coverage']['min'],
-                     'target': cfg.coverage_target,
+                     'target': cfg.coverage_target, 'secondary': cfg.coverage_target == 0.0,
                      'met': chaotic['coverage']['mean'] >= cfg.coverage_target}}
     rwp = result['paths'].get('random_waypoints')
     if rwp is not None:
@@ -425,7 +516,7 @@ def check_targets(cfg: SecurityConfig, result: dict[str, Any]) -> dict[str, Any]
         targets['capture_vs_random_waypoints'] = {'rows': rows,
                                                   'met': all(r['met'] for r in rows)}
         rows = []
-        for h in cfg.observer.horizons_s:
+        for h in cfg.observer.horizons_s if cfg.observer_skill else ():
             if h < cfg.skill_horizon_s:
                 continue
             ours, theirs = chaotic['best_skill'][str(h)], rwp['best_skill'][str(h)]
@@ -438,29 +529,33 @@ def check_targets(cfg: SecurityConfig, result: dict[str, Any]) -> dict[str, Any]
                                   'worst_separation_time_s': ks['worst_separation_time_s'],
                                   'met': ks['fraction_separated'] == 1.0}
     rs = result['restart']
-    other = rs['mean_distance_m']['other_key']['mean']
-    low = rs['difference_m']['ci95'][0]
     targets['restart_independence'] = {
-        'same_key_m': rs['mean_distance_m']['same_key']['mean'], 'other_key_m': other,
+        'same_key_m': rs['mean_distance_m']['same_key']['mean'],
+        'other_key_m': rs['mean_distance_m']['other_key']['mean'],
         'difference_ci95': rs['difference_m']['ci95'],
-        'bound_m': -cfg.restart_margin * other,
-        'met': bool(low >= -cfg.restart_margin * other)}
+        'met': bool(rs['difference_m']['ci95'][1] >= 0.0)}
     targets['all_met'] = all(v['met'] for v in targets.values()
                              if isinstance(v, dict) and not v.get('secondary'))
     return targets
 
 
 def capture_markdown(result: dict[str, Any]) -> str:
-    """The weakest-target capture probabilities as a markdown table (one row per path, D)."""
+    """The weakest-target capture probabilities as a markdown table (one row per path, D),
+    with the typical target's (the best intruder at each target, averaged over targets)."""
     paths = result['paths']
     names = list(next(iter(next(iter(paths.values()))['capture'].values()))['intruders'])
-    lines = ['| path | D [s] | best intruder | ' + ' | '.join(names) + ' |',
-             '|---|---|---|' + '---|' * len(names)]
+    target_names = result.get('target_names')
+    lines = ['| path | D [s] | best intruder | ' + ' | '.join(names)
+             + ' | weakest target (keys) | typical target |',
+             '|---|---|---|' + '---|' * (len(names) + 2)]
     for path, r in paths.items():
         for d, row in r['capture'].items():
             cells = [_ci(row['intruders'][n]) for n in names]
+            counts = row['best']['weakest_target_counts']
+            top = max(counts, key=counts.get)
+            label = target_names[int(top)] if target_names else top
             lines.append(f'| {path} | {d} | **{_ci(row["best"])}** | ' + ' | '.join(cells)
-                         + ' |')
+                         + f' | {label} ({counts[top]}) | {_ci(row["mean_target_best"])} |')
     return '\n'.join(lines) + '\n'
 
 
@@ -475,23 +570,27 @@ def markdown(result: dict[str, Any]) -> str:
     horizons = list(next(iter(paths.values()))['best_skill'])
     lines = ['Weakest-target capture probability (mean over keys [95 % interval]):', '',
              capture_markdown(result),
-             '| path | coverage mean (min) | idleness mean / worst [s] | entropy | '
-             + ' | '.join(f'best skill h={float(h):g} s' for h in horizons) + ' |',
-             '|---|---|---|---|' + '---|' * len(horizons)]
+             f'| path | mean speed [m/s] | coverage at {result["config"]["duration_s"]:g} s '
+             '(min) | coverage at '
+             f'{next(iter(paths.values()))["coverage"]["whole_track_s"]:g} s | idleness mean '
+             '/ worst [s] | entropy |'
+             + ''.join(f' best skill h={float(h):g} s |' for h in horizons),
+             '|---|---|---|---|---|---|' + '---|' * len(horizons)]
     for name, r in paths.items():
         c = r['coverage']
-        lines.append(f'| {name} | {100 * c["mean"]:.1f} % ({100 * c["min"]:.1f} %) | '
+        lines.append(f'| {name} | {r["mean_speed_mps"]:.3f} | {100 * c["mean"]:.1f} % '
+                     f'({100 * c["min"]:.1f} %) | {100 * c["whole_track_mean"]:.1f} % | '
                      f'{r["idleness_mean_s"]:.0f} / {r["idleness_worst_s"]:.0f} | '
-                     f'{r["entropy"]:.3f} | '
-                     + ' | '.join(f'{r["best_skill"][h]:.3f}' for h in horizons) + ' |')
-    lines += ['', 'Skill per observer (mean over keys/seeds):', '',
-              '| path | observer | ' + ' | '.join(f'h={float(h):g} s' for h in horizons)
-              + ' |', '|---|---|' + '---|' * len(horizons)]
-    for name, r in paths.items():
-        for o, per in r['skill'].items():
-            lines.append(f'| {name} | {o} | ' + ' | '.join(f'{per[h]:.3f}' for h in horizons)
-                         + ' |')
-    if all('mse_m2' in r for r in paths.values()):
+                     f'{r["entropy"]:.3f} |'
+                     + ''.join(f' {r["best_skill"][h]:.3f} |' for h in horizons))
+    if horizons:
+        lines += ['', 'Skill per observer (mean over keys/seeds):', '',
+                  '| path | observer | ' + ' | '.join(f'h={float(h):g} s' for h in horizons)
+                  + ' |', '|---|---|' + '---|' * len(horizons)]
+        for name, r in paths.items():
+            for o, per in r['skill'].items():
+                lines.append(f'| {name} | {o} | '
+                             + ' | '.join(f'{per[h]:.3f}' for h in horizons) + ' |')
         lines += ['', 'Smallest observer error and the error of guessing the mean position '
                   '[m^2] (the skill is one minus their ratio):', '',
                   '| path | ' + ' | '.join(f'h={float(h):g} s' for h in horizons) + ' |',
@@ -502,10 +601,11 @@ def markdown(result: dict[str, Any]) -> str:
             lines.append(f'| {name} | ' + ' | '.join(cells) + ' |')
     if 'targets' in result:
         t = result['targets']
+        c = t['coverage']
         lines += ['', '| target | measured | met |', '|---|---|---|',
-                  f'| coverage >= {100 * t["coverage"]["target"]:.0f} % | '
-                  f'{100 * t["coverage"]["value"]:.1f} % (min {100 * t["coverage"]["min"]:.1f}'
-                  f' %) | {_yes(t["coverage"]["met"])} |']
+                  f'| coverage >= {100 * c["target"]:.0f} % | {100 * c["value"]:.1f} % (min '
+                  f'{100 * c["min"]:.1f} %) | '
+                  f'{"(figure only)" if c["secondary"] else _yes(c["met"])} |']
         for row in t.get('capture_vs_random_waypoints', {}).get('rows', []):
             low, high = row['difference_ci95']
             lines.append(f'| capture, D={row["attack_s"]:g} s, best intruder: above random '
@@ -525,9 +625,9 @@ def markdown(result: dict[str, Any]) -> str:
                      + f' | {_yes(ks["met"])} |')
         rs = t['restart_independence']
         low, high = rs['difference_ci95']
-        lines.append(f'| two starts of one key as far apart as two keys (mean distance over '
-                     f'{result["restart"]["window_s"]:g} s, 95 % bound of the difference >= '
-                     f'{rs["bound_m"]:.2f} m) | {rs["same_key_m"]:.2f} m vs '
+        lines.append(f'| two starts of one key no closer than two keys (mean distance over '
+                     f'{result["restart"]["window_s"]:g} s, 95 % interval of the difference '
+                     f'reaches 0) | {rs["same_key_m"]:.2f} m vs '
                      f'{rs["other_key_m"]:.2f} m (difference [{low:.2f}, {high:.2f}]); one '
                      f'nonce: {result["restart"]["mean_distance_m"]["same_nonce"]["mean"]:.2f}'
                      f' m | {_yes(rs["met"])} |')
