@@ -408,9 +408,10 @@ class SecureReference:
         return np.array([self._map(sx, jx, self._steppers[sx].x[jx], 0),
                          self._map(sy, jy, self._steppers[sy].x[jy], 1)])
 
-    def observe(self, t: float, pose, lag_m: float, guard_stopped: bool = False) -> None:
+    def observe(self, t: float, pose, lag_m: float, guard_stopped: bool = False,
+                held_back: bool = False) -> None:
         """Feedback from the robot for the guidance (see :meth:`Guidance.observe`)."""
-        self.guidance.observe(t, pose, lag_m, guard_stopped)
+        self.guidance.observe(t, pose, lag_m, guard_stopped, held_back)
 
     # ------------------------------------------------------------------ generation
     def _generate(self) -> Sample:
