@@ -36,6 +36,7 @@ Pure numpy (PGM read directly; PNG and other formats through Pillow); no ROS.
 from __future__ import annotations
 
 import math
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -377,13 +378,11 @@ def parse_targets(raw, where: str) -> tuple[Target, ...]:
 
 
 def shipped_map_dirs() -> list[Path]:
-    """Where the package's own maps live: the installed share folder, the source tree."""
-    dirs = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        dirs.append(Path(get_package_share_directory('chaos_patrol')) / 'config' / 'maps')
-    except Exception:  # not installed with colcon, or ament_index_python absent
-        pass
+    """Where the package's own maps live: share/chaos_patrol/config/maps under each prefix of
+    AMENT_PREFIX_PATH (where ament_index_python looks; no ROS import, so this module stays
+    pure), then the source tree."""
+    dirs = [Path(prefix) / 'share' / 'chaos_patrol' / 'config' / 'maps'
+            for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if prefix]
     dirs.append(Path(__file__).resolve().parents[1] / 'config' / 'maps')
     return dirs
 

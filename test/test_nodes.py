@@ -393,7 +393,9 @@ def test_a_restarted_reference_node_continues_from_the_robot_with_a_new_path(rcl
         again = _path_points(h.node.buffer)
     finally:
         h.close()
-    assert np.max(np.hypot(*(again - paths_of_starts[1]).T)) > 2.0
+    # one nonce gave exactly the same path (0.0 m); fresh nonces part by metres (1.3 m was the
+    # least seen over 120 s), so 0.5 m tells a new path from the same one without chance
+    assert np.max(np.hypot(*(again - paths_of_starts[1]).T)) > 0.5
 
 
 def test_reference_lifecycle_and_operator_start_pause_stop(rclpy_context):
