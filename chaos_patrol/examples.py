@@ -84,6 +84,13 @@ def reference_section(name: str, **changes: Any) -> dict[str, Any]:
                          f'{name}.reference'))
 
 
+def _without_empty_lists(section: dict[str, Any]) -> dict[str, Any]:
+    """``section`` without its empty lists (a ROS parameter file cannot carry one, so the node
+    declares no such parameter; the default, empty, applies)."""
+    return {k: _without_empty_lists(v) if isinstance(v, dict) else v
+            for k, v in section.items() if not (isinstance(v, (list, tuple)) and not v)}
+
+
 def parameter_file(name: str) -> str:
     """The text of ``config/<name>.yaml``."""
     import yaml
@@ -95,7 +102,8 @@ def parameter_file(name: str) -> str:
               '# Use on top of sim.yaml:\n'
               f'#   scripts/dev.sh demo --params config/sim.yaml --params config/{name}.yaml\n')
     area = [0.0, 0.0, ROOM['area_width_m'], ROOM['area_height_m']]
-    data = {'/**/reference_node': {'ros__parameters': {'reference': reference_section(name)}},
+    data = {'/**/reference_node': {'ros__parameters': {
+                'reference': _without_empty_lists(reference_section(name))}},
             # the controller scales its fuzzy inputs to the patrol area
             '/**/controller_node': {'ros__parameters': {'control': {'patrol_area_m': area}}},
             '/**/sim_base_node': {'ros__parameters': WORLD}}

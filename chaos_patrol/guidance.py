@@ -28,6 +28,7 @@ Pure numpy; no ROS.
 
 from __future__ import annotations
 
+import abc
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -144,7 +145,7 @@ class MappedConfig:
 
 
 # ---------------------------------------------------------------------- strategies
-class Guidance:
+class Guidance(abc.ABC):
     """Base of the strategies: one ``step`` per path sample, in the reference's time."""
 
     name = ''
@@ -152,9 +153,9 @@ class Guidance:
     #: from the path speed, the track law's rule)
     chaos_time_per_s: float | None = None
 
+    @abc.abstractmethod
     def step(self, view: ChaosView, t: float, jumped: bool) -> np.ndarray:
         """Return the path point (2,) at sample time ``t``."""
-        raise NotImplementedError
 
     def observe(self, t: float, pose, lag_m: float, guard_stopped: bool = False,
                 held_back: bool = False) -> None:
