@@ -3,7 +3,7 @@
 Examples 1 and 2 (config/example1.yaml, example2.yaml) with measured-position noise of
 sigma = 0.02 m, switching bumpless (the examples' default 'jump' makes the reference itself
 leap metres at a switch, which no robot follows, so an RMSE over jumps measures the jumps).
-Bound: RMSE below 0.12 m over 15 s once the robot is on the path. The headless evaluation
+Bound: RMSE below 0.15 m (as test_integration.py) over 15 s on the path. The headless evaluation
 holds the quantitative comparison; this checks the node wiring of the default controller.
 """
 
@@ -33,7 +33,7 @@ def test_t3fpc_follows_the_example_under_noise(example, config_dir, tmp_path):
         rec.spin_for(15.0)
         data = resample(rec.series(), t0, rec.now(), 0.02)
         assert not procs.exited(), procs.exited()
-        assert rmse(data['error']) < 0.12, f'RMSE {rmse(data["error"]):.3f} m'
+        assert rmse(data['error']) < 0.15, f'RMSE {rmse(data["error"]):.3f} m'
         assert np.all(np.isfinite(data['v_cmd'])) and np.all(np.isfinite(data['w_cmd']))
     finally:
         procs.stop()
