@@ -102,6 +102,32 @@ def test_horizon_prediction_matches_loop_oracle(kind, delay, near_edge):
     np.testing.assert_allclose(fast, slow, rtol=1e-11, atol=1e-12)
 
 
+def test_horizon_prediction_does_not_depend_on_earlier_calls():
+    """The scratch arrays kept per population size carry nothing from one call to the next:
+    not a non-finite control, not another population size, not the previous inputs."""
+    rng = np.random.default_rng(5)
+    fls = IntervalType3FLS()
+    delay = 3
+    used, fresh = (HorizonPredictor(fls, 0.9, 10, delay) for _ in range(2))
+    hist = 0.2 * rng.normal(size=(2, 3 * delay + 1))
+    theta = rng.uniform(-1, 1, (2, fls.n_params))
+    nu = rng.uniform(-1, 1, (2, 5))
+    for model in (used, fresh):
+        model.set_inputs(np.zeros(2), 2.0)
+        model.prepare(theta, model.memberships(hist))
+    bad = nu.copy()
+    bad[0, 1] = np.nan
+    bad[1, 3] = np.inf
+    used.predict(hist[:, 0] + 0.1, np.array([0.3, np.nan]), bad, f_bound=1.0)
+    used.predict(hist[:, 0], np.zeros(2), rng.uniform(-1, 1, (2, 9)))
+    expected = fresh.predict(hist[:, 0], np.array([0.1, -0.2]), nu, f_bound=1.0)
+    got = used.predict(hist[:, 0], np.array([0.1, -0.2]), nu, f_bound=1.0)
+    np.testing.assert_array_equal(got, expected)
+    got[:] = 0.0                               # the result is the caller's own array
+    np.testing.assert_array_equal(
+        used.predict(hist[:, 0], np.array([0.1, -0.2]), nu, f_bound=1.0), expected)
+
+
 def test_bbo_step_matches_loop_oracle():
     rng = np.random.default_rng(41)
     C, N, P = 2, 10, 32

@@ -6,7 +6,8 @@
 * :func:`tune_population` is the warm-started BBO of one control step: every row's control
   ``u_j = sat(g(X_g | P_j) + u_c)`` is held over the horizon and scored by
   ``J_j = sum_x (xi_d(t+x) - xi_hat(t+x))^2``; in a generation the migrants are drawn from the
-  rates of the current ranking, so the rows and their migrants are scored in one batch.
+  rates of the current ranking, so the rows and their migrants are scored in one batch
+  (only the candidates that changed).
 
 The horizon prediction is the hot path: along the horizon only the inputs of X_f that are
 predicted values vary from row to row; the history inputs are contracted with theta_f once
@@ -22,9 +23,13 @@ import math
 
 import numpy as np
 
-from chaos_patrol.control.bbo import BBO, sort_population
+from chaos_patrol.control.bbo import BBO, _row_index, sort_population
 from chaos_patrol.control.fractional import abm_tables
 from chaos_patrol.control.fuzzy import _TINY, N_INPUTS, LevelFLS
+
+#: Scratch plans kept per population size by :class:`HorizonPredictor` (a tuning step uses
+#: at most nine batch sizes per generation, see :func:`tune_population`).
+_MAX_PLANS = 32
 
 
 class HorizonPredictor:
@@ -33,13 +38,18 @@ class HorizonPredictor:
     Predicts ``D^q xi_hat = f[X_f(t+i), theta_f(t)] + nu`` (nu held) by the ABM method
     restarted at t. For horizon step i the inputs k of X_f(t+i) with i - k tau <= 0 are
     history values common to all rows: :meth:`prepare` contracts theta_f with their
-    memberships once per step into one matrix per step, G_i (C, 2 n_levels, 2^v K) (the
-    ``_level_matrices``), v the number of varying inputs. Then the level outputs of f for
-    all rows are ``G_i @ x`` (x the product of the varying inputs' memberships) followed by
-    one division. The level outputs are kept unsummed because the ABM sums are linear in F:
-    the level weights are folded into G_i, the sum over levels into the ABM tables, and the
-    held nu enters the ABM sums through the row sums of the tables. Rows (population members)
-    are the last axis everywhere, so every operation runs over contiguous rows.
+    memberships once per step into one matrix per step, G_i (the ``_level_matrices``, both
+    channels block-diagonal: C 2 L rows, C 2^v K columns), v the number of varying
+    inputs. Then the level outputs of f for all rows are ``G_i @ x`` (x the product of the
+    varying inputs' memberships) followed by one division. The level outputs are kept
+    unsummed because the ABM sums are linear in F: the level weights are folded into G_i,
+    the sum over levels into the ABM tables, and the held nu and the start value y0 enter the
+    ABM sums through extra rows of the state ``[level outputs; nu; 1; y0]``. Rows
+    (population members) are the last axis everywhere, so every operation runs over
+    contiguous rows, and each array operation of the hot loop covers both channels: the
+    loop makes seven or eight numpy calls per horizon step and pass, on scratch arrays
+    kept per population size. Its cost is mostly the exponentials of the memberships
+    (2 C K per row and pass), so it scales with the number of rows scored.
 
     Parameters
     ----------
@@ -61,8 +71,9 @@ class HorizonPredictor:
         self.n_steps = int(n_steps)
         self.delay = int(delay)
         self.n_channels = int(n_channels)
+        C, n = self.n_channels, self.n_steps
         # levels with equal alpha have equal memberships and denominators: the hot path
-        # works on the distinct levels (L of them) and merges the numerators of equal ones
+        # works on the distinct levels (L of them) and merges the consequents of equal ones
         levels, inverse = np.unique(fls.levels, return_inverse=True)
         L = levels.size
         K = 2 * L
@@ -73,27 +84,35 @@ class HorizonPredictor:
         self._merge[np.arange(K_full), to_unique] = np.repeat(fls.weights, 2)
         first = np.array([np.nonzero(inverse == u)[0][0] for u in range(L)])
         self._representative = (2 * first[:, None] + np.arange(2)).ravel()  # (K,)
-        self._E_t = np.stack([1.0 / levels, levels], axis=1).ravel()[:, None]
+        exponents = np.stack([1.0 / levels, levels], axis=1).ravel()      # (K,)
+        # log-distances (C 2, M) -> exponent times log-distance (C 2 K, M) in one product
+        self._exponent_rows = np.kron(np.eye(2 * C), exponents[:, None])
         # number of varying inputs at step i (input 0 always varies for i >= 1)
-        i = np.arange(1, self.n_steps + 1)
+        i = np.arange(1, n + 1)
         self.n_vary = 1 + np.minimum(N_INPUTS - 1, (i - 1) // self.delay)
-        sel = np.zeros((L, 1, K))
-        sel[np.arange(K) // 2, 0, np.arange(K)] = 1.0
-        self._sel_t = sel                                  # [level, 1, (level, bound)]
-        # per group of steps with v varying inputs: buffer (G, C, 2L, 2^v, K); G_i are views
+        # per group of steps with v varying inputs: block-diagonal G_i (G, C 2L, C 2^v K)
+        # and views of the diagonal blocks' non-zero entries, numerators and denominators
+        # [g, c, level, a, bound] (a the varying inputs' MF combination)
         self._groups = []
-        self._level_matrices = [None] * (self.n_steps + 1)
+        self._level_matrices = [None] * (n + 1)
         for v in np.unique(self.n_vary):
+            v = int(v)
             steps = np.nonzero(self.n_vary == v)[0] + 1
-            buf = np.zeros((len(steps), self.n_channels, 2 * L, 2 ** v, K))
+            buf = np.zeros((len(steps), C * 2 * L, C * 2 ** v * K))
+            s0, s1, s2 = buf.strides
+            shape = (len(steps), C, L, 2 ** v, 2)
+            strides = (s0, 2 * L * s1 + 2 ** v * K * s2, s1 + 2 * s2, K * s2, s2)
+            num = np.lib.stride_tricks.as_strided(buf, shape, strides)
+            den = np.lib.stride_tricks.as_strided(buf[:, L:], shape, strides)
             # history index of each fixed input k >= v at these steps: j = k tau - i
-            hist_index = [k * self.delay - steps for k in range(int(v), N_INPUTS)]
-            self._groups.append((int(v), hist_index, buf))
-            flat = buf.reshape(len(steps), self.n_channels, 2 * L, 2 ** v * K)
+            hist_index = np.array([k * self.delay - steps for k in range(v, N_INPUTS)],
+                                  dtype=np.intp).reshape(N_INPUTS - v, len(steps))
+            self._groups.append((v, hist_index, num, den))
             for g, step in enumerate(steps):
-                self._level_matrices[step] = flat[g]
+                self._level_matrices[step] = buf[g]
+        self._plans = {}
         self.set_step(1.0)
-        self.set_inputs(np.zeros(self.n_channels), 1.0)
+        self.set_inputs(np.zeros(C), 1.0)
 
     def set_step(self, h: float) -> None:
         """Set the step h [s] of the ABM tables."""
@@ -103,32 +122,45 @@ class HorizonPredictor:
         self.h = float(h)
         corr = corr.copy()
         corr[np.arange(1, n + 1), np.arange(1, n + 1)] = new   # slot x holds F^p_x
-        # weights of the level outputs fh[c, i, level, m]: rows (n+1, 1, (n+1) L)
-        self._pred_rep = np.repeat(pred * s, self.n_values, axis=1)
-        self._corr_rep = np.repeat(corr * s, self.n_values, axis=1)
-        self._pred_sum = pred.sum(axis=1) * s
-        self._corr_sum = corr.sum(axis=1) * s
+        self._pred = pred * s
+        self._corr = corr * s
         self._reach = max(np.abs(pred).sum(axis=1).max(), np.abs(corr).sum(axis=1).max()) * s
         self._build_rows()
 
     def _build_rows(self) -> None:
-        """Per-channel rows giving the MF distances d = gain y + offset (and y) of the ABM
-        predictor and corrector in one product with [level outputs; nu; 1]."""
-        if not hasattr(self, '_scale'):
+        """Rows giving the MF distances d = gain y + offset (and y) of the ABM predictor and
+        corrector at every step in one product with the state [level outputs; nu; 1; y0],
+        block-diagonal over the channels.
+
+        Predictor rows (C 2): channel-major distances to the N and P centres; corrector rows
+        (C 3): the C 2 distances, then the C corrected values y.
+        """
+        if not hasattr(self, '_scale') or not hasattr(self, '_pred'):
             return
-        g = self.fls._d_gain / self._scale                            # (2,)
-        n, C = self.n_steps, self.n_channels
-        S = (n + 1) * self.n_values
-        pred = np.concatenate([self._pred_rep, self._pred_sum[:, None], np.zeros((n + 1, 1))],
-                              axis=1)                                # (n+1, S+2)
-        corr = np.concatenate([self._corr_rep, self._corr_sum[:, None], np.zeros((n + 1, 1))],
-                              axis=1)
-        self._predictor_rows = np.empty((C, n + 1, 2, S + 2))
-        self._predictor_rows[:] = pred[None, :, None, :] * g[None, None, :, None]
-        self._corrector_rows = np.empty((C, n + 1, 3, S + 2))
-        self._corrector_rows[:, :, 0] = corr[None]
-        self._corrector_rows[:, :, 1:] = corr[None, :, None, :] * g[None, None, :, None]
-        self._row_gain = g
+        n, C, L = self.n_steps, self.n_channels, self.n_values
+        S = (n + 1) * L
+        width = S + 3
+        gain = self.fls._d_gain / self._scale                        # (2,)
+
+        def abm_rows(table):                                  # (n+1, width): y as a sum
+            rows = np.zeros((n + 1, width))
+            rows[:, :S] = np.repeat(table, L, axis=1)
+            rows[:, S] = table.sum(axis=1)                   # the held nu
+            rows[:, S + 2] = 1.0                             # y0
+            return rows
+
+        pred, corr = abm_rows(self._pred), abm_rows(self._corr)
+        Wp = np.zeros((n + 1, 2 * C, C * width))
+        Wc = np.zeros((n + 1, 3 * C, C * width))
+        for c in range(C):
+            cols = slice(c * width, (c + 1) * width)
+            for j in range(2):
+                for W, rows in ((Wp, pred), (Wc, corr)):
+                    W[:, 2 * c + j, cols] = gain[j] * rows
+                    W[:, 2 * c + j, c * width + S + 1] = self.offset[c, j]
+            Wc[:, 2 * C + c, cols] = corr
+        self._predictor_rows, self._corrector_rows = Wp, Wc
+        self._plans.clear()
 
     def set_inputs(self, centre: np.ndarray, scale: float) -> None:
         """Normalisation z = (y - centre[c]) / scale of the position inputs of each channel."""
@@ -138,12 +170,9 @@ class HorizonPredictor:
         self._scale = float(scale)
         self.gain = np.broadcast_to(fls._d_gain / scale, (self.n_channels, 2)).copy()
         self.offset = fls._d_offset - fls._d_gain * centre[:, None] / scale
-        self._gain_t = self.gain[:, :, None]
-        self._offset_t = self.offset[:, :, None]
         self._ylo = centre - scale
         self._yhi = centre + scale
-        if hasattr(self, '_pred_rep'):
-            self._build_rows()
+        self._build_rows()
 
     def memberships(self, y: np.ndarray) -> np.ndarray:
         """Memberships of channel values y (C, M) -> (C, M, 2, K) (layout of LevelFLS)."""
@@ -165,27 +194,66 @@ class HorizonPredictor:
         hist_memb : ndarray, shape (C, 3 tau + 1, 2, K)
             Memberships of xi_hat(t - j), j = 0..3 tau.
         """
-        C, L = self.n_channels, self.n_values
-        K_full = hist_memb.shape[-1]
-        for v, hist_index, buf in self._groups:
-            G = buf.shape[0]
-            w = None
-            for index in hist_index:
-                m = hist_memb[:, index]                              # (C, G, 2, K_full)
-                w = m if w is None else (w[:, :, :, None, :] * m[:, :, None, :, :]
-                                         ).reshape(C, G, -1, K_full)
-            th = theta.reshape(C, 2 ** v, 2 ** (N_INPUTS - v), K_full)
-            if w is None:
-                tv = np.broadcast_to(th[:, None, :, 0], (C, G, 2 ** v, K_full))
-                rest = np.ones((C, G, self.n_bounds))
-            else:
-                tv = np.einsum('cabl,cgbl->cgal', th, w)             # (C, G, 2^v, K_full)
-                rest = w.sum(axis=2)[..., self._representative]      # (C, G, K)
-            tv = tv @ self._merge                                    # weighted, merged
-            np.multiply(tv.transpose(1, 0, 2, 3)[:, :, None], self._sel_t,
-                        out=buf[:, :, :L])
-            np.multiply(rest.transpose(1, 0, 2)[:, :, None, None, :], self._sel_t,
-                        out=buf[:, :, L:])
+        C, L, K = self.n_channels, self.n_values, self.n_bounds
+        # consequents of equal levels merged (weighted) first: (C, 16, K)
+        merged = theta.reshape(C, 2 ** N_INPUTS, -1) @ self._merge
+        memb = hist_memb[..., self._representative]                # (C, 3 tau + 1, 2, K)
+        for v, hist_index, num, den in self._groups:
+            G = hist_index.shape[1]
+            th = merged.reshape(C, 2 ** v, 2 ** (N_INPUTS - v), K)
+            if v == N_INPUTS:
+                np.copyto(num, th.reshape(C, 1, 2 ** v, L, 2).transpose(1, 0, 3, 2, 4))
+                den[...] = 1.0
+                continue
+            m = memb[:, hist_index]                                # (C, inputs, G, 2, K)
+            w = m[:, 0]
+            for k in range(1, N_INPUTS - v):
+                w = (w[:, :, :, None, :] * m[:, k, :, None, :, :]).reshape(C, G, -1, K)
+            tv = np.einsum('cabk,cgbk->gcak', th, w)               # (G, C, 2^v, K)
+            np.copyto(num, tv.reshape(G, C, 2 ** v, L, 2).transpose(0, 1, 3, 2, 4))
+            rest = w.sum(axis=2).reshape(C, G, L, 1, 2)            # sum over the fixed rules
+            np.copyto(den, rest.transpose(1, 0, 2, 3, 4))
+
+    def _plan(self, M: int) -> tuple:
+        """Scratch arrays and per-pass views of the hot loop for M rows (kept per M)."""
+        plan = self._plans.get(M)
+        if plan is not None:
+            return plan
+        C, n, L, K = self.n_channels, self.n_steps, self.n_values, self.n_bounds
+        S = (n + 1) * L
+        ext = np.zeros((C, S + 3, M))        # [level outputs (n+1, L); nu; 1; y0] per channel
+        ext[:, S + 1] = 1.0
+        flat = ext.reshape(C * (S + 3), M)
+        R = np.empty((n + 1, 3 * C, M))      # corrector rows: C 2 distances, C values
+        dp = np.empty((2 * C, M))            # predictor distances
+        cache = np.empty((n + 1, C, 2, K, M))                 # memberships of corrected y
+        mp = np.empty((C, 2, K, M))                           # ... of the predictor
+        lv = np.empty((C, 2 * L, M))                          # level numerators, denominators
+        outer = [None, None] + [np.empty((C, 2 ** v, K, M)) for v in range(2, N_INPUTS + 1)]
+        passes = []
+        for x in range(1, n + 1):
+            v = int(self.n_vary[x - 1])
+            for corrected in (False, True):
+                if corrected and x == n:           # F at the last corrected value is unused
+                    break
+                W = self._corrector_rows[x] if corrected else self._predictor_rows[x]
+                out = R[x] if corrected else dp
+                m = cache[x] if corrected else mp
+                chain, prev = [], m
+                for k in range(1, v):               # times the memberships of input k
+                    buf = outer[k + 1]
+                    chain.append((prev[:, :, None], cache[x - k * self.delay][:, None],
+                                  buf.reshape(C, 2 ** k, 2, K, M)))
+                    prev = buf
+                passes.append((W, out, out[:2 * C], m.reshape(2 * C * K, M), chain,
+                               prev.reshape(C * 2 ** v * K, M), self._level_matrices[x],
+                               ext[:, x * L:(x + 1) * L]))
+        plan = (ext, flat, R, passes, lv.reshape(C * 2 * L, M), lv[:, :L], lv[:, L:],
+                self._corrector_rows[n])
+        if len(self._plans) >= _MAX_PLANS:
+            del self._plans[next(iter(self._plans))]           # the oldest
+        self._plans[M] = plan
+        return plan
 
     def predict(self, y0: np.ndarray, f0: np.ndarray, nu: np.ndarray,
                 f_bound: float = math.inf) -> np.ndarray:
@@ -206,65 +274,37 @@ class HorizonPredictor:
         ndarray, shape (pi + 1, C, M); row 0 = y0.
         """
         C, M = nu.shape
-        n, L = self.n_steps, self.n_values
-        S = (n + 1) * L
-        # ext = [level outputs fh (C, n+1, L, M) flattened; nu; 1]: the ABM sums, the held
-        # nu and the start value y0 all enter through one product per step
-        ext = np.zeros((C, S + 2, M))
-        fh = ext[:, :S].reshape(C, n + 1, L, M)
-        fh[:, 0, 0, :] = f0[:, None]
+        S = (self.n_steps + 1) * self.n_values
+        ext, flat, R, passes, lv, lv_num, lv_den, last_rows = self._plan(M)
+        ext[:, :S] = 0.0
+        ext[:, 0] = f0[:, None]
         ext[:, S] = nu
-        ext[:, S + 1] = 1.0
-        Wp, Wc = self._predictor_rows, self._corrector_rows
-        const = self.offset + self._row_gain * y0[:, None]                 # (C, 2)
-        Wp[:, :, :, S + 1] = const[:, None, :]
-        Wc[:, :, 0, S + 1] = y0[:, None]
-        Wc[:, :, 1:, S + 1] = const[:, None, :]
-        R = np.empty((n + 1, C, 3, M))
-        R[0, :, 0] = y0[:, None]
-        Dp = np.empty((C, 2, M))
+        ext[:, S + 2] = y0[:, None]
+        R[0, 2 * C:] = y0[:, None]
         reach = (f_bound + float(np.max(np.abs(nu)))) * self._reach
         clip = not (self.fls.mf_half_width >= 2.0 and np.all(y0 - reach > self._ylo)
                     and np.all(y0 + reach < self._yhi))
-        # Hot loop. Memberships are kept negated, expm1(e log d) = -(1 - d^e): a product of
-        # v of them carries (-1)^v, which cancels in each level's num / den. All scratch
-        # arrays are allocated once per call.
-        G, E_t = self._level_matrices, self._E_t
-        n_vary, delay, K = self.n_vary, self.delay, self.n_bounds
-        d_max = self.fls._d_max
-        cache = np.empty((n + 1, C, 2, K, M))                 # memberships of corrected y
-        mp = np.empty((C, 2, K, M))                           # ... of the predictor
-        lv = np.empty((C, 2 * L, M))                          # level num and den
-        outer = [None] + [np.empty((C, 2 ** v, K, M)) for v in range(2, N_INPUTS + 1)]
-        for x in range(1, n + 1):
-            v = n_vary[x - 1]
-            slot = fh[:, x]
-            Gx = G[x]
-            for corrected in (False, True):
-                if corrected:
-                    r = np.matmul(Wc[:, x], ext, out=R[x])    # corrected y and distances
-                    if x == n:                        # F at the last corrected value is unused
-                        break
-                    d = r[:, 1:]
-                    m = cache[x]
-                else:
-                    d = np.matmul(Wp[:, x], ext, out=Dp)     # distances of the predictor
-                    m = mp
-                if clip:
-                    np.clip(d, _TINY, d_max, out=d)
-                np.log(d, out=d)
-                np.multiply(d[:, :, None, :], E_t, out=m)      # (C, 2, K, M)
-                np.expm1(m, out=m)
-                xv = m
-                for k in range(1, v):
-                    buf = outer[k]
-                    np.multiply(xv[:, :, None], cache[x - k * delay][:, None],
-                                out=buf.reshape(C, 2 ** k, 2, K, M))
-                    xv = buf
-                np.matmul(Gx, xv.reshape(C, -1, M), out=lv)
-                np.divide(lv[:, :L], lv[:, L:], out=slot)
-        Y = R[:, :, 0]
-        return Y
+        # Hot loop, per step and pass (predictor, corrector): the distances (one product
+        # with the state), their logs, times the exponents (one product), exp, 1 - d^e, the
+        # product with the memberships of the other varying inputs, the level numerators and
+        # denominators (one product with G_i), their ratio into the state.
+        E, d_max = self._exponent_rows, self.fls._d_max
+        dot, log, exp, subtract, multiply, divide = (np.dot, np.log, np.exp, np.subtract,
+                                                     np.multiply, np.divide)
+        for W, out, d, m, chain, xv, G, slot in passes:
+            dot(W, flat, out=out)
+            if clip:
+                np.clip(d, _TINY, d_max, out=d)
+            log(d, out=d)
+            dot(E, d, out=m)
+            exp(m, out=m)
+            subtract(1.0, m, out=m)
+            for a, b, product in chain:
+                multiply(a, b, out=product)
+            dot(G, xv, out=lv)
+            divide(lv_num, lv_den, out=slot)
+        dot(last_rows, flat, out=R[-1])                  # the corrected value at the end
+        return R[:, 2 * C:].copy()
 
 
 def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
@@ -273,6 +313,10 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
 
     The stored population is sorted best first from the previous step, so the rates of the
     first generation come from that ranking; rows and migrants are scored in one batch.
+    A candidate that neither migrated nor mutated is its row: it keeps the row's cost and is
+    not scored again (as in the loop oracle), so a batch holds only the changed candidates
+    of each channel (padded to a common count with unchanged ones, whose scores are not
+    used).
 
     Parameters
     ----------
@@ -287,16 +331,29 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
     population (sorted best first) and its costs (C, N).
     """
     xi = xi_g[:, :, None]
+    values = (population @ xi)[..., 0]                              # (C, N)
     if generations == 0:
-        return sort_population(population, _finite(cost((population @ xi)[..., 0])))
-    cand, _ = bbo.candidates(population, bbo.draws(population.shape))
-    n = population.shape[1]
-    values = np.concatenate([(population @ xi)[..., 0], (cand @ xi)[..., 0]], axis=1)
-    c = _finite(cost(values))
-    pop, pcost = bbo.select(population, c[:, :n], cand, c[:, n:])
-    for _ in range(generations - 1):
-        cand, _ = bbo.candidates(pop, bbo.draws(pop.shape))
-        pop, pcost = bbo.select(pop, pcost, cand, _finite(cost((cand @ xi)[..., 0])))
+        return sort_population(population, _finite(cost(values)))
+    C, N = values.shape
+    channel = _row_index(C)
+    pop, pcost = population, None
+    for _ in range(generations):
+        cand, changed = bbo.candidates(pop, bbo.draws(pop.shape))
+        # each channel's changed rows first; k of them, the largest count rounded up to a
+        # multiple of N/8 (so that the batches come in at most nine sizes)
+        quantum = -(-N // 8)
+        k = min(N, -(-int(changed.sum(axis=1).max()) // quantum) * quantum)
+        rows = np.argsort(~changed, axis=1, kind='stable')[:, :k]     # (C, k)
+        cand_values = (cand[channel, rows] @ xi)[..., 0]            # (C, k)
+        if pcost is None:
+            c = _finite(cost(np.concatenate([values, cand_values], axis=1)))
+            pcost, scored = c[:, :N], c[:, N:]
+        else:
+            scored = _finite(cost(cand_values)) if k else cand_values
+        cand_cost = pcost.copy()
+        cand_cost[channel, rows] = scored
+        np.copyto(cand_cost, pcost, where=~changed)
+        pop, pcost = bbo.select(pop, pcost, cand, cand_cost)
     return pop, pcost
 
 
