@@ -127,6 +127,41 @@ def _rhs(x, u, p: RobotParams, efficiency: tuple[float, float], lost: list | Non
     return (v * math.cos(phi), v * math.sin(phi), w, eta_r_dot, eta_l_dot, sh_r_dot, sh_l_dot)
 
 
+def _fast_rhs(p: RobotParams):
+    """:func:`_rhs` specialised to the parameters ``p``, for the RK4 substeps.
+
+    Returns ``deriv(phi, eta_r, eta_l, shaft_r, shaft_l, rate_r, rate_l)`` -> the 7
+    derivatives, with ``rate`` the pulse rate times the wheel's efficiency; the same
+    operations as :func:`_rhs` in the same order (the products of parameters are the same
+    floats whether computed once or per call).
+    """
+    r, lt = p.wheel_radius_m, p.half_track_m
+    two_lt = 2.0 * lt
+    gain, cap = p.traction_gain_nms, p.traction_torque_max_nm
+    visc, coulomb = p.viscous_friction_nms, p.coulomb_friction_nm
+    mcd = p.platform_mass_kg * p.com_offset_m
+    m, inertia = p.mass_kg, p.inertia_kgm2
+    mr, ir = m * r, inertia * r
+    lag = p.motor_lag_s
+    cos, sin, tanh = math.cos, math.sin, math.tanh
+
+    def deriv(phi, eta_r, eta_l, sh_r, sh_l, rate_r, rate_l):
+        v = r * (eta_r + eta_l) / 2.0
+        w = r * (eta_r - eta_l) / two_lt
+        demand = gain * (sh_r - eta_r)
+        tau_r = cap if demand > cap else (-cap if demand < -cap else demand)
+        tau_r -= visc * eta_r + coulomb * tanh(eta_r / 0.05)
+        demand = gain * (sh_l - eta_l)
+        tau_l = cap if demand > cap else (-cap if demand < -cap else demand)
+        tau_l -= visc * eta_l + coulomb * tanh(eta_l / 0.05)
+        v_dot = (tau_r + tau_l) / mr + mcd * w * w / m
+        w_dot = lt * (tau_r - tau_l) / ir - mcd * v * w / inertia
+        return (v * cos(phi), v * sin(phi), w, (v_dot + lt * w_dot) / r,
+                (v_dot - lt * w_dot) / r, (rate_r - sh_r) / lag, (rate_l - sh_l) / lag)
+
+    return deriv
+
+
 def dynamics(t: float, x, u, params: RobotParams) -> np.ndarray:
     """Checked robot dynamics ``f(t, x, u, params)`` (no fault applied).
 
@@ -170,6 +205,8 @@ class DiffDriveSim:
         self._queue: deque = deque()
         self._steps = [0.0, 0.0]
         self.lost_steps = [0.0, 0.0]
+        self._rhs_params = None
+        self._deriv = None
 
     # ------------------------------------------------------------------ commands
     def set_wheel_rates(self, rate_r: float, rate_l: float) -> None:
@@ -199,35 +236,60 @@ class DiffDriveSim:
             (1.0, p.fault_efficiency)
 
     def step(self, dt: float) -> None:
-        """Advance the simulation by ``dt`` seconds (in RK4 substeps of ``substep_s``)."""
+        """Advance the simulation by ``dt`` seconds (in RK4 substeps of ``substep_s``).
+
+        The substeps use :func:`_fast_rhs`, the operations of :func:`_rhs` in the same
+        order on plain floats, so the trajectory is the same to the last bit.
+        """
         p = self.params
+        if self._rhs_params is not p:
+            self._rhs_params, self._deriv = p, _fast_rhs(p)
+        deriv = self._deriv
         n = max(1, math.ceil(dt / p.substep_s - 1e-9))
         h = dt / n
-        eff = self._efficiency()
+        half = 0.5 * h
+        sixth = h / 6.0
+        eff_r, eff_l = self._efficiency()
+        ramp = p.wheel_accel_max_rps2 * h
+        rate_max = p.wheel_rate_max_rps
+        gain, pullout = p.traction_gain_nms, p.pullout_torque_nm
+        per_rad = p.steps_per_rad
+        queue, pulse, steps, lost = self._queue, self._pulse, self._steps, self.lost_steps
+        x0, y0, phi, er, el, sr, sl = self.state
         for _ in range(n):
-            while self._queue and self._queue[0][0] <= self.t + 1e-12:
-                self._target = self._queue.popleft()[1]
-            ramp = p.wheel_accel_max_rps2 * h
+            while queue and queue[0][0] <= self.t + 1e-12:
+                self._target = queue.popleft()[1]
             for i in range(2):
-                goal = min(max(self._target[i], -p.wheel_rate_max_rps), p.wheel_rate_max_rps)
-                self._pulse[i] += min(max(goal - self._pulse[i], -ramp), ramp)
-            u = self._pulse
-            x = self.state
-            k1 = _rhs(x, u, p, eff)
-            k2 = _rhs([a + 0.5 * h * b for a, b in zip(x, k1)], u, p, eff)
-            k3 = _rhs([a + 0.5 * h * b for a, b in zip(x, k2)], u, p, eff)
-            k4 = _rhs([a + h * b for a, b in zip(x, k3)], u, p, eff)
-            self.state = [a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-                          for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
-            for i, (eta_i, sh_i) in enumerate(((3, 5), (4, 6))):
-                demand = p.traction_gain_nms * (self.state[sh_i] - self.state[eta_i])
-                if abs(demand) > p.pullout_torque_nm:
-                    # lost synchronism: the shaft falls back to the wheel's ground speed
-                    self.lost_steps[i] += abs(self.state[sh_i] - self.state[eta_i]) * h * \
-                        p.steps_per_rad
-                    self.state[sh_i] = self.state[eta_i]
-                self._steps[i] += self._pulse[i] * h * p.steps_per_rad
+                goal = min(max(self._target[i], -rate_max), rate_max)
+                pulse[i] += min(max(goal - pulse[i], -ramp), ramp)
+            gr, gl = eff_r * pulse[0], eff_l * pulse[1]
+            a1, b1, c1, d1, e1, f1, g1 = deriv(phi, er, el, sr, sl, gr, gl)
+            a2, b2, c2, d2, e2, f2, g2 = deriv(phi + half * c1, er + half * d1,
+                                               el + half * e1, sr + half * f1,
+                                               sl + half * g1, gr, gl)
+            a3, b3, c3, d3, e3, f3, g3 = deriv(phi + half * c2, er + half * d2,
+                                               el + half * e2, sr + half * f2,
+                                               sl + half * g2, gr, gl)
+            a4, b4, c4, d4, e4, f4, g4 = deriv(phi + h * c3, er + h * d3, el + h * e3,
+                                               sr + h * f3, sl + h * g3, gr, gl)
+            x0 += sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            y0 += sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+            phi += sixth * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
+            er += sixth * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+            el += sixth * (e1 + 2.0 * e2 + 2.0 * e3 + e4)
+            sr += sixth * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
+            sl += sixth * (g1 + 2.0 * g2 + 2.0 * g3 + g4)
+            if abs(gain * (sr - er)) > pullout:
+                # lost synchronism: the shaft falls back to the wheel's ground speed
+                lost[0] += abs(sr - er) * h * per_rad
+                sr = er
+            if abs(gain * (sl - el)) > pullout:
+                lost[1] += abs(sl - el) * h * per_rad
+                sl = el
+            steps[0] += pulse[0] * h * per_rad
+            steps[1] += pulse[1] * h * per_rad
             self.t += h
+        self.state = [x0, y0, phi, er, el, sr, sl]
 
     # ------------------------------------------------------------------ outputs
     @property

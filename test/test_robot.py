@@ -132,3 +132,63 @@ def test_checked_dynamics_rejects_bad_input():
         dynamics(0.0, [float('nan')] + [0.0] * 6, [0.0, 0.0], RobotParams())
     with pytest.raises(ConfigError, match='fault_wheel'):
         build(RobotParams, {'fault_wheel': 'both'})
+
+
+def _step_oracle(sim, dt):
+    """DiffDriveSim.step as it was written first: RK4 on lists through the checked-order
+    right-hand side :func:`_rhs` (the oracle of the specialised substeps)."""
+    p = sim.params
+    n = max(1, math.ceil(dt / p.substep_s - 1e-9))
+    h = dt / n
+    eff = sim._efficiency()
+    for _ in range(n):
+        while sim._queue and sim._queue[0][0] <= sim.t + 1e-12:
+            sim._target = sim._queue.popleft()[1]
+        ramp = p.wheel_accel_max_rps2 * h
+        for i in range(2):
+            goal = min(max(sim._target[i], -p.wheel_rate_max_rps), p.wheel_rate_max_rps)
+            sim._pulse[i] += min(max(goal - sim._pulse[i], -ramp), ramp)
+        u = sim._pulse
+        x = sim.state
+        k1 = _rhs(x, u, p, eff)
+        k2 = _rhs([a + 0.5 * h * b for a, b in zip(x, k1)], u, p, eff)
+        k3 = _rhs([a + 0.5 * h * b for a, b in zip(x, k2)], u, p, eff)
+        k4 = _rhs([a + h * b for a, b in zip(x, k3)], u, p, eff)
+        sim.state = [a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                     for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+        for i, (eta_i, sh_i) in enumerate(((3, 5), (4, 6))):
+            demand = p.traction_gain_nms * (sim.state[sh_i] - sim.state[eta_i])
+            if abs(demand) > p.pullout_torque_nm:
+                sim.lost_steps[i] += abs(sim.state[sh_i] - sim.state[eta_i]) * h * \
+                    p.steps_per_rad
+                sim.state[sh_i] = sim.state[eta_i]
+            sim._steps[i] += sim._pulse[i] * h * p.steps_per_rad
+        sim.t += h
+
+
+@pytest.mark.parametrize('overrides', [
+    {},
+    {'fault_wheel': 'left', 'fault_efficiency': 0.6, 'fault_start_s': 7.0,
+     'pullout_torque_nm': 0.03, 'traction_torque_max_nm': 0.25, 'com_offset_m': -0.03},
+    {'substep_s': 0.0007, 'delay_s': 0.0, 'coulomb_friction_nm': 0.02},
+])
+def test_the_substeps_reproduce_the_reference_integration(overrides):
+    """A 20 s run with changing commands (turns, reversals, a fault, lost steps): the
+    specialised substeps follow the list-based RK4 through _rhs to the last bit."""
+    p = build(RobotParams, {**QUIET, **overrides})
+    fast, slow = DiffDriveSim(p, pose=(1.0, -2.0, 0.4)), DiffDriveSim(p, pose=(1.0, -2.0, 0.4))
+    rng = np.random.default_rng(7)
+    for k in range(1000):
+        if k % 25 == 0:
+            v, w = rng.uniform(-0.3, 0.3), rng.uniform(-3.0, 3.0)
+            for sim in (fast, slow):
+                sim.set_twist(v, w)
+        dt = 0.02 if k % 7 else 0.013
+        fast.step(dt)
+        _step_oracle(slow, dt)
+    np.testing.assert_allclose(fast.state, slow.state, rtol=0.0, atol=1e-9)
+    assert fast.state == slow.state
+    assert fast.lost_steps == slow.lost_steps and fast._steps == slow._steps
+    assert fast.t == slow.t
+    if 'pullout_torque_nm' in overrides:
+        assert min(fast.lost_steps) > 0.0          # the lost-step branch was exercised
