@@ -62,6 +62,62 @@ def test_adjoint_gradient_matches_finite_differences(seed):
     np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-4 * np.abs(grad).max())
 
 
+def _vectorised_cost(ctrl, z, state0, ref, dt):
+    """The cost and adjoint gradient as first written with numpy arrays (the oracle of the
+    scalar loops of NonlinearMPC._cost)."""
+    cfg = ctrl.config
+    H = cfg.horizon_steps
+    prev = ctrl._prev_cmd
+    v = prev[0] + np.cumsum(z[:H])
+    w = prev[1] + np.cumsum(z[H:])
+    x, y, phi = rollout(state0, v, w, dt)
+    d = cfg.offset_m
+    c, s = np.cos(phi), np.sin(phi)
+    ex = x[1:] + d * c[1:] - ref[:, 0]
+    ey = y[1:] + d * s[1:] - ref[:, 1]
+    wp = ctrl._pos_weights
+    J = float(np.sum(wp * (ex * ex + ey * ey)))
+    gx, gy = 2.0 * wp * ex, 2.0 * wp * ey
+    lam_x, lam_y = np.cumsum(gx[::-1])[::-1], np.cumsum(gy[::-1])[::-1]
+    c0, s0 = c[:-1], s[:-1]
+    grad_v = dt * (c0 * lam_x + s0 * lam_y)
+    terms = d * (-s[1:] * gx + c[1:] * gy)
+    terms[:-1] += dt * v[1:] * (-s0[1:] * lam_x[1:] + c0[1:] * lam_y[1:])
+    grad_w = dt * np.cumsum(terms[::-1])[::-1]
+    dv, dw = z[:H], z[H:]
+    J += cfg.rate_weight_v * float(dv @ dv) + cfg.rate_weight_w * float(dw @ dw)
+    J += cfg.effort_weight_v * float(v @ v) + cfg.effort_weight_w * float(w @ w)
+    grad_v += 2.0 * cfg.effort_weight_v * v
+    grad_w += 2.0 * cfg.effort_weight_w * w
+    over_v = np.maximum(np.abs(v) - ctrl.v_bound, 0.0)
+    over_w = np.maximum(np.abs(w) - ctrl.w_bound, 0.0)
+    J += cfg.bound_weight * float(over_v @ over_v + over_w @ over_w)
+    grad_v += 2.0 * cfg.bound_weight * over_v * np.sign(v)
+    grad_w += 2.0 * cfg.bound_weight * over_w * np.sign(w)
+    grad = np.concatenate([np.cumsum(grad_v[::-1])[::-1] + 2.0 * cfg.rate_weight_v * dv,
+                           np.cumsum(grad_w[::-1])[::-1] + 2.0 * cfg.rate_weight_w * dw])
+    return J, grad
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_scalar_cost_equals_the_vectorised_adjoint(seed):
+    """Random plans, some beyond the velocity bounds, horizons 1 to 12."""
+    rng = np.random.default_rng(seed)
+    H = [1, 2, 5, 10, 10, 12][seed]
+    ctrl = NonlinearMPC(NPCConfig(horizon_steps=H, effort_weight_v=0.3 * (seed % 2),
+                                  bound_weight=[0.0, 50.0, 1e6][seed % 3]))
+    ctrl._prev_cmd = np.array([rng.uniform(-0.35, 0.35), rng.uniform(-2.5, 2.5)])
+    for _ in range(20):
+        z = np.concatenate([rng.uniform(-0.03, 0.03, H), rng.uniform(-0.3, 0.3, H)])
+        state = np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-4, 4)])
+        ref = state[:2] + rng.normal(scale=0.1, size=(H, 2))
+        J, grad = ctrl._cost(z, state, ref, DT)
+        J_ref, grad_ref = _vectorised_cost(ctrl, z, state, ref, DT)
+        assert J == pytest.approx(J_ref, rel=1e-12, abs=1e-12)
+        np.testing.assert_allclose(grad, grad_ref, rtol=1e-10,
+                                   atol=1e-12 * max(1.0, np.abs(grad_ref).max()))
+
+
 def test_config_is_validated_by_name():
     with pytest.raises(ConfigError, match='unknown'):
         build(NPCConfig, {'horizon': 5})

@@ -116,6 +116,7 @@ class NonlinearMPC:
         H = self.config.horizon_steps
         self._pos_weights = np.full(H, self.config.position_weight)
         self._pos_weights[-1] *= self.config.terminal_factor
+        self._pos_weights_list = self._pos_weights.tolist()
         self.reset()
 
     def reset(self) -> None:
@@ -131,44 +132,81 @@ class NonlinearMPC:
 
     def _cost(self, z: np.ndarray, state0: np.ndarray, ref: np.ndarray, dt: float
               ) -> tuple[float, np.ndarray]:
-        """Cost J and its exact gradient (adjoint) for increments z = [dv_0.., dw_0..]."""
+        """Cost J and its exact gradient (adjoint) for increments z = [dv_0.., dw_0..].
+
+        Scalar loops over the horizon: with H ~ 10 a numpy version spends its time in the
+        overhead of ~60 calls on 10-element arrays, and the solver evaluates this some 30
+        times per control step. The same sums as the vectorised adjoint, in the same order
+        of the cumulative sums.
+        """
         cfg = self.config
         H = cfg.horizon_steps
-        prev = self._prev_cmd
-        v = prev[0] + np.cumsum(z[:H])
-        w = prev[1] + np.cumsum(z[H:])
-        x, y, phi = rollout(state0, v, w, dt)
         d = cfg.offset_m
-        c, s = np.cos(phi), np.sin(phi)
-        ex = x[1:] + d * c[1:] - ref[:, 0]
-        ey = y[1:] + d * s[1:] - ref[:, 1]
-        wp = self._pos_weights
-        J = float(np.sum(wp * (ex * ex + ey * ey)))
-        gx = 2.0 * wp * ex                       # dJ/dx_k, k = 1..H
-        gy = 2.0 * wp * ey
-        lam_x = np.cumsum(gx[::-1])[::-1]        # lambda_x[k], k = 1..H
-        lam_y = np.cumsum(gy[::-1])[::-1]
-        c0, s0 = c[:-1], s[:-1]
-        grad_v = dt * (c0 * lam_x + s0 * lam_y)
-        # lambda_phi[k] = gphi[k] + lambda_phi[k+1] + dt v_k (-sin phi_k lx[k+1] + cos.. ly)
-        terms = d * (-s[1:] * gx + c[1:] * gy)
-        terms[:-1] += dt * v[1:] * (-s0[1:] * lam_x[1:] + c0[1:] * lam_y[1:])
-        grad_w = dt * np.cumsum(terms[::-1])[::-1]
-        dv, dw = z[:H], z[H:]
-        J += cfg.rate_weight_v * float(dv @ dv) + cfg.rate_weight_w * float(dw @ dw)
-        J += cfg.effort_weight_v * float(v @ v) + cfg.effort_weight_w * float(w @ w)
-        grad_v += 2.0 * cfg.effort_weight_v * v
-        grad_w += 2.0 * cfg.effort_weight_w * w
-        if cfg.bound_weight > 0.0:
-            over_v = np.maximum(np.abs(v) - self.v_bound, 0.0)
-            over_w = np.maximum(np.abs(w) - self.w_bound, 0.0)
-            J += cfg.bound_weight * float(over_v @ over_v + over_w @ over_w)
-            grad_v += 2.0 * cfg.bound_weight * over_v * np.sign(v)
-            grad_w += 2.0 * cfg.bound_weight * over_w * np.sign(w)
-        grad = np.empty(2 * H)
-        grad[:H] = np.cumsum(grad_v[::-1])[::-1] + 2.0 * cfg.rate_weight_v * dv
-        grad[H:] = np.cumsum(grad_w[::-1])[::-1] + 2.0 * cfg.rate_weight_w * dw
-        return J, grad
+        zl = z.tolist()
+        rx, ry = ref[:, 0].tolist(), ref[:, 1].tolist()
+        wp = self._pos_weights_list
+        cos, sin = math.cos, math.sin
+        x, y, phi0 = (float(a) for a in state0)
+        v_k, w_k = float(self._prev_cmd[0]), float(self._prev_cmd[1])
+        v, w = [0.0] * H, [0.0] * H
+        c, s = [0.0] * (H + 1), [0.0] * (H + 1)
+        gx, gy = [0.0] * H, [0.0] * H
+        c[0], s[0] = cos(phi0), sin(phi0)
+        acc_w = 0.0
+        J = 0.0
+        for k in range(H):
+            v_k += zl[k]
+            w_k += zl[H + k]
+            v[k], w[k] = v_k, w_k
+            x += dt * v_k * c[k]
+            y += dt * v_k * s[k]
+            acc_w += w_k
+            phi = phi0 + dt * acc_w
+            ck, sk = cos(phi), sin(phi)
+            c[k + 1], s[k + 1] = ck, sk
+            ex = x + d * ck - rx[k]
+            ey = y + d * sk - ry[k]
+            J += wp[k] * (ex * ex + ey * ey)
+            gx[k] = 2.0 * wp[k] * ex
+            gy[k] = 2.0 * wp[k] * ey
+        wdv, wdw = cfg.rate_weight_v, cfg.rate_weight_w
+        wv, ww, wb = cfg.effort_weight_v, cfg.effort_weight_w, cfg.bound_weight
+        vb, wbnd = self.v_bound, self.w_bound
+        rates_v = rates_w = effort_v = effort_w = bound = 0.0
+        grad = [0.0] * (2 * H)
+        lam_x = lam_y = 0.0            # lambda[k + 1]
+        term_sum = 0.0                 # sum of the phi terms from k + 1 on
+        sum_v = sum_w = 0.0            # reverse cumulative sums of dJ/dv_k, dJ/dw_k
+        for k in range(H - 1, -1, -1):
+            # phi term of step k + 1 (uses lambda[k + 2], i.e. before adding g[k])
+            term = d * (-s[k + 1] * gx[k] + c[k + 1] * gy[k])
+            if k < H - 1:
+                term += dt * v[k + 1] * (-s[k + 1] * lam_x + c[k + 1] * lam_y)
+            lam_x += gx[k]
+            lam_y += gy[k]
+            term_sum += term
+            gv = dt * (c[k] * lam_x + s[k] * lam_y) + 2.0 * wv * v[k]
+            gw = dt * term_sum + 2.0 * ww * w[k]
+            if wb > 0.0:
+                over_v = abs(v[k]) - vb
+                over_w = abs(w[k]) - wbnd
+                if over_v > 0.0:
+                    bound += over_v * over_v
+                    gv += 2.0 * wb * over_v * math.copysign(1.0, v[k])
+                if over_w > 0.0:
+                    bound += over_w * over_w
+                    gw += 2.0 * wb * over_w * math.copysign(1.0, w[k])
+            sum_v += gv
+            sum_w += gw
+            dv, dw = zl[k], zl[H + k]
+            grad[k] = sum_v + 2.0 * wdv * dv
+            grad[H + k] = sum_w + 2.0 * wdw * dw
+            rates_v += dv * dv
+            rates_w += dw * dw
+            effort_v += v[k] * v[k]
+            effort_w += w[k] * w[k]
+        J += wdv * rates_v + wdw * rates_w + wv * effort_v + ww * effort_w + wb * bound
+        return J, np.array(grad)
 
     def step(self, pose, ref, dt: float) -> np.ndarray:
         """Return the limited command [v, w] (see :class:`~chaos_patrol.control.base.
