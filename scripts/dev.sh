@@ -17,22 +17,38 @@ root=$(pwd)
 python=${PYTHON:-python3}
 
 # ---------------------------------------------------------------- system packages (apt)
-# One line per package in scripts/apt-packages.txt (comments with #); installed with apt-get
-# when one is missing. Nothing else in the project installs system packages.
+# The one list of system packages: scripts/apt-packages.txt (Debian/Ubuntu names, one per
+# line, # comments). The missing ones are installed with apt-get (as root, or with a sudo that
+# needs no password). Where that is not possible the run goes on and says what to install:
+# the firmware tests then skip and say why. Under CI=true a missing package fails the run.
 system_packages() {
-  local list="$root/scripts/apt-packages.txt" missing=()
+  local list="$root/scripts/apt-packages.txt" missing=() pkg sudo=""
   [ -f "$list" ] || return 0
+  if ! command -v dpkg-query >/dev/null; then
+    echo "[dev] no dpkg here: install the packages of scripts/apt-packages.txt yourself" >&2
+    return 0
+  fi
   while read -r pkg; do
     pkg=${pkg%%#*}; pkg=$(echo "$pkg" | xargs)
     [ -n "$pkg" ] || continue
     dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "ok installed" || missing+=("$pkg")
   done < "$list"
   [ ${#missing[@]} -eq 0 ] && return 0
-  echo "[dev] installing system packages: ${missing[*]}" >&2
-  local sudo=""
-  [ "$(id -u)" -eq 0 ] || sudo=sudo
-  $sudo apt-get update -qq >&2
-  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${missing[@]}" >&2
+  [ "$(id -u)" -eq 0 ] || { command -v sudo >/dev/null && sudo -n true 2>/dev/null && sudo="sudo -n"; }
+  if [ "$(id -u)" -eq 0 ] || [ -n "$sudo" ]; then
+    echo "[dev] installing system packages: ${missing[*]}" >&2
+    local log
+    log=$(mktemp)
+    if { $sudo apt-get update -q && DEBIAN_FRONTEND=noninteractive \
+           $sudo apt-get install -y -q "${missing[@]}"; } > "$log" 2>&1; then
+      rm -f "$log"; return 0
+    fi
+    tail -20 "$log" >&2; rm -f "$log"
+    echo "[dev] apt-get failed" >&2
+  fi
+  echo "[dev] missing system packages: sudo apt-get install ${missing[*]}" \
+       "(the firmware tests skip without them)" >&2
+  case "${CI:-}" in true|1|yes) echo "[dev] CI=true: the system packages are required" >&2; exit 1 ;; esac
 }
 
 # ---------------------------------------------------------------- venvs
@@ -92,28 +108,6 @@ EOF
 venv=${CHAOS_PATROL_VENV:-$root/.venv}
 system_packages
 make_venv "$venv" "$python" requirements.txt constraints.txt "${CHAOS_PATROL_VENV:-}"
-
-# The AVR tool chain and simavr (firmware/ and its tests): from apt when missing. Under CI=true
-# a missing tool fails the run; on a desk without root the firmware tests skip and say how.
-avr_apt="gcc-avr avr-libc simavr libsimavr-dev avrdude make gcc"
-avr_missing() {
-  for t in avr-gcc avrdude simavr make gcc; do command -v "$t" >/dev/null || return 0; done
-  [ -f "$(pkg-config --variable=includedir simavr 2>/dev/null || echo /usr/include)/simavr/sim_avr.h" ] && return 1
-  return 0
-}
-if avr_missing; then
-  sudo=""
-  [ "$(id -u)" -eq 0 ] || { command -v sudo >/dev/null && sudo -n true 2>/dev/null && sudo="sudo -n"; }
-  if [ "$(id -u)" -eq 0 ] || [ -n "$sudo" ]; then
-    echo "[dev] installing the AVR tools from apt: $avr_apt" >&2
-    { $sudo apt-get update -q && DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q $avr_apt; } \
-      > "$venv/.apt.log" 2>&1 || { tail -20 "$venv/.apt.log" >&2; echo "[dev] apt-get failed" >&2; }
-  fi
-  if avr_missing; then
-    echo "[dev] the AVR tools are missing: sudo apt-get install $avr_apt (firmware tests skip)" >&2
-    case "${CI:-}" in true|1|yes) echo "[dev] CI=true: the AVR tools are required" >&2; exit 1 ;; esac
-  fi
-fi
 
 export PATH="$venv/bin:$PATH"
 export PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}"

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -31,3 +33,51 @@ def test_the_pure_run_keeps_the_algorithm_tests_and_drops_the_ros_ones():
         assert is_pure(tests / f'{name}.py'), name
     for name in ('test_nodes', 'test_package', 'test_integration', 'test_examples'):
         assert not is_pure(tests / f'{name}.py'), name
+
+
+def _fake_apt(tmp_path, apt_rc: int) -> Path:
+    """A PATH directory whose dpkg-query reports simavr missing (everything else installed)
+    and whose apt-get records its arguments in apt.log and exits with ``apt_rc``."""
+    bin_dir = tmp_path / 'bin'
+    bin_dir.mkdir()
+    (bin_dir / 'dpkg-query').write_text(
+        '#!/bin/sh\nfor a; do last=$a; done\n'
+        '[ "$last" = simavr ] && exit 1\nprintf "install ok installed"\n')
+    (bin_dir / 'apt-get').write_text(
+        f'#!/bin/sh\necho "$@" >> "{tmp_path}/apt.log"\nexit {apt_rc}\n')
+    for f in bin_dir.iterdir():
+        f.chmod(0o755)
+    return bin_dir
+
+
+def _dev_sh(bin_dir, **env):
+    full = {k: v for k, v in os.environ.items() if k != 'CI'}   # a desk unless env says CI
+    full.update(PATH=f'{bin_dir}:{os.environ["PATH"]}', CHAOS_PATROL_VENV=sys.prefix, **env)
+    return subprocess.run([str(ROOT / 'scripts' / 'dev.sh'), 'python', '-c', 'pass'],
+                          env=full, capture_output=True, text=True, timeout=300)
+
+
+def test_dev_sh_installs_the_missing_packages_of_its_one_list(tmp_path):
+    """Every system package comes from scripts/apt-packages.txt: the missing one, and only
+    it, goes to apt-get (the test runs as root in CI, as dev.sh does there)."""
+    listed = [line.split('#')[0].strip() for line in
+              (ROOT / 'scripts' / 'apt-packages.txt').read_text().splitlines()]
+    assert 'simavr' in listed and 'gcc-avr' in listed
+    if os.geteuid() != 0:
+        pytest.skip('dev.sh only calls apt-get as root or with a password-less sudo')
+    proc = _dev_sh(_fake_apt(tmp_path, 0))
+    assert proc.returncode == 0, proc.stderr
+    calls = (tmp_path / 'apt.log').read_text().splitlines()
+    assert calls[0] == 'update -q' and calls[1] == 'install -y -q simavr', calls
+
+
+def test_dev_sh_says_what_is_missing_and_ci_fails_on_it(tmp_path):
+    if os.geteuid() != 0:
+        pytest.skip('dev.sh only calls apt-get as root or with a password-less sudo')
+    bin_dir = _fake_apt(tmp_path, 100)
+    desk = _dev_sh(bin_dir)
+    assert desk.returncode == 0, desk.stderr          # a desk goes on, firmware tests skip
+    assert 'sudo apt-get install simavr' in desk.stderr
+    ci = _dev_sh(bin_dir, CI='true')
+    assert ci.returncode == 1
+    assert 'CI=true: the system packages are required' in ci.stderr
