@@ -1,5 +1,6 @@
 """scripts/dev.sh: the set-up script of the README commands and CI."""
 
+import hashlib
 import os
 import subprocess
 import sys
@@ -50,9 +51,22 @@ def _fake_apt(tmp_path, apt_rc: int) -> Path:
     return bin_dir
 
 
+def _up_to_date_venv(tmp_path) -> Path:
+    """A venv dev.sh takes as up to date (its stamp is the pins' hash): never touched."""
+    venv = tmp_path / 'venv'
+    if (venv / 'bin' / 'python').exists():
+        return venv
+    (venv / 'bin').mkdir(parents=True)
+    (venv / 'bin' / 'python').symlink_to(sys.executable)
+    pins = b''.join((ROOT / f).read_bytes() for f in ('requirements.txt', 'constraints.txt'))
+    (venv / '.chaos_patrol-requirements').write_text(hashlib.sha256(pins).hexdigest() + '\n')
+    return venv
+
+
 def _dev_sh(bin_dir, **env):
     full = {k: v for k, v in os.environ.items() if k != 'CI'}   # a desk unless env says CI
-    full.update(PATH=f'{bin_dir}:{os.environ["PATH"]}', CHAOS_PATROL_VENV=sys.prefix, **env)
+    full.update(PATH=f'{bin_dir}:{os.environ["PATH"]}',
+                CHAOS_PATROL_VENV=str(_up_to_date_venv(bin_dir.parent)), **env)
     return subprocess.run([str(ROOT / 'scripts' / 'dev.sh'), 'python', '-c', 'pass'],
                           env=full, capture_output=True, text=True, timeout=300)
 
