@@ -34,6 +34,15 @@ DEMO_KEY_WARNING = ('no key_file configured: using the built-in PUBLIC demo key.
                     '"chaos_patrol_keygen KEYFILE" and set the key_file parameter.')
 
 
+def demo_key_refused(parameter: str) -> str:
+    """The start-up error of a node whose key ``parameter`` is empty where demo keys are off."""
+    what = ('chaos_patrol_keygen --link KEYFILE --eeprom IMAGE.hex (and flash the image)'
+            if parameter == 'link_key_file' else 'chaos_patrol_keygen KEYFILE')
+    return (f"parameter '{parameter}' is empty and allow_demo_keys is false: this "
+            f'configuration refuses the PUBLIC demo key. Create a key with "{what}" and set '
+            f"{parameter} (or allow_demo_keys: true for a bench test)")
+
+
 class KeyFileError(ValueError):
     """A key file is missing, malformed or has unsafe permissions."""
 

@@ -10,10 +10,11 @@
     map_frame_id: map            # the patrol area; shared by all robots, never prefixed
     odom_frame_id: odom
     base_frame_id: base_link
+    allow_demo_keys: false       # the robot refuses the PUBLIC demo keys: set key_file and link_key_file
 
 /**/reference_node:
   ros__parameters:
-    key_file: ''                  # set to your key (chaos_patrol_keygen ~/.config/chaos_patrol/patrol.key)
+    key_file: ''                  # required (allow_demo_keys): chaos_patrol_keygen ~/.config/chaos_patrol/patrol.key
     allow_insecure_key_permissions: false
     publish_rate_hz: 20.0
     preview_horizon_s: 1.0
@@ -71,7 +72,7 @@
   ros__parameters:
     port: /dev/ttyUSB0            # prefer /dev/serial/by-id/usb-...; robot.launch.py port:=...
     baud: 9600
-    link_key_file: ''             # chaos_patrol_keygen --link ...: '' = the PUBLIC demo key
+    link_key_file: ''             # chaos_patrol_keygen --link KEYFILE --eeprom IMAGE.hex; required (allow_demo_keys)
     command_rate_hz: 20.0         # 23-byte commands: 48 % of the 960 B/s downlink
     telemetry_rate_hz: 15.0       # 32-byte telemetry: 50 % of the uplink
     heartbeat_rate_hz: 2.0

@@ -1,8 +1,13 @@
 """The real robot: reference_node, controller_node, serial_bridge_node (config/robot.yaml)
 and robot_state_publisher with the robot's URDF (base_link -> ir_* and imu_link).
 
-    ros2 launch chaos_patrol robot.launch.py [port:=/dev/serial/by-id/...] [namespace:=robot1]
-        [link_key_file:=robot1.link.key] [frame_prefix:=robot1/] [params:=/path/to/robot.yaml]
+    ros2 launch chaos_patrol robot.launch.py [params:=/path/to/robot.yaml] [namespace:=robot1]
+        [port:=/dev/serial/by-id/...] [key_file:=...] [link_key_file:=...] [frame_prefix:=robot1/]
+
+The parameter file carries the robot's settings; ``port``, ``key_file``, ``link_key_file`` and
+``frame_prefix`` given here override it, and left empty (the default) they keep the file's
+value. config/robot.yaml refuses the public demo keys (``allow_demo_keys: false``): make the
+robot's keys first (README "Keys and the secure path").
 
 The patrol area is in ``map``: run a localisation that publishes the robot's pose in map on
 ``pose`` (remap AMCL's ``amcl_pose``), or set ``frame_id: odom`` for reference_node in the
@@ -13,43 +18,55 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
-from launch.substitutions import LaunchConfiguration
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch_ros.actions import Node
+
+#: launch argument -> the nodes it overrides (only when given: empty keeps the file's value)
+OVERRIDES = {'port': ('serial_bridge_node',), 'key_file': ('reference_node',),
+             'link_key_file': ('serial_bridge_node',),
+             'frame_prefix': ('reference_node', 'controller_node', 'serial_bridge_node',
+                              'robot_state_publisher')}
+
+
+def nodes(context):
+    """The nodes, with the launch arguments that were given as parameter overrides."""
+    args = context.launch_configurations
+    share = get_package_share_directory('chaos_patrol')
+    with open(os.path.join(share, 'urdf', 'chaos_patrol.urdf')) as f:
+        urdf = f.read()
+
+    def given(node):
+        return {k: args[k] for k, who in OVERRIDES.items() if node in who and args.get(k)}
+
+    out = [Node(package='chaos_patrol', executable=name, name=name,
+                namespace=args['namespace'], parameters=[args['params'], given(name)],
+                output='screen')
+           for name in ('reference_node', 'controller_node', 'serial_bridge_node')]
+    out.append(Node(package='robot_state_publisher', executable='robot_state_publisher',
+                    name='robot_state_publisher', namespace=args['namespace'],
+                    parameters=[args['params'],   # its /** block: frame_prefix
+                                {'robot_description': urdf, **given('robot_state_publisher')}],
+                    output='screen'))
+    return out
 
 
 def generate_launch_description():
     share = get_package_share_directory('chaos_patrol')
-    default_params = os.path.join(share, 'config', 'robot.yaml')
-    with open(os.path.join(share, 'urdf', 'chaos_patrol.urdf')) as f:
-        urdf = f.read()
-    params = LaunchConfiguration('params')
-    prefix = {'frame_prefix': LaunchConfiguration('frame_prefix')}
-    common = dict(package='chaos_patrol', namespace=LaunchConfiguration('namespace'),
-                  output='screen')
     return LaunchDescription([
-        DeclareLaunchArgument('params', default_value=default_params,
+        DeclareLaunchArgument('params', default_value=os.path.join(share, 'config', 'robot.yaml'),
                               description='parameter file for all nodes'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of the whole graph'),
-        DeclareLaunchArgument('frame_prefix', default_value='',
-                              description='prefix of this robot\'s frames, e.g. robot1/'),
-        DeclareLaunchArgument('port', default_value='/dev/ttyUSB0',
-                              description='serial port of the base MCU'),
+        DeclareLaunchArgument('port', default_value='',
+                              description='serial port of the base MCU (empty: the file\'s)'),
+        DeclareLaunchArgument('key_file', default_value='',
+                              description='the patrol key (chaos_patrol_keygen; empty: the '
+                                          'file\'s)'),
         DeclareLaunchArgument('link_key_file', default_value='',
-                              description='the robot\'s link key (chaos_patrol_keygen --link); '
-                                          'empty: the PUBLIC demo key'),
-        Node(executable='reference_node', name='reference_node',
-             parameters=[params, prefix], **common),
-        Node(executable='controller_node', name='controller_node',
-             parameters=[params, prefix], **common),
-        Node(executable='serial_bridge_node', name='serial_bridge_node',
-             parameters=[params, {'port': LaunchConfiguration('port'),
-                                  'link_key_file': LaunchConfiguration('link_key_file')},
-                         prefix], **common),
-        Node(package='robot_state_publisher', executable='robot_state_publisher',
-             name='robot_state_publisher', namespace=LaunchConfiguration('namespace'),
-             parameters=[{'robot_description': urdf,
-                          'frame_prefix': LaunchConfiguration('frame_prefix')}],
-             output='screen'),
+                              description='the robot\'s link key (chaos_patrol_keygen --link; '
+                                          'empty: the file\'s)'),
+        DeclareLaunchArgument('frame_prefix', default_value='',
+                              description='prefix of this robot\'s frames, e.g. robot1/ '
+                                          '(empty: the file\'s)'),
+        OpaqueFunction(function=nodes),
     ])

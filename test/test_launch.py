@@ -11,6 +11,7 @@ parameter dicts name declared parameters, and the URDF has the frames the nodes 
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import sys
 import types
@@ -51,11 +52,18 @@ class Node:
         self.kwargs = kwargs
 
 
-def load(path: Path, share: Path) -> LaunchDescription:
-    """Run generate_launch_description() of ``path`` with the stand-ins installed."""
+class OpaqueFunction:
+    def __init__(self, function):
+        self.function = function
+
+
+@contextlib.contextmanager
+def stand_ins(share: Path):
+    """``launch``, ``launch_ros`` and ``ament_index_python`` replaced by the recorders."""
     fakes = {
         'launch': types.SimpleNamespace(LaunchDescription=LaunchDescription),
-        'launch.actions': types.SimpleNamespace(DeclareLaunchArgument=DeclareLaunchArgument),
+        'launch.actions': types.SimpleNamespace(DeclareLaunchArgument=DeclareLaunchArgument,
+                                                OpaqueFunction=OpaqueFunction),
         'launch.substitutions': types.SimpleNamespace(LaunchConfiguration=LaunchConfiguration),
         'launch_ros': types.SimpleNamespace(),
         'launch_ros.actions': types.SimpleNamespace(Node=Node),
@@ -67,16 +75,36 @@ def load(path: Path, share: Path) -> LaunchDescription:
     saved = {k: sys.modules.get(k) for k in fakes}
     sys.modules.update(fakes)
     try:
-        spec = importlib.util.spec_from_file_location(path.stem.replace('.', '_'), path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        return module.generate_launch_description()
+        yield
     finally:
         for k, v in saved.items():
             if v is None:
                 sys.modules.pop(k, None)
             else:
                 sys.modules[k] = v
+
+
+def launch(path: Path, share: Path, given: dict | None = None):
+    """What ``ros2 launch`` would start from ``path`` with the arguments ``given``: the
+    declared arguments (defaults, then ``given``) and the actions, opaque functions run."""
+    with stand_ins(share):
+        spec = importlib.util.spec_from_file_location(path.stem.replace('.', '_'), path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        desc = module.generate_launch_description()
+        args = {a.name: a.default_value for a in desc.actions
+                if isinstance(a, DeclareLaunchArgument)}
+        unknown = set(given or {}) - set(args)
+        assert not unknown, f'{path.name} declares no argument {sorted(unknown)}'
+        args.update(given or {})
+        context = types.SimpleNamespace(launch_configurations=dict(args))
+        actions = []
+        for action in desc.actions:
+            if isinstance(action, OpaqueFunction):
+                actions.extend(action.function(context))
+            elif not isinstance(action, DeclareLaunchArgument):
+                actions.append(action)
+    return args, actions
 
 
 def resolve(value, args: dict):
@@ -109,10 +137,8 @@ EXTRA_PARAMETERS = {'autostart', 'frame_prefix'}
 def test_every_launch_node_exists_with_its_parameters(colcon_install, launch_file, expected):
     share = colcon_install / 'share' / 'chaos_patrol'
     lib = colcon_install / 'lib' / 'chaos_patrol'
-    desc = load(share / 'launch' / launch_file, share)
-    args = {a.name: a.default_value for a in desc.actions
-            if isinstance(a, DeclareLaunchArgument)}
-    nodes = [a for a in desc.actions if isinstance(a, Node)]
+    args, actions = launch(share / 'launch' / launch_file, share)
+    nodes = [a for a in actions if isinstance(a, Node)]
     assert {n.kwargs['executable'] for n in nodes} == expected
     classes = node_classes()
     for node in nodes:
@@ -120,7 +146,12 @@ def test_every_launch_node_exists_with_its_parameters(colcon_install, launch_fil
         name = resolve(kw.get('name'), args)
         namespace = resolve(kw.get('namespace', ''), args) or '/'
         if kw['package'] == 'robot_state_publisher':
-            params = {k: resolve(v, args) for p in kw['parameters'] for k, v in p.items()}
+            params = {k: resolve(v, args) for p in kw['parameters'] if isinstance(p, dict)
+                      for k, v in p.items()}
+            for p in kw['parameters']:   # its /** block gives it frame_prefix
+                if not isinstance(p, dict):
+                    params.update(cfg.ros_section(cfg.load_yaml(Path(resolve(p, args))),
+                                                  'robot_state_publisher', namespace))
             robot = ET.fromstring(params['robot_description'])
             links = {link.get('name') for link in robot.findall('link')}
             from chaos_patrol.ranging import SENSOR_NAMES
@@ -149,3 +180,27 @@ def test_every_launch_node_exists_with_its_parameters(colcon_install, launch_fil
             p = resolve(p, args)
             if not isinstance(p, dict):
                 assert cfg.ros_section(cfg.load_yaml(Path(p)), exe, '/robot1')
+
+
+@pytest.mark.parametrize('launch_file, node, argument, value', [
+    ('robot.launch.py', 'serial_bridge_node', 'port', '/dev/serial/by-id/usb-robot'),
+    ('robot.launch.py', 'serial_bridge_node', 'link_key_file', '/keys/robot.link.key'),
+    ('robot.launch.py', 'reference_node', 'key_file', '/keys/patrol.key'),
+    ('patrol_sim.launch.py', 'reference_node', 'key_file', '/keys/patrol.key'),
+    ('robot.launch.py', 'controller_node', 'frame_prefix', 'robot1/'),
+])
+def test_a_launch_argument_overrides_the_file_only_when_given(colcon_install, launch_file,
+                                                              node, argument, value):
+    """Found in session 3: robot.launch.py passed ``port`` and ``link_key_file`` with their
+    launch defaults ('/dev/ttyUSB0', '') after the parameter file, so the file's port and
+    link key never reached the bridge: a robot.yaml with its link key set ran on the PUBLIC
+    demo key unless the key was given again on the command line."""
+    share = colcon_install / 'share' / 'chaos_patrol'
+
+    def overrides(given):
+        _, actions = launch(share / 'launch' / launch_file, share, given)
+        [n] = [a for a in actions if isinstance(a, Node) and a.kwargs['executable'] == node]
+        return {k: v for p in n.kwargs['parameters'] if isinstance(p, dict) for k, v in p.items()}
+
+    assert argument not in overrides({}), 'an empty launch argument must keep the file value'
+    assert overrides({argument: value})[argument] == value

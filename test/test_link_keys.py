@@ -125,3 +125,24 @@ def test_emulator_takes_a_link_key_file_and_names_a_bad_one(tmp_path, capsys):
     assert main(['--link-key-file', str(good), '--link', str(tmp_path / 'tty'), '--duration',
                  '0.2', '--status-period', '0']) == 0
     assert keys.load_key(good).hex() not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize('node, parameter', [('reference_node', 'key_file'),
+                                             ('serial_bridge_node', 'link_key_file')])
+def test_robot_yaml_refuses_the_public_demo_keys(config_dir, tmp_path, node, parameter):
+    """config/robot.yaml is the real robot's: started as the user does (its file, under a
+    namespace) but without keys, the node stops at start-up and says how to make the key;
+    the demo and the simulation (sim.yaml) keep the demo keys with their warning."""
+    import subprocess
+    import sys
+
+    from chaos_patrol.bringup import free_domain_id, ros_env
+    port = tmp_path / 'port.yaml'   # a port that exists, so only the key can stop the bridge
+    port.write_text(f'/robot1/serial_bridge_node:\n  ros__parameters:\n    port: {os.devnull}\n')
+    proc = subprocess.run(
+        [sys.executable, '-m', f'chaos_patrol.nodes.{node}', '--ros-args', '-r', '__ns:=/robot1',
+         '--params-file', str(config_dir / 'robot.yaml'), '--params-file', str(port)],
+        env=ros_env(free_domain_id()), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert f"parameter '{parameter}' is empty and allow_demo_keys is false" in proc.stderr
+    assert 'chaos_patrol_keygen' in proc.stderr and 'Traceback' not in proc.stderr

@@ -74,6 +74,13 @@ def defaults(cls) -> dict:
     (['sim.yaml', 'example1.yaml'], ['reference_node', 'sim_base_node'], {}),
 ])
 def test_shipped_files_apply_under_a_namespace(config_dir, tmp_path, files, nodes, overrides):
+    if 'robot.yaml' in files:   # it refuses the public demo keys: the user makes the keys
+        from chaos_patrol import keys
+        patrol, link = tmp_path / 'patrol.key', tmp_path / 'robot.link.key'
+        keys.write_new_key(patrol)
+        keys.write_new_key(link)
+        overrides = {**overrides, 'reference_node': [f'key_file:={patrol}'],
+                     'serial_bridge_node': [f'link_key_file:={link}']}
     data = [cfg.load_yaml(config_dir / f) for f in files]
     classes = node_classes()
     expected = {}
@@ -104,7 +111,7 @@ def test_shipped_files_apply_under_a_namespace(config_dir, tmp_path, files, node
         assert got['controller_node']['control.limits.v_max_mps'] == 0.15
         assert got['controller_node']['rate_hz'] == 20.0
         assert got['reference_node']['reference.area_width_m'] == 4.0
-    if overrides:
+    if 'controller_node' in overrides:
         assert got['controller_node']['control.controller'] == 'pure_pursuit'
 
 

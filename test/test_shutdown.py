@@ -215,8 +215,11 @@ def test_serial_bridge_node_disables_the_motors_on_a_signal(probe, domain, confi
 
     from chaos_patrol.link.emulator import make_emulator
 
+    from chaos_patrol import keys
     link = str(tmp_path / 'robot_tty')
-    emu = make_emulator(link_path=link, seed=0, pose=(1.0, 1.0, 0.0)).start()
+    key_file = keys.write_new_key(tmp_path / 'robot.link.key')   # robot.yaml refuses the demo key
+    emu = make_emulator(link_path=link, seed=0, pose=(1.0, 1.0, 0.0),
+                        link_key=keys.load_key(key_file)).start()
     cmd = probe.node.create_publisher(TwistStamped, 'cmd_vel', 10)
 
     def feed():
@@ -229,7 +232,8 @@ def test_serial_bridge_node_disables_the_motors_on_a_signal(probe, domain, confi
         ex = list(emu.core.executed)
         return bool(ex) and ex[-1].rate_r_msps != 0 and ex[-1].flags & 1
     port = tmp_path / 'port.yaml'   # -p cannot override a value of the file's node block
-    port.write_text(f'/{NS}/serial_bridge_node:\n  ros__parameters:\n    port: {link}\n')
+    port.write_text(f'/{NS}/serial_bridge_node:\n  ros__parameters:\n    port: {link}\n'
+                    f'    link_key_file: {key_file}\n')
     proc = start('serial_bridge_node', config_dir / 'robot.yaml', domain, port)
     try:
         if not probe.spin_until(driving, 30.0, feed):

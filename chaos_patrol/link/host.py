@@ -68,6 +68,8 @@ class BridgeConfig:
     baud: int = param(9600, 'baud rate (8N1)', low=300, high=4000000, read_only=True)
     link_key_file: str = param('', 'file with the robot\'s 256-bit link key (chaos_patrol_keygen '
                                '--link); empty = the PUBLIC demo link key', read_only=True)
+    allow_demo_keys: bool = param(True, 'accept an empty link_key_file (the PUBLIC demo link '
+                                  'key); config/robot.yaml sets false', read_only=True)
     command_rate_hz: float = param(20.0, 'rate of wheel commands to the MCU [Hz]',
                                    low=1.0, high=50.0, read_only=True)
     telemetry_rate_hz: float = param(15.0, 'telemetry rate requested from the MCU [Hz]',

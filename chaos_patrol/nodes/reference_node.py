@@ -83,6 +83,8 @@ class ReferenceNodeConfig:
                           'public demo key', read_only=True)
     allow_insecure_key_permissions: bool = param(False, 'accept a key file readable by group '
                                                  'or others', read_only=True)
+    allow_demo_keys: bool = param(True, 'accept an empty key_file (the PUBLIC demo key); '
+                                  'config/robot.yaml sets false', read_only=True)
     publish_rate_hz: float = param(20.0, 'rate of the preview and point messages [Hz]',
                                    low=0.5, high=200.0, read_only=True)
     preview_horizon_s: float = param(1.0, 'how far ahead the published preview reaches [s]',
@@ -208,6 +210,8 @@ class ReferenceNode(LifecycleNode):
 
     def _load_key(self, c: ReferenceNodeConfig) -> bytes:
         if not c.key_file:
+            if not c.allow_demo_keys:
+                raise StartupError(keys.demo_key_refused('key_file'))
             self.get_logger().warning(keys.DEMO_KEY_WARNING)
             return keys.DEMO_KEY
         try:

@@ -68,7 +68,8 @@ class SerialBridgeNode(LifecycleNode):
         super().__init__('serial_bridge_node', **kwargs)
         self.params = ConfigParameters(self, BridgeConfig, on_change=self.on_config)
         c = self.params.config
-        self.link_key = load_link_key(c.link_key_file)     # a bad file: a start-up error
+        # a bad file, or none where demo keys are refused: a start-up error
+        self.link_key = load_link_key(c.link_key_file, c.allow_demo_keys)
         if self.link_key is None:
             self.get_logger().warning(keys.DEMO_LINK_KEY_WARNING)
         self.link: SerialLink | None = None
@@ -215,9 +216,12 @@ class SerialBridgeNode(LifecycleNode):
         self.diag.publish_final('shut down: motors disabled, port closed')
 
 
-def load_link_key(path: str) -> bytes | None:
-    """The link key of ``link_key_file`` (None if empty: the demo key); StartupError if bad."""
+def load_link_key(path: str, allow_demo_keys: bool = True) -> bytes | None:
+    """The link key of ``link_key_file`` (None if empty: the demo key); StartupError if bad,
+    or if empty and ``allow_demo_keys`` is false."""
     if not path:
+        if not allow_demo_keys:
+            raise StartupError(keys.demo_key_refused('link_key_file'))
         return None
     try:
         return keys.load_key(path)
