@@ -20,9 +20,11 @@ no reading, treated as an obstacle at 0 m when ``unknown_is_obstacle`` (fail saf
 The Sharp sensor's blind zone: below about 7 cm its output voltage falls again, so an object
 that comes closer than the minimum range reads as far away (or as nothing), not as near. A
 sensor whose reading jumps from near (at most ``blind_zone_m + blind_jump_m``) to more than
-``blind_jump_m`` farther in one reading is therefore *latched*: it counts as an obstacle at
-0 m until it sees the object again at a resolvable near distance, or until the robot has
-moved away from it (or turned on the spot) for ``blind_release_steps`` commands.
+``blind_jump_m`` farther in one reading, or that reads "too close" (``-inf``), is therefore
+*latched*: it counts as an obstacle at 0 m until the robot has moved away from it (or turned
+on the spot) for ``blind_release_steps`` commands. Nothing the sensor reads releases it: in the
+fold an object creeping from 4 cm to contact reads 13 cm, 16 cm, 20 cm, ... up to "nothing",
+exactly like one walking away from 13 cm, so only the robot's own motion tells them apart.
 Pure numpy; no ROS.
 """
 
@@ -153,14 +155,13 @@ class SafetyGuard:
         far = np.where(np.isnan(r), np.inf, r)
         jumped = (self._last <= near_limit) & (far > self._last + cfg.blind_jump_m)
         self.latched |= jumped | np.isneginf(r)
-        seen = np.isfinite(r) & (r >= cfg.blind_zone_m) & (r <= near_limit) & ~jumped
         # moving away from a sensor (it faces backwards of the motion), or turning: a stopped
         # robot's command turns it on the spot, which sweeps the sensor off the object
         away = np.full(self.angles.shape, w != 0.0)
         if v != 0.0:
             away |= self._cone[-1 if v > 0.0 else 1]
         self._away = np.where(self.latched & away, self._away + 1, 0)
-        release = seen | (self._away >= cfg.blind_release_steps)
+        release = self._away >= cfg.blind_release_steps
         self.latched &= ~release
         self._away[~self.latched] = 0
         self._last = np.where(np.isneginf(r), 0.0, far)

@@ -136,3 +136,39 @@ def test_the_sharp_blind_zone_is_not_clear():
         guard.filter(-0.05, 0.0, np.full(8, np.inf))
     assert not guard.latched.any()
     assert guard.filter(0.05, 0.0, np.full(8, np.inf)) == (0.05, 0.0)
+
+
+def test_the_emulated_robot_reports_the_sharp_fold_back_and_the_guard_stops_it():
+    """The emulator clamped distances below 10 cm to 9 cm, so the blind-zone latch above was
+    never exercised on the emulated hardware path. With the sensor's whole curve, a robot
+    pushed slowly at a wall reads "far" below 4 cm through the host's own calibration. Found
+    on the way: the guard released its latch on the first fold reading in the near band
+    (13.5 cm at 4 cm from the wall) and let the robot drive into the wall; now only the
+    robot's own motion away releases it."""
+    from chaos_patrol.link.emulator import EmulatorConfig, make_emulator
+    from chaos_patrol.link.host import BridgeConfig, SharpCalibration
+    from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS, RangingConfig
+    c = BridgeConfig()
+    cal = SharpCalibration(c.ir_calibration_voltage_v, c.ir_calibration_distance_m)
+    def robot_at(x):       # the emulated robot (not started: no pty), 5 m up, facing +x
+        return make_emulator(ranging_config=RangingConfig(noise_m=0.0),
+                             config=EmulatorConfig(adc_noise_lsb=0.0), pose=(x, 5.0, 0.0)).core
+    front = [i for i, yaw in enumerate(SENSOR_YAWS) if abs(yaw) < 1e-9]
+    assert front, SENSOR_NAMES
+    guard = SafetyGuard(GuardConfig(), SENSOR_YAWS)
+    seen, stopped_at = [], None
+    for x in np.arange(9.0, 10.0, 0.005):        # towards the wall at x = 10 m, 5 mm a step
+        core = robot_at(x)
+        true = core.ir.true_distances(core.sim.pose)[front[0]]
+        if not 0.0 <= true < 1.0:                # at (or through) the wall
+            break
+        r = cal.ranges(core.ir_adc(), 5.0, 10, c.ir_min_range_m, c.ir_max_range_m)
+        seen.append((true, float(r[front[0]])))
+        if guard.filter(0.05, 0.0, r)[0] == 0.0 and stopped_at is None:
+            stopped_at = true
+    # from 10 cm down to about 4.5 cm the sensor reads "too close" (-inf); below, the fold
+    folded = [(true, reading) for true, reading in seen if true < 0.04]
+    assert len(folded) > 5 and all(reading > 0.1 for true, reading in folded), folded
+    assert folded[-1][0] < 0.01 and folded[-1][1] > 0.5, folded   # touching it reads "far"
+    assert stopped_at is not None and stopped_at > 0.04, (stopped_at, seen[-12:])
+    assert guard.filter(0.05, 0.0, r) == (0.0, 0.0)      # and keeps it stopped in the fold

@@ -38,7 +38,7 @@ from chaos_patrol.config import ConfigError, param
 from chaos_patrol.keys import DEMO_LINK_KEY
 from chaos_patrol.link import protocol as p
 from chaos_patrol.link.mcu import McuLink, RobotConstants
-from chaos_patrol.ranging import IRArray, sharp_voltage
+from chaos_patrol.ranging import IRArray, sharp_output_v
 from chaos_patrol.robot import DiffDriveSim
 
 BITS_PER_BYTE = 10            # 8N1: start + 8 data + stop
@@ -321,8 +321,9 @@ class McuCore:
             return (0,) * p.N_IR
         cfg = self.ir.config
         d = self.ir.true_distances(self.sim.pose) + cfg.noise_m * self.rng.normal(size=p.N_IR)
-        d = np.maximum(d, 0.9 * cfg.min_range_m)     # the curve folds back below; saturate
-        volts = sharp_voltage(d)
+        # the sensor's whole curve: closer than its peak the output falls again, so an object
+        # at 3 cm reads like one at 25 cm (the host's guard latches that; guard.py)
+        volts = sharp_output_v(np.maximum(d, 0.0))
         full = (1 << p.IR_BITS) - 1
         counts = volts / self.config.adc_ref_v * full + \
             self.config.adc_noise_lsb * self.rng.normal(size=p.N_IR)
