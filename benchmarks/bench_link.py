@@ -1,12 +1,13 @@
-"""Link protocol v1 against v2 at 9600 baud: rates, latency, line load, host CPU per frame.
+"""The secure link (protocol v2) at 9600 baud: rates, latency, line load, host CPU per frame.
 
-Both versions run in the same process against the emulated robot on a pseudo-terminal that
-plays the real 9600-baud wire (``PtyEmulator``): version 2 with the bridge's own session
-logic (``BridgeCore`` + ``SerialLink``, no ROS), version 1 with its codec
-(``benchmarks/link_v1.py``) and its MCU core (``benchmarks/link_v1_mcu.py``), kept only for
-this comparison. Then the host's CPU time per frame (encode a COMMAND, decode a TELEMETRY) of
-each codec, and, if avr-gcc and simavr are installed, the AVR cycles of the v2 crypto
-(``benchmarks/avr/link_cycles.c`` on an ATmega2560 at 16 MHz).
+The bridge's own session logic (``BridgeCore`` + ``SerialLink``, no ROS) drives the emulated
+robot on a pseudo-terminal that plays the real 9600-baud wire (``PtyEmulator``), at the
+default rates and at twice them, and the figures are set against what the wire can carry
+(960 B/s each way) and the command period. Then the host's CPU time per frame (encode a
+COMMAND, decode a TELEMETRY), and, if avr-gcc and simavr are installed, the AVR cycles of the
+crypto (``benchmarks/avr/link_cycles.c`` on an ATmega2560 at 16 MHz). The insecure v1 codec
+this replaced is gone; its figures, measured side by side before it went, are in
+docs/protocol.md.
 
     nice -n 19 scripts/dev.sh python benchmarks/bench_link.py [--seconds 6]
 """
@@ -24,17 +25,14 @@ import time
 from pathlib import Path
 
 import numpy as np
-import serial
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-import link_v1 as v1  # noqa: E402
-from link_v1_mcu import EmulatorConfigV1, McuCoreV1  # noqa: E402
+if str(HERE.parent) not in sys.path:
+    sys.path.insert(0, str(HERE.parent))
 
 from chaos_patrol.keys import DEMO_LINK_KEY  # noqa: E402
 from chaos_patrol.link import protocol as p  # noqa: E402
-from chaos_patrol.link.emulator import PtyEmulator, make_emulator  # noqa: E402
+from chaos_patrol.link.emulator import make_emulator  # noqa: E402
 from chaos_patrol.link.host import BridgeConfig, BridgeCore, SerialLink  # noqa: E402
 from chaos_patrol.link.hostlink import HostLink, SessionRequest  # noqa: E402
 from chaos_patrol.link.mcu import McuLink, RobotConstants  # noqa: E402
@@ -47,7 +45,7 @@ def _stats(values):
         (float('nan'), float('nan'))
 
 
-def run_v2(seconds: float, command_hz: float, telemetry_hz: float) -> dict:
+def run_link(seconds: float, command_hz: float, telemetry_hz: float) -> dict:
     """Drive the emulated robot with protocol v2 for ``seconds``; return the figures."""
     with tempfile.TemporaryDirectory() as tmp:
         link_path = str(Path(tmp) / 'robot_tty')
@@ -93,63 +91,6 @@ def run_v2(seconds: float, command_hz: float, telemetry_hz: float) -> dict:
                      'auth': core.hostlink.counters.auth_failures})
 
 
-def run_v1(seconds: float, command_hz: float, telemetry_hz: float) -> dict:
-    """The same drive with protocol v1 (CRC, 8-bit sequence numbers, no keys)."""
-    from chaos_patrol.ranging import IRArray, RangingConfig
-    from chaos_patrol.robot import DiffDriveSim, RobotParams
-    with tempfile.TemporaryDirectory() as tmp:
-        link_path = str(Path(tmp) / 'robot_tty')
-        rng = np.random.default_rng(7)
-        sim = DiffDriveSim(RobotParams(), rng, pose=(1.0, 1.0, 0.0))
-        core = McuCoreV1(EmulatorConfigV1(), sim, IRArray(RangingConfig(), rng), rng)
-        emu = PtyEmulator(core, None, link_path, seed=3).start()
-        ser = serial.Serial(link_path, 9600, timeout=0)
-        dec = v1.StreamDecoder()
-        seq = 0
-        sent, tel_times, tel_lat, rtts = {}, [], [], []
-        t_start = time.monotonic()
-        next_cmd = next_hb = next_hello = t_start
-        t_up = None
-        cpu0 = time.process_time()
-        k = 1000 * core.sim.params.steps_per_rad
-        while time.monotonic() - t_start < seconds + 0.5:
-            now = time.monotonic()
-            for f in dec.feed(ser.read(4096)):
-                if isinstance(f.msg, v1.RobotInfo) and t_up is None:
-                    t_up = now
-                elif isinstance(f.msg, v1.Telemetry):
-                    tel_times.append(now)
-                    t_mcu = emu.core.t0 + f.msg.mcu_time_ms / 1000.0
-                    t_mcu += 65.536 * round((now - t_mcu) / 65.536)
-                    tel_lat.append(now - t_mcu)
-                elif isinstance(f.msg, v1.HeartbeatAck):
-                    rtts.append(((int(now * 1000) - f.msg.host_time_ms) & 0xFFFFFFFF) * 1e-3)
-            frames = []
-            if t_up is None and now >= next_hello:
-                next_hello += 0.5
-                frames.append(v1.Hello(1, 250, round(1000 / telemetry_hz)))
-            if t_up is not None and now >= next_cmd:
-                next_cmd += 1.0 / command_hz
-                r = round((0.1 + 0.2 * 0.09) / 0.033 * k)
-                left = round((0.1 - 0.2 * 0.09) / 0.033 * k)
-                frames.append(v1.Command(1, r, left))
-                sent[seq] = now
-            if t_up is not None and now >= next_hb:
-                next_hb += 0.5
-                frames.append(v1.Heartbeat(int(now * 1000) & 0xFFFFFFFF))
-            for msg in frames:
-                ser.write(v1.encode(msg, seq))
-                seq = (seq + 1) & 0xFF
-            time.sleep(0.0005)
-        cpu = time.process_time() - cpu0
-        t_end = time.monotonic()
-        ser.close()
-        emu.stop()
-    executed = [emu.core.t0 + e.t - sent[e.seq] for e in emu.core.executed if e.seq in sent]
-    return _figures(t_start, t_up, t_end, list(sent.values()), executed, tel_times, tel_lat,
-                    rtts, emu, cpu, {'late': 0, 'auth': dec.stats.crc_errors})
-
-
 def _figures(t_start, t_up, t_end, sent_times, exec_delays, tel_times, tel_lat, rtts, emu, cpu,
              extra) -> dict:
     lo = t_up or t_start
@@ -173,19 +114,8 @@ def _figures(t_start, t_up, t_end, sent_times, exec_delays, tel_times, tel_lat, 
 
 
 def codec_cpu(reps: int = 3000) -> dict:
-    """Host CPU per frame [us]: seal+frame a COMMAND, deframe+open a TELEMETRY, v1 and v2."""
+    """Host CPU per frame [us]: seal+frame a COMMAND, deframe+open a TELEMETRY."""
     out = {}
-    cmd1 = v1.Command(1, 1118907, 424413)
-    tel1 = v1.encode(v1.Telemetry(1234, 5, 6, 7, 0x11, 3, (500,) * 8), 9)
-    t = time.perf_counter()
-    for i in range(reps):
-        v1.encode(cmd1, i & 0xFF)
-    out['v1_command_encode_us'] = 1e6 * (time.perf_counter() - t) / reps
-    dec = v1.StreamDecoder()
-    t = time.perf_counter()
-    for _ in range(reps):
-        dec.feed(tel1)
-    out['v1_telemetry_decode_us'] = 1e6 * (time.perf_counter() - t) / reps
     host = HostLink(DEMO_LINK_KEY, SessionRequest(250, 67, 3000, 1000))
     mcu = McuLink(DEMO_LINK_KEY, 1, RobotConstants())
     to_host = p.StreamDecoder(p.TO_HOST)
@@ -199,19 +129,19 @@ def codec_cpu(reps: int = 3000) -> dict:
     t = time.perf_counter()
     for i in range(reps):
         host.command(1, 1118907, 424413, 0.06)
-    out['v2_command_encode_us'] = 1e6 * (time.perf_counter() - t) / reps
+    out['command_encode_us'] = 1e6 * (time.perf_counter() - t) / reps
     tels = [mcu.telemetry(2000 + i, i, -i, 3, 0, (500,) * 8)[0] for i in range(reps)]
     t = time.perf_counter()
     for f in tels:
         for pk in to_host.feed(f):
             host.receive(pk, 1.0)
-    out['v2_telemetry_decode_us'] = 1e6 * (time.perf_counter() - t) / reps
+    out['telemetry_decode_us'] = 1e6 * (time.perf_counter() - t) / reps
     assert host.counters.accepted >= reps
     return out
 
 
 def avr_cycles() -> dict | None:
-    """AVR cycles of the v2 crypto under simavr (None if the tools are missing)."""
+    """AVR cycles of the link crypto under simavr (None if the tools are missing)."""
     if not (shutil.which('avr-gcc') and shutil.which('simavr')):
         return None
     core = HERE.parent / 'firmware' / 'core'
@@ -231,38 +161,43 @@ def avr_cycles() -> dict | None:
 
 
 def main(argv=None) -> None:
-    """Print v1 and v2 side by side."""
+    """Print the figures, each against what the wire or the period allows."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--seconds', type=float, default=6.0)
     args = ap.parse_args(argv)
-    print('9600 baud 8N1 = 960 B/s each way; wire bytes v1 / v2: command '
-          f'{v1.wire_size(v1.Command)} / {p.wire_size(p.Command)}, telemetry '
-          f'{v1.wire_size(v1.Telemetry)} / {p.wire_size(p.Telemetry)}, heartbeat '
-          f'{v1.wire_size(v1.Heartbeat)}+{v1.wire_size(v1.HeartbeatAck)} / '
-          f'{p.wire_size(p.Heartbeat)}+{p.wire_size(p.HeartbeatAck)}')
-    for cmd_hz, tel_hz, label in ((20.0, 15.0, 'defaults'), (40.0, 30.0, 'saturating')):
-        for name, run in (('v1', run_v1), ('v2', run_v2)):
-            r = run(args.seconds, cmd_hz, tel_hz)
-            print(f'\n[{label} {name}] command {cmd_hz:.0f} Hz, telemetry {tel_hz:.0f} Hz, '
-                  f'{args.seconds:.0f} s; link up after {r["handshake_s"]:.3f} s')
-            print(f'  commands: sent {r["commands_sent_per_s"]:.1f}/s, executed '
-                  f'{r["commands_executed_per_s"]:.1f}/s, latency host->MCU median '
-                  f'{r["command_latency_ms"][0]:.1f} ms, max {r["command_latency_ms"][1]:.1f} '
-                  f'ms, late (not executed) {r["late"]}')
-            print(f'  telemetry: {r["telemetry_per_s"]:.1f}/s, latency MCU->host median '
-                  f'{r["telemetry_latency_ms"][0]:.1f} ms, max '
-                  f'{r["telemetry_latency_ms"][1]:.1f} ms, MCU tx overflow '
-                  f'{r["mcu_tx_overflow_frames"]} frames')
-            print(f'  heartbeat round trip median {r["rtt_ms"][0]:.1f} ms, max '
-                  f'{r["rtt_ms"][1]:.1f} ms; line: down {r["downlink_bytes_per_s"]:.0f} B/s '
-                  f'({100 * r["downlink_bytes_per_s"] / BYTE_S:.0f} %), up '
-                  f'{r["uplink_bytes_per_s"]:.0f} B/s '
-                  f'({100 * r["uplink_bytes_per_s"] / BYTE_S:.0f} %); host process CPU '
-                  f'{r["host_cpu_percent"]:.0f} % (bridge loop + emulator + wire threads)')
+    sizes = {m.__name__: p.wire_size(m) for m in (p.Command, p.Telemetry, p.Heartbeat,
+                                                 p.HeartbeatAck)}
+    print(f'9600 baud 8N1 = {BYTE_S:.0f} B/s each way; wire bytes: command {sizes["Command"]}, '
+          f'telemetry {sizes["Telemetry"]}, heartbeat {sizes["Heartbeat"]}+'
+          f'{sizes["HeartbeatAck"]} (every frame <= 32 bytes: one NRF24L01 payload)')
+    defaults = BridgeConfig()
+    for scale, label in ((1.0, 'defaults'), (2.0, 'twice the defaults')):
+        cmd_hz, tel_hz = scale * defaults.command_rate_hz, scale * defaults.telemetry_rate_hz
+        r = run_link(args.seconds, cmd_hz, tel_hz)
+        print(f'\n[{label}] command {cmd_hz:.0f} Hz, telemetry {tel_hz:.0f} Hz, '
+              f'{args.seconds:.0f} s; link up after {r["handshake_s"]:.3f} s (4-frame handshake)')
+        print(f'  commands: sent {r["commands_sent_per_s"]:.1f}/s, executed '
+              f'{r["commands_executed_per_s"]:.1f}/s ({100 * r["commands_executed_per_s"] / cmd_hz:.0f} '
+              f'% of the rate), latency host->MCU median {r["command_latency_ms"][0]:.1f} ms, '
+              f'max {r["command_latency_ms"][1]:.1f} ms (deadline {p.DEADLINE_AHEAD_MS} ms), '
+              f'late (not executed) {r["late"]}')
+        print(f'  telemetry: {r["telemetry_per_s"]:.1f}/s ({100 * r["telemetry_per_s"] / tel_hz:.0f} % '
+              f'of the rate), latency MCU->host median {r["telemetry_latency_ms"][0]:.1f} ms, '
+              f'max {r["telemetry_latency_ms"][1]:.1f} ms, MCU tx overflow '
+              f'{r["mcu_tx_overflow_frames"]} frames')
+        print(f'  heartbeat round trip median {r["rtt_ms"][0]:.1f} ms, max '
+              f'{r["rtt_ms"][1]:.1f} ms; line: down {r["downlink_bytes_per_s"]:.0f} B/s '
+              f'({100 * r["downlink_bytes_per_s"] / BYTE_S:.0f} % of the wire), up '
+              f'{r["uplink_bytes_per_s"]:.0f} B/s '
+              f'({100 * r["uplink_bytes_per_s"] / BYTE_S:.0f} %); authentication failures '
+              f'{r["auth"]}; host process CPU {r["host_cpu_percent"]:.0f} % (bridge loop + '
+              'emulator + wire threads)')
     c = codec_cpu()
-    print(f'\nhost CPU per frame: COMMAND encode v1 {c["v1_command_encode_us"]:.1f} us, v2 '
-          f'{c["v2_command_encode_us"]:.1f} us; TELEMETRY decode v1 '
-          f'{c["v1_telemetry_decode_us"]:.1f} us, v2 {c["v2_telemetry_decode_us"]:.1f} us')
+    period_us = 1e6 / defaults.command_rate_hz
+    share = 100 * (c['command_encode_us'] + c['telemetry_decode_us']) / period_us
+    print(f'\nhost CPU per frame: COMMAND encode {c["command_encode_us"]:.1f} us, TELEMETRY '
+          f'decode {c["telemetry_decode_us"]:.1f} us ({share:.2f} % of a command period for '
+          'one of each)')
     a = avr_cycles()
     if a is None:
         print('\nAVR: avr-gcc or simavr missing (apt-get install gcc-avr avr-libc simavr)')
