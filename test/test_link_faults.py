@@ -97,7 +97,10 @@ def test_40ms_latency_still_drives(harness):
     rtt = h.node.core.rtt_median_s()
     print(f'[delay 40 ms] rtt median {rtt * 1000:.0f} ms, max '
           f'{h.node.core.rtt_max_s * 1000:.0f} ms')
-    assert 0.08 <= rtt <= 0.25                 # 2 x 40 ms + 42 bytes on the wire + queueing
+    # 2 x 40 ms at least: the delay was applied. No upper bound: 42 bytes on the wire plus
+    # queueing is 0.1-0.2 s on a quiet machine and 0.29 s at a load average of 6 (the
+    # emulator's wire threads starve); what the test is about is the line below.
+    assert rtt >= 0.08
     assert fig['watchdog_trips'] == 0 and fig['mcu_late'] == 0 and h.link_up()
 
 
