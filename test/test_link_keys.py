@@ -146,3 +146,38 @@ def test_robot_yaml_refuses_the_public_demo_keys(config_dir, tmp_path, node, par
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert f"parameter '{parameter}' is empty and allow_demo_keys is false" in proc.stderr
     assert 'chaos_patrol_keygen' in proc.stderr and 'Traceback' not in proc.stderr
+
+
+@pytest.mark.parametrize('env, exposed', [
+    ({}, True),                                                  # Jazzy's default: SUBNET
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}, True),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT'}, True),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'localhost'}, False),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'OFF'}, False),
+    ({'ROS_LOCALHOST_ONLY': '1'}, False),                        # the pre-Jazzy variable
+    ({'ROS_LOCALHOST_ONLY': '1', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}, True),
+    ({'ROS_SECURITY_ENABLE': 'true', 'ROS_SECURITY_STRATEGY': 'Enforce'}, False),
+    ({'ROS_SECURITY_ENABLE': 'true', 'ROS_SECURITY_STRATEGY': 'Permissive'}, True),
+])
+def test_graph_exposure_follows_the_ros_discovery_rules(env, exposed):
+    from chaos_patrol.nodes.common import graph_exposure
+    warning = graph_exposure('the things', env)
+    assert (warning is not None) == exposed
+    if exposed:
+        assert 'the things' in warning and 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in warning
+
+
+def test_the_bridge_warns_when_its_cmd_vel_reaches_the_network(rclpy_context, tmp_path,
+                                                               monkeypatch, capfd):
+    """The radio link is authenticated, but on a laptop with DDS' default discovery anyone on
+    the Wi-Fi can publish cmd_vel to the bridge: it says so at start-up."""
+    from rclpy.parameter import Parameter
+
+    from chaos_patrol.nodes.serial_bridge_node import SerialBridgeNode
+    for scope, expect in (('SUBNET', True), ('LOCALHOST', False)):
+        monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', scope)
+        node = SerialBridgeNode(context=rclpy_context, parameter_overrides=[
+            Parameter('port', value=str(tmp_path / 'none')), Parameter('autostart', value=False)])
+        node.destroy_node()
+        err = capfd.readouterr().err
+        assert ('cmd_vel: anyone there can drive the robot' in err) == expect, err

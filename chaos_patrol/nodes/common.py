@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from typing import Any, Callable, Type, TypeVar
 
 import numpy as np
@@ -613,6 +614,32 @@ class RobotPose:
             return pose, None
         return None, (f'the path is in frame {frame_id!r}, the robot in '
                       f'{self.odom_frame_id!r} and {self.map_frame_id!r}')
+
+
+def graph_exposure(what: str, env=None) -> str | None:
+    """A warning if this process's topics and services reach other machines, else None.
+
+    ``what`` says what is then exposed. The ROS graph of the patrol carries things an adversary
+    must not get (the preview of the secret path) or must not give (velocity commands, the
+    operator services), and DDS discovers every participant on the subnet by default (Jazzy's
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE`` unset = SUBNET). Quiet when discovery is limited to this
+    machine (LOCALHOST or OFF, or the older ``ROS_LOCALHOST_ONLY=1``) or SROS2 enforces
+    authentication and encryption.
+    """
+    env = os.environ if env is None else env
+    if env.get('ROS_SECURITY_ENABLE', '').lower() == 'true' and \
+            env.get('ROS_SECURITY_STRATEGY', '').lower() == 'enforce':
+        return None
+    scope = env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '').strip().upper()
+    if scope in ('LOCALHOST', 'OFF'):
+        return None
+    if scope in ('', 'SYSTEM_DEFAULT') and env.get('ROS_LOCALHOST_ONLY', '') == '1':
+        return None
+    shown = scope if scope not in ('', 'SYSTEM_DEFAULT') else 'SUBNET (the default)'
+    return (f'ROS discovery range is {shown}: {what} reach every machine on this network. On '
+            'the robot set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (add ROS_STATIC_PEERS for '
+            'a chosen operator machine), or enable SROS2 (ROS_SECURITY_ENABLE=true, '
+            'ROS_SECURITY_STRATEGY=Enforce)')
 
 
 def lifecycle_state(node) -> str:

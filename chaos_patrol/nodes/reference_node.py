@@ -64,8 +64,8 @@ from chaos_patrol.frames import prefixed
 from chaos_patrol.governor import GovernorConfig, ProgressGovernor, buffer_path
 from chaos_patrol.maps import OccupancyMap
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, RobotPose, StartupError,
-                                       autostart, lifecycle_state, line_marker, path_msg,
-                                       quaternion_to_yaw, run_node)
+                                       autostart, graph_exposure, lifecycle_state, line_marker,
+                                       path_msg, quaternion_to_yaw, run_node)
 from chaos_patrol.patrol import PatrolState
 from chaos_patrol.planning import PlanningGrid
 from chaos_patrol.reference import (ReferenceBuffer, ReferenceConfig, SecureReference,
@@ -121,6 +121,10 @@ class ReferenceNode(LifecycleNode):
             prefixed(c.frame_prefix, c.frame_id)
         self._key: bytes | None = None
         self.demo_key = not c.key_file
+        exposed = graph_exposure('the preview of the secret path (reference/path) and the '
+                                 'operator services (patrol/stop, ...)')
+        if exposed and not self.demo_key:
+            self.get_logger().warning(exposed)
         self.startup_error: str | None = None
         self.buffer: ReferenceBuffer | None = None
         self.start = 0.0

@@ -35,8 +35,9 @@ from chaos_patrol import keys
 from chaos_patrol.link.host import BridgeConfig, BridgeCore, SerialLink, TelemetrySample
 from chaos_patrol.frames import prefixed
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, StartupError,
-                                       autostart, cmd_vel_type, imu_msg, lifecycle_state,
-                                       odometry_msg, range_msgs, run_node, twist_from_msg)
+                                       autostart, cmd_vel_type, graph_exposure, imu_msg,
+                                       lifecycle_state, odometry_msg, range_msgs, run_node,
+                                       twist_from_msg)
 from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS
 
 _LEVELS = {'ok': Diagnostics.OK, 'warn': Diagnostics.WARN, 'error': Diagnostics.ERROR}
@@ -72,6 +73,10 @@ class SerialBridgeNode(LifecycleNode):
         self.link_key = load_link_key(c.link_key_file, c.allow_demo_keys)
         if self.link_key is None:
             self.get_logger().warning(keys.DEMO_LINK_KEY_WARNING)
+        exposed = graph_exposure('the motors\' velocity commands (cmd_vel: anyone there can '
+                                 'drive the robot past the encrypted radio link)')
+        if exposed:
+            self.get_logger().warning(exposed)
         self.link: SerialLink | None = None
         self.core: BridgeCore | None = None
         self.active = False
