@@ -165,8 +165,8 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--seconds', type=float, default=6.0)
     args = ap.parse_args(argv)
-    sizes = {m.__name__: p.wire_size(m) for m in (p.Command, p.Telemetry, p.Heartbeat,
-                                                 p.HeartbeatAck)}
+    kinds = (p.Command, p.Telemetry, p.Heartbeat, p.HeartbeatAck)
+    sizes = {m.__name__: p.wire_size(m) for m in kinds}
     print(f'9600 baud 8N1 = {BYTE_S:.0f} B/s each way; wire bytes: command {sizes["Command"]}, '
           f'telemetry {sizes["Telemetry"]}, heartbeat {sizes["Heartbeat"]}+'
           f'{sizes["HeartbeatAck"]} (every frame <= 32 bytes: one NRF24L01 payload)')
@@ -176,13 +176,15 @@ def main(argv=None) -> None:
         r = run_link(args.seconds, cmd_hz, tel_hz)
         print(f'\n[{label}] command {cmd_hz:.0f} Hz, telemetry {tel_hz:.0f} Hz, '
               f'{args.seconds:.0f} s; link up after {r["handshake_s"]:.3f} s (4-frame handshake)')
+        executed = 100 * r['commands_executed_per_s'] / cmd_hz
+        received = 100 * r['telemetry_per_s'] / tel_hz
         print(f'  commands: sent {r["commands_sent_per_s"]:.1f}/s, executed '
-              f'{r["commands_executed_per_s"]:.1f}/s ({100 * r["commands_executed_per_s"] / cmd_hz:.0f} '
-              f'% of the rate), latency host->MCU median {r["command_latency_ms"][0]:.1f} ms, '
+              f'{r["commands_executed_per_s"]:.1f}/s ({executed:.0f} % of the rate), latency '
+              f'host->MCU median {r["command_latency_ms"][0]:.1f} ms, '
               f'max {r["command_latency_ms"][1]:.1f} ms (deadline {p.DEADLINE_AHEAD_MS} ms), '
               f'late (not executed) {r["late"]}')
-        print(f'  telemetry: {r["telemetry_per_s"]:.1f}/s ({100 * r["telemetry_per_s"] / tel_hz:.0f} % '
-              f'of the rate), latency MCU->host median {r["telemetry_latency_ms"][0]:.1f} ms, '
+        print(f'  telemetry: {r["telemetry_per_s"]:.1f}/s ({received:.0f} % of the rate), '
+              f'latency MCU->host median {r["telemetry_latency_ms"][0]:.1f} ms, '
               f'max {r["telemetry_latency_ms"][1]:.1f} ms, MCU tx overflow '
               f'{r["mcu_tx_overflow_frames"]} frames')
         print(f'  heartbeat round trip median {r["rtt_ms"][0]:.1f} ms, max '

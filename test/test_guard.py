@@ -150,6 +150,7 @@ def test_the_emulated_robot_reports_the_sharp_fold_back_and_the_guard_stops_it()
     from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS, RangingConfig
     c = BridgeConfig()
     cal = SharpCalibration(c.ir_calibration_voltage_v, c.ir_calibration_distance_m)
+
     def robot_at(x):       # the emulated robot (not started: no pty), 5 m up, facing +x
         return make_emulator(ranging_config=RangingConfig(noise_m=0.0),
                              config=EmulatorConfig(adc_noise_lsb=0.0), pose=(x, 5.0, 0.0)).core
