@@ -64,8 +64,8 @@ from chaos_patrol.frames import prefixed
 from chaos_patrol.governor import GovernorConfig, ProgressGovernor, buffer_path
 from chaos_patrol.maps import OccupancyMap
 from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, RobotPose, StartupError,
-                                       autostart, lifecycle_state, line_marker, path_msg,
-                                       quaternion_to_yaw, run_node)
+                                       autostart, graph_exposure, lifecycle_state, line_marker,
+                                       path_msg, quaternion_to_yaw, run_node)
 from chaos_patrol.patrol import PatrolState
 from chaos_patrol.planning import PlanningGrid
 from chaos_patrol.reference import (ReferenceBuffer, ReferenceConfig, SecureReference,
@@ -83,6 +83,8 @@ class ReferenceNodeConfig:
                           'public demo key', read_only=True)
     allow_insecure_key_permissions: bool = param(False, 'accept a key file readable by group '
                                                  'or others', read_only=True)
+    allow_demo_keys: bool = param(True, 'accept an empty key_file (the PUBLIC demo key); '
+                                  'config/robot.yaml sets false', read_only=True)
     publish_rate_hz: float = param(20.0, 'rate of the preview and point messages [Hz]',
                                    low=0.5, high=200.0, read_only=True)
     preview_horizon_s: float = param(1.0, 'how far ahead the published preview reaches [s]',
@@ -119,6 +121,10 @@ class ReferenceNode(LifecycleNode):
             prefixed(c.frame_prefix, c.frame_id)
         self._key: bytes | None = None
         self.demo_key = not c.key_file
+        exposed = graph_exposure('the preview of the secret path (reference/path) and the '
+                                 'operator services (patrol/stop, ...)')
+        if exposed and not self.demo_key:
+            self.get_logger().warning(exposed)
         self.startup_error: str | None = None
         self.buffer: ReferenceBuffer | None = None
         self.start = 0.0
@@ -208,6 +214,8 @@ class ReferenceNode(LifecycleNode):
 
     def _load_key(self, c: ReferenceNodeConfig) -> bytes:
         if not c.key_file:
+            if not c.allow_demo_keys:
+                raise StartupError(keys.demo_key_refused('key_file'))
             self.get_logger().warning(keys.DEMO_KEY_WARNING)
             return keys.DEMO_KEY
         try:
