@@ -103,8 +103,13 @@ class LevelFLS:
         ndarray, shape (..., 4, 2, n_levels, 2)
             Axis -3 the MF (N, P), -2 the level, -1 the bound (0 upper, 1 lower).
         """
-        d = np.maximum(self.distances(x), _TINY)
-        out = np.log(d)[..., None, None] * self.exponents
+        d = np.asarray(x, dtype=float)[..., None] * self._d_gain
+        d += self._d_offset
+        # the distances of :meth:`distances`, kept >= _TINY for the log (one ufunc each)
+        np.maximum(d, _TINY, out=d)
+        np.minimum(d, self._d_max, out=d)
+        np.log(d, out=d)
+        out = d[..., None, None] * self.exponents
         np.exp(out, out=out)
         return np.subtract(1.0, out, out=out)
 

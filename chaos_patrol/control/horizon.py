@@ -336,15 +336,16 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
         return sort_population(population, _finite(cost(values)))
     C, N = values.shape
     channel = _row_index(C)
+    quantum = -(-N // 8)
     pop, pcost = population, None
     for _ in range(generations):
         cand, changed = bbo.candidates(pop, bbo.draws(pop.shape))
         # each channel's changed rows first; k of them, the largest count rounded up to a
         # multiple of N/8 (so that the batches come in at most nine sizes)
-        quantum = -(-N // 8)
-        k = min(N, -(-int(changed.sum(axis=1).max()) // quantum) * quantum)
-        rows = np.argsort(~changed, axis=1, kind='stable')[:, :k]     # (C, k)
-        cand_values = (cand[channel, rows] @ xi)[..., 0]            # (C, k)
+        unchanged = ~changed
+        k = min(N, -(-int(N - unchanged.sum(axis=1).min()) // quantum) * quantum)
+        rows = np.argsort(unchanged, axis=1, kind='stable')[:, :k]   # (C, k)
+        cand_values = (cand @ xi)[channel, rows, 0]                  # (C, k)
         if pcost is None:
             c = _finite(cost(np.concatenate([values, cand_values], axis=1)))
             pcost, scored = c[:, :N], c[:, N:]
@@ -352,7 +353,7 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
             scored = _finite(cost(cand_values)) if k else cand_values
         cand_cost = pcost.copy()
         cand_cost[channel, rows] = scored
-        np.copyto(cand_cost, pcost, where=~changed)
+        np.copyto(cand_cost, pcost, where=unchanged)
         pop, pcost = bbo.select(pop, pcost, cand, cand_cost)
     return pop, pcost
 
