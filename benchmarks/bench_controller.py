@@ -8,12 +8,15 @@ Prints figures, asserts nothing:
    step) against the loop oracle of :mod:`chaos_patrol.control.reference_impl`, both on
    the same inputs in this run (and a check that they agree);
 3. flatness over a simulated hour at 50 Hz: median step time of the first and the last
-   minute, and the resident memory (RSS) and traced Python allocations at both ends.
+   minute, and the resident memory (RSS) and traced Python allocations at both ends;
+4. with ``--baseline REV``: the step of this tree against the same controller at git
+   revision REV, in one process, alternating step by step on the same inputs (the figure
+   is the median of the paired ratios, which the machine's load changes little).
 
 Usage::
 
     scripts/dev.sh python benchmarks/bench_controller.py [--steps 20000] [--quick]
-        [--fuzzy-type t3|t2] [--blas-threads 1]
+        [--fuzzy-type t3|t2] [--blas-threads 1] [--baseline REV [--skip-hour]]
 
 ``--quick`` shortens the hour to 5 simulated minutes. The process limits OpenBLAS to
 ``--blas-threads`` threads (default 1, set before numpy is imported): a real-time loop with
@@ -35,6 +38,7 @@ if __name__ == '__main__':
         os.environ[_var] = str(_known.blas_threads)
 
 import gc  # noqa: E402
+import importlib  # noqa: E402
 import math  # noqa: E402
 import time  # noqa: E402
 import tracemalloc  # noqa: E402
@@ -43,7 +47,9 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import baseline  # noqa: E402
 from chaos_patrol.control import reference_impl as ref  # noqa: E402
 from chaos_patrol.control.base import Limits, limit_command  # noqa: E402
 from chaos_patrol.control.bbo import BBO  # noqa: E402
@@ -267,6 +273,39 @@ def bench_hour(fuzzy_type: str, minutes: int) -> None:
     print(f'[hour] tracking error at the end: {loop.error() * 1e3:.2f} mm')
 
 
+def bench_paired(fuzzy_type: str, rev: str, steps: int) -> None:
+    """Paired step times of this tree and of revision ``rev`` on the same loop inputs."""
+    name = baseline.load_baseline(rev)
+    old_fpc = importlib.import_module(name + '.control.fpc')
+    old_base = importlib.import_module(name + '.control.base')
+    new = make_controller(fuzzy_type)
+    old = old_fpc.FuzzyPredictiveController(
+        old_fpc.FPCConfig(population=20, generations=2, horizon_steps=10,
+                          alpha_levels=(0.2, 0.5, 0.5, 0.9)), old_base.Limits(), fuzzy_type)
+    loop = Loop(new, new.limits)
+    inputs = {}
+
+    def stepper(ctrl):
+        def step(n):
+            if inputs.get('n') != n:
+                t = loop.n * DT
+                inputs.update(n=n, preview=lissajous(t + loop._offsets),
+                              meas=loop.pose + loop.rng.normal(0.0, [0.005, 0.005, 0.002]))
+            return ctrl.step(inputs['meas'], inputs['preview'], DT)
+        return step
+
+    def advance(n, cmds):                  # the plant follows this tree's command
+        cmd = limit_command(cmds[1], loop.prev, loop.limits, DT)
+        loop.prev = cmd
+        p = loop.pose
+        loop.pose = p + DT * np.array([cmd[0] * math.cos(p[2]), cmd[0] * math.sin(p[2]),
+                                       cmd[1]])
+        loop.n += 1
+
+    times = baseline.paired_times([stepper(old), stepper(new)], steps, after=advance)
+    print(baseline.report(new.name, rev, times))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--steps', type=int, default=20000,
@@ -279,12 +318,16 @@ def main(argv=None) -> int:
     parser.add_argument('--blas-threads', type=int, default=1,
                         help='OpenBLAS threads (default 1)')
     parser.add_argument('--skip-hour', action='store_true', help='skip the flatness run')
+    parser.add_argument('--baseline', metavar='REV', default=None,
+                        help='also time the step against git revision REV, paired')
     args = parser.parse_args(argv)
     print(f'[env] python {sys.version.split()[0]}, numpy {np.__version__}, '
           f'OPENBLAS_NUM_THREADS={os.environ.get("OPENBLAS_NUM_THREADS")}, '
           f'cpus {os.cpu_count()}, load average {os.getloadavg()[0]:.2f}')
     bench_steps(args.fuzzy_type, args.steps)
     bench_ratio(args.fuzzy_type, args.ref_steps, 200)
+    if args.baseline:
+        bench_paired(args.fuzzy_type, args.baseline, min(args.steps, 5000))
     if not args.skip_hour:
         bench_hour(args.fuzzy_type, 5 if args.quick else 60)
     print(f'[env] load average at the end {os.getloadavg()[0]:.2f}')
