@@ -170,8 +170,8 @@ class HorizonPredictor:
         self._scale = float(scale)
         self.gain = np.broadcast_to(fls._d_gain / scale, (self.n_channels, 2)).copy()
         self.offset = fls._d_offset - fls._d_gain * centre[:, None] / scale
-        self._ylo = centre - scale
-        self._yhi = centre + scale
+        self._ylo = (centre - scale).tolist()
+        self._yhi = (centre + scale).tolist()
         self._build_rows()
 
     def memberships(self, y: np.ndarray) -> np.ndarray:
@@ -281,9 +281,12 @@ class HorizonPredictor:
         ext[:, S] = nu
         ext[:, S + 2] = y0[:, None]
         R[0, 2 * C:] = y0[:, None]
-        reach = (f_bound + float(np.max(np.abs(nu)))) * self._reach
-        clip = not (self.fls.mf_half_width >= 2.0 and np.all(y0 - reach > self._ylo)
-                    and np.all(y0 + reach < self._yhi))
+        # no clipping needed when no predicted value can leave the inputs' range (a NaN
+        # reach fails every comparison, so it clips)
+        reach = (f_bound + float(np.abs(nu).max())) * self._reach
+        clip = not (self.fls.mf_half_width >= 2.0
+                    and all(lo < y - reach and y + reach < hi
+                            for y, lo, hi in zip(y0.tolist(), self._ylo, self._yhi)))
         # Hot loop, per step and pass (predictor, corrector): the distances (one product
         # with the state), their logs, times the exponents (one product), exp, 1 - d^e, the
         # product with the memberships of the other varying inputs, the level numerators and
