@@ -129,7 +129,7 @@ def test_bbo_step_matches_loop_oracle():
 def test_controller_step_matches_oracle_for_the_predictive_part():
     """A real controller step: the tuned population equals the loop oracle's."""
     cfg = FPCConfig(population=4, generations=1, horizon_steps=6, delay_samples=2,
-                    fractional_order=0.9, corner_lookahead_s=0.0)
+                    fractional_order=0.9, corner_lookahead_s=0.0, loop_delay_s=0.0)
     ctrl = FuzzyPredictiveController(cfg, Limits(), 't2')
     twin = BBO(cfg.population, -1.0, 1.0, cfg.migration_eta, cfg.mutation_rate,
                cfg.mutation_scale, seed=cfg.seed)
@@ -163,7 +163,9 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
     xi_g = ctrl.fls.regressor(z)
     centre = ctrl.position_center_m / ell
     scale = ctrl.position_halfspan_m / ell
-    target = lead[1:] / ell
+    x_h = DT * np.arange(1, cfg.horizon_steps + 1)
+    excess = x_h ** q / math.gamma(q + 1.0) - x_h      # the model's motion under nu_ff
+    target = lead[1:] / ell + excess[:, None] * nu_ff
 
     def cost_of_value(c, g):
         nu = min(max(g + nu_c[c] + nu_ff[c], -1.0), 1.0)
@@ -177,6 +179,23 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
                                cfg.mutation_rate, twin.mutation_sigma, -1.0, 1.0)
     np.testing.assert_allclose(ctrl.population, slow_pop, rtol=1e-12, atol=1e-14)
     assert not np.allclose(ctrl.population, pop0)            # the step did tune something
+
+
+def test_the_feed_forward_excess_is_what_the_horizon_model_adds_to_the_kinematics():
+    """With f = 0 the horizon model moves a held nu by (x h)^q / Gamma(q + 1) (the ABM
+    predictor-corrector is exact on constants); the controller's excess is that minus x h."""
+    cfg = FPCConfig()
+    ctrl = FuzzyPredictiveController(cfg, Limits(), 't3')
+    ctrl.step([5.0, 5.0, 0.0], circle(DT * np.arange(31)), DT)
+    model = ctrl.horizon
+    model.prepare(np.zeros((2, ctrl.fls.n_params)), ctrl.estimator.hist_memb)
+    nu = np.array([[0.6, -0.2], [0.3, 0.9]])
+    y0 = np.array([16.0, 17.0])
+    Y = model.predict(y0, np.zeros(2), nu)
+    x_h = DT * np.arange(1, cfg.horizon_steps + 1)
+    np.testing.assert_allclose(Y[1:] - y0[None, :, None],
+                               (ctrl._ff_model_excess + x_h)[:, None, None] * nu[None],
+                               rtol=1e-9)
 
 
 # --------------------------------------------------------------------------- estimator

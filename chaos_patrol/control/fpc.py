@@ -45,6 +45,7 @@ import numpy as np
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.control.base import Limits, PreviewSanitizer, limit_command
 from chaos_patrol.control.bbo import BBO
+from chaos_patrol.control.delay import LoopDelayPredictor
 from chaos_patrol.control.estimator import FractionalEstimator
 from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import N_INPUTS, make_fls
@@ -121,6 +122,11 @@ class FPCConfig:
     predictive_part: str = param('bbo', 'u_p: bbo (tuned over the horizon), fixed (the '
                                  'initial population, never tuned) or off (u_p = 0)',
                                  choices=('bbo', 'fixed', 'off'))
+    loop_delay_s: float = param(0.05, 'loop delay D, transport delay plus motor lag: the '
+                                'pose is predicted D ahead with the commands already sent '
+                                'and steered to the reference of t + D (a Smith predictor, '
+                                'chaos_patrol.control.delay); 0 = off [s]',
+                                low=0.0, high=1.0)
     offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
@@ -220,6 +226,7 @@ class FuzzyPredictiveController:
             self.fls, self.horizon.memberships, 2, q, cfg.memory_window, cfg.delay_samples,
             cfg.adaptation_rate, cfg.observer_gain, cfg.theta_f_bound)
         self._preview_rows = cfg.horizon_steps + 1
+        self.delay = LoopDelayPredictor(cfg.loop_delay_s)
         self.output_spread = output_spread(self.fls, cfg.t2_alpha, cfg.mf_half_width)
         self.reset()
 
@@ -235,6 +242,8 @@ class FuzzyPredictiveController:
         spread = min(1.0, cfg.init_spread * k) * cfg.theta_g_bound
         self.population = rng.uniform(-spread, spread, (2, cfg.population, P))
         self.estimator.reset()
+        self.delay.reset()
+        self._lead_shift = np.zeros(2)
         self._de_op = GLOperator(q, cfg.memory_window, (2,))
         self._ie_op = GLOperator(-q, cfg.memory_window, (2,))
         self._dt = cfg.nominal_period_s
@@ -255,12 +264,25 @@ class FuzzyPredictiveController:
         self._dt = h
         self.horizon.set_step(h)
         rows = int(round(self.config.corner_lookahead_s / h))
-        if self._preview is None or rows != self._lookahead_rows:
+        self._delay_rows = self.config.loop_delay_s / h
+        # the horizon model moves a held nu by (x h)^q / Gamma(q + 1) in x steps, the
+        # kinematics of P (dP/dt = u) by x h: the feed-forward's excess in the model
+        q = self.config.fractional_order
+        x_h = h * np.arange(1, self.config.horizon_steps + 1)
+        self._ff_model_excess = x_h ** q / math.gamma(q + 1.0) - x_h
+        n = self._preview_rows + rows + math.ceil(self._delay_rows) + 1
+        if self._preview is None or n != self._preview.n:
             self._lookahead_rows = rows
-            self._preview = PreviewSanitizer(self._preview_rows + rows)
+            self._preview = PreviewSanitizer(n)
             self._past = None
 
     def step(self, pose, ref, dt: float) -> np.ndarray:
+        """Return the limited command [v, w] (see :meth:`_step`); records it for the delay."""
+        cmd = self._step(pose, ref, dt)
+        self.delay.push(cmd, self._dt)
+        return cmd
+
+    def _step(self, pose, ref, dt: float) -> np.ndarray:
         """Return the limited command [v, w] for the measured pose and the reference preview.
 
         Parameters
@@ -272,7 +294,8 @@ class FuzzyPredictiveController:
             Reference points of the axle at t + k dt [m]; non-finite rows are held from the
             last finite one. P tracks them led by ``offset_m`` along the path
             (:func:`lead_reference_centred`), so the axle follows the path. Rows beyond
-            ``horizon_steps`` feed the corner look-ahead.
+            ``horizon_steps`` feed the corner look-ahead; the preview is read from
+            t + ``loop_delay_s`` on (the last row held where it is too short).
         dt : float
             Time since the previous step [s]; an invalid dt reuses the previous one.
         """
@@ -288,22 +311,26 @@ class FuzzyPredictiveController:
         values = np.asarray(pose, dtype=float).reshape(-1).tolist()
         pose_ok = len(values) == 3 and all(map(math.isfinite, values))
         if pose_ok:
-            px, py, phi = values
+            d = cfg.offset_m
+            measured = np.array([values[0] + d * math.cos(values[2]),
+                                 values[1] + d * math.sin(values[2])])
+            px, py, phi = self.delay.predict(values)
             self._phi = phi
-            point = np.array([px + cfg.offset_m * math.cos(phi),
-                              py + cfg.offset_m * math.sin(phi)])
+            point = np.array([px + d * math.cos(phi), py + d * math.sin(phi)])
+            self._lead_shift = point - measured
             xi = point / ell
             if not est.started:
                 est.start(xi)
-            self.measured = point
+            self.measured = measured
         else:
             self.measured = np.full(2, np.nan)
             if not est.started:
                 return self._command(np.zeros(2), h)
             xi = None
         xi_hat = est.xi_hat
-        self.estimate = xi_hat * ell
-        preview = self._preview(ref, self.estimate)
+        self.estimate = xi_hat * ell - self._lead_shift
+        preview = shift_preview(self._preview(ref, xi_hat * ell), self._delay_rows,
+                                self._preview_rows + self._lookahead_rows)
         m = self._lookahead_rows
         if self._past is None:
             self._past = np.repeat(preview[:1], m, axis=0)
@@ -340,7 +367,10 @@ class FuzzyPredictiveController:
         # predictive tuning of g by BBO over the horizon
         if cfg.predictive_part == 'bbo':
             self.horizon.prepare(est.theta, est.hist_memb)
-            target = ref_n[1:]                                    # (pi, 2)
+            # the feed-forward moves P by the exact kinematics, the fractional model
+            # predicts the rest: compare the model with the reference plus the model's own
+            # excess motion under the feed-forward, so u_p does not undo the feed-forward
+            target = ref_n[1:] + self._ff_model_excess[:, None] * nu_ff   # (pi, 2)
             f_bound = cfg.theta_f_bound
 
             def cost(g_values: np.ndarray) -> np.ndarray:
@@ -383,6 +413,20 @@ class FuzzyPredictiveController:
         cmd = limit_command(raw, self._prev_cmd, self.limits, h)
         self._prev_cmd = cmd
         return cmd
+
+
+def shift_preview(preview: np.ndarray, shift_rows: float, n_rows: int) -> np.ndarray:
+    """The first ``n_rows`` rows of the preview read ``shift_rows`` (fractional) rows later.
+
+    Linear interpolation between rows; rows past the end hold the last row.
+    """
+    if shift_rows == 0.0:
+        return preview[:n_rows]
+    pos = np.minimum(np.arange(n_rows) + shift_rows, len(preview) - 1)
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, len(preview) - 1)
+    a = (pos - lo)[:, None]
+    return preview[lo] * (1.0 - a) + preview[hi] * a
 
 
 def output_spread(fls, t2_alpha: float, mf_half_width: float) -> float:
@@ -463,4 +507,4 @@ def lead_reference_centred(path: np.ndarray, past_rows: int, n_rows: int, offset
 
 
 __all__ = ['DEFAULT_AREA_M', 'FPCConfig', 'FuzzyPredictiveController',
-           'lead_reference_centred', 'position_inputs']
+           'lead_reference_centred', 'position_inputs', 'shift_preview']
