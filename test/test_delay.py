@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from chaos_patrol.control.delay import LoopDelayPredictor, unicycle_arc
+from chaos_patrol.control.delay import LoopDelayEstimator, LoopDelayPredictor, unicycle_arc
 from chaos_patrol.control.fpc import shift_preview
 
 DT = 0.02
@@ -77,3 +77,46 @@ def test_the_shifted_preview_interpolates_and_holds_the_last_row():
     np.testing.assert_allclose(out[:7, 1], 2.0 * (np.arange(7) + 2.5))
     np.testing.assert_array_equal(out[7:], ramp[[9, 9]])
     np.testing.assert_array_equal(shift_preview(ramp, 0.0, 4), ramp[:4])
+
+
+def _heading_run(estimator, delay_s, lag_s=0.0, gain=1.0, noise=0.0, steps=1500,
+                 constant=False, seed=3):
+    """A unicycle's heading behind a dead time and a first-order lag; returns the estimates."""
+    rng = np.random.default_rng(seed)
+    t = DT * np.arange(steps)
+    w = np.full(steps, 0.4) if constant else 0.8 * np.sin(0.7 * t) + 0.5 * np.sin(1.9 * t + 1)
+    v = np.full(steps, 0.15) if constant else 0.15 + 0.05 * np.sin(0.5 * t)
+    d = round(delay_s / DT)
+    w_true = phi = 0.0
+    out = []
+    for k in range(steps):
+        out.append(estimator.push([v[k], w[k]], phi + noise * rng.standard_normal()))
+        w_cmd = gain * (w[k - d] if k >= d else 0.0)
+        for _ in range(10):
+            w_true += (w_cmd - w_true) * (DT / 10) / lag_s if lag_s > 0 else w_cmd - w_true
+            phi += w_true * DT / 10
+    return np.array(out)
+
+
+@pytest.mark.parametrize('delay_s, lag_s, gain, noise, expected', [
+    (0.1, 0.0, 1.0, 0.0, 0.1),          # a dead time, exactly
+    (0.1, 0.0, 1.0, 0.01, 0.1),         # with 0.01 rad of heading noise
+    (0.12, 0.03, 1.3, 0.01, 0.15),      # dead time + motor lag, a mismatched track
+    (0.0, 0.0, 1.0, 0.01, 0.0),         # no delay at all (below the 0.05 s prior)
+])
+def test_the_online_estimate_finds_the_delay_of_the_heading(delay_s, lag_s, gain, noise,
+                                                            expected):
+    estimates = _heading_run(LoopDelayEstimator(0.05, 0.25, DT), delay_s, lag_s, gain, noise)
+    assert estimates[0] == 0.05
+    assert abs(estimates[-1] - expected) <= 0.012
+    assert np.all(np.abs(estimates[750:] - expected) <= 0.02)   # and stays there
+
+
+def test_without_excitation_the_estimate_keeps_its_prior():
+    estimates = _heading_run(LoopDelayEstimator(0.05, 0.25, DT), 0.15, noise=0.01,
+                             constant=True)
+    np.testing.assert_array_equal(estimates, 0.05)
+    with pytest.raises(ValueError, match='period_s'):
+        LoopDelayEstimator(0.05, 0.25, 0.0)
+    with pytest.raises(ValueError, match='max_s'):
+        LoopDelayEstimator(0.05, math.nan, DT)

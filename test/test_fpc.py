@@ -360,3 +360,56 @@ def test_the_position_inputs_span_the_patrol_area():
     np.testing.assert_allclose(fixed.position_center_m, [1.0, 2.0])
     with pytest.raises(ConfigError, match='patrol_area_m'):
         FuzzyPredictiveController(FPCConfig(), Limits(), 't3', area=(0, 0, -1, 3))
+
+
+# --------------------------------------------------------------------------- loop delay
+def figure_eight(t, centre=(5.0, 5.0)):
+    t = np.asarray(t, dtype=float)
+    return np.stack([centre[0] + 1.0 * np.sin(0.15 * t + math.pi / 2),
+                     centre[1] + 0.6 * np.sin(0.3 * t)], axis=-1)
+
+
+def _delayed_rmse(cfg, delay_steps, steps=1500):
+    """Steady RMSE of the axle on a unicycle that executes each command delay_steps late."""
+    ctrl = FuzzyPredictiveController(cfg, Limits(), 't3')
+    limits = Limits()
+    H = 30
+    pose = np.array([*figure_eight(0.0), math.pi / 2])
+    queue = [np.zeros(2)] * delay_steps
+    prev = np.zeros(2)
+    errors = []
+    for n in range(steps):
+        t = n * DT
+        cmd = limit_command(ctrl.step(pose, figure_eight(t + DT * np.arange(H + 1)), DT),
+                            prev, limits, DT)
+        prev = cmd
+        queue.append(cmd)
+        v, w = queue.pop(0)
+        pose = pose + DT * np.array([v * math.cos(pose[2]), v * math.sin(pose[2]), w])
+        errors.append(np.hypot(*(pose[:2] - figure_eight(t + DT))))
+    return float(np.sqrt(np.mean(np.square(errors[500:])))), ctrl
+
+
+def test_the_delay_prediction_and_its_online_estimate_undo_a_dead_time():
+    """With a 0.2 s dead time the prediction at the true delay tracks better than none,
+    and the online estimate, started at the 0.05 s default, finds the delay."""
+    off = dataclasses.replace(FPCConfig(), loop_delay_s=0.0, loop_delay_estimate=False)
+    exact = dataclasses.replace(off, loop_delay_s=0.2)
+    rmse_off, _ = _delayed_rmse(off, 10)
+    rmse_exact, _ = _delayed_rmse(exact, 10)
+    rmse_online, ctrl = _delayed_rmse(FPCConfig(), 10)
+    assert rmse_exact < 0.8 * rmse_off
+    assert rmse_online < 0.8 * rmse_off
+    assert abs(ctrl.delay.delay_s - 0.2) < 0.01
+
+
+def test_the_centred_lead_shrinks_its_chord_symmetrically_at_the_end_of_the_preview():
+    """On a circle the lead stays on the tangent even where the preview ends early."""
+    m, n, d = 20, 11, 0.2
+    t = DT * np.arange(-m, n + m)
+    path = circle(t, radius=1.5, omega=0.1)
+    tangent = np.stack([-np.sin(0.1 * t[m:m + n]), np.cos(0.1 * t[m:m + n])], axis=1)
+    for last in (m + n + 5, m + n - 1, m + 3):
+        lead = lead_reference_centred(path, m, n, d, 0.0, last_row=last)
+        good = m + np.arange(n) < last          # rows with a chord of at least one row
+        np.testing.assert_allclose(lead[good], (path[m:m + n] + d * tangent)[good], atol=1e-12)

@@ -11,6 +11,16 @@ which the controller knows. :class:`LoopDelayPredictor` keeps those commands and
 the unicycle exactly along them (arcs); the controller then steers the predicted pose towards
 the reference of t + D.
 
+The delay of a real robot is not known exactly (motor lag, load, a different base):
+:class:`LoopDelayEstimator` estimates it online from the measured heading. For each candidate
+delay d (a whole number of periods up to a bound) the heading change measured over the last
+``window`` periods is regressed on the turn and the distance the commands of d earlier ask for,
+[sum w h, sum v h] (a gain per regressor: a mismatched track or a weak wheel scale and bias the
+turn, they do not shift it in time); the estimate is the d of least residual with forgetting,
+refined between periods by a parabola through the three costs around it. While the commands
+do not change (a circle) every candidate explains the heading alike and the estimate stays at
+the configured prior; it moves only when one candidate is clearly better.
+
 Pure numpy; no ROS.
 """
 
@@ -29,18 +39,35 @@ class LoopDelayPredictor:
     ----------
     delay_s : float
         The loop delay D (transport delay plus motor lag) [s]; 0 predicts nothing.
+    max_s : float
+        The largest delay ``delay_s`` may be set to later: commands are kept that long.
 
     Use: :meth:`predict` with the measured pose at t, then :meth:`push` with the command sent
     at t and the period it is held.
     """
 
-    def __init__(self, delay_s: float):
-        delay_s = float(delay_s)
-        if not (math.isfinite(delay_s) and delay_s >= 0.0):
-            raise ValueError(f'delay_s: expected a finite delay >= 0 s, got {delay_s!r}')
+    def __init__(self, delay_s: float, max_s: float = 0.0):
+        self.max_s = self._check('max_s', max_s)
         self.delay_s = delay_s
         self._sent: deque = deque()           # (held for [s], v [m/s], w [rad/s]), oldest first
         self._held = 0.0
+
+    @staticmethod
+    def _check(name: str, value: float) -> float:
+        value = float(value)
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f'{name}: expected a finite delay >= 0 s, got {value!r}')
+        return value
+
+    @property
+    def delay_s(self) -> float:
+        """The delay D predicted over [s]; it may change between steps (up to ``max_s``)."""
+        return self._delay_s
+
+    @delay_s.setter
+    def delay_s(self, value: float) -> None:
+        self._delay_s = self._check('delay_s', value)
+        self.max_s = max(self.max_s, self._delay_s)
 
     def reset(self) -> None:
         """Forget the commands sent (the robot is assumed at rest)."""
@@ -49,14 +76,14 @@ class LoopDelayPredictor:
 
     def push(self, cmd, period_s: float) -> None:
         """Record the command [v, w] sent now and held for ``period_s`` [s]."""
-        if not (period_s > 0.0) or self.delay_s == 0.0:
+        if not (period_s > 0.0) or self.max_s == 0.0:
             return
         v, w = float(cmd[0]), float(cmd[1])
         if not (math.isfinite(v) and math.isfinite(w)):
             v = w = 0.0
         self._sent.append((float(period_s), v, w))
         self._held += period_s
-        while self._sent and self._held - self._sent[0][0] >= self.delay_s:
+        while self._sent and self._held - self._sent[0][0] >= self.max_s:
             self._held -= self._sent.popleft()[0]
 
     def predict(self, pose) -> np.ndarray:
@@ -75,6 +102,114 @@ class LoopDelayPredictor:
         return np.array([x, y, phi])
 
 
+class LoopDelayEstimator:
+    """Online estimate of the loop delay from the commands and the measured heading.
+
+    Parameters
+    ----------
+    prior_s : float
+        The delay assumed until the data say otherwise [s].
+    max_s : float
+        The largest delay considered [s].
+    period_s : float
+        The control period [s] (the candidates are its multiples).
+    window : int
+        Periods over which heading changes are compared.
+    memory_s : float
+        Time constant of the exponential forgetting [s].
+    contrast : float
+        Fraction of its own residual by which the best candidate must beat the prior before
+        the estimate leaves it.
+    """
+
+    def __init__(self, prior_s: float, max_s: float, period_s: float, window: int = 10,
+                 memory_s: float = 6.0, contrast: float = 0.1):
+        for name, value in (('prior_s', prior_s), ('max_s', max_s), ('period_s', period_s),
+                            ('memory_s', memory_s)):
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name}: expected a finite value >= 0, got {value!r}')
+        if not period_s > 0.0:
+            raise ValueError(f'period_s: expected > 0, got {period_s!r}')
+        self.prior_s = float(prior_s)
+        self.period_s = float(period_s)
+        self.n_candidates = int(math.floor(max(max_s, prior_s) / period_s + 1e-9)) + 1
+        self.window = int(window)
+        self.forget = math.exp(-period_s / memory_s) if memory_s > 0.0 else 0.0
+        self.contrast = float(contrast)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything; the estimate is the prior."""
+        n = self.window + self.n_candidates + 1
+        self._turn = np.zeros(n)      # cumulative sum of w h of the commands, newest last
+        self._dist = np.zeros(n)
+        self._heading = []            # the last window + 1 measured headings (unwrapped)
+        self._sxx = np.zeros((self.n_candidates, 2, 2))
+        self._sxy = np.zeros((self.n_candidates, 2))
+        self._syy = 0.0
+        self._pushed = 0
+        self.estimate_s = self.prior_s
+        self.costs = np.zeros(self.n_candidates)
+
+    def push(self, cmd, heading: float | None) -> float:
+        """Take the heading measured now (None: missing) and the command sent now [v, w].
+
+        Returns the delay estimate [s].
+        """
+        if heading is not None and math.isfinite(heading):
+            if self._heading:
+                last = self._heading[-1]
+                heading = last + math.remainder(heading - last, 2.0 * math.pi)
+            self._heading.append(float(heading))
+            if len(self._heading) > self.window + 1:
+                del self._heading[0]
+        else:
+            self._heading.clear()      # a gap: the window restarts
+        if len(self._heading) == self.window + 1 and self._pushed >= len(self._turn):
+            self._update(self._heading[-1] - self._heading[0])
+        v, w = float(cmd[0]), float(cmd[1])
+        if not (math.isfinite(v) and math.isfinite(w)):
+            v = w = 0.0
+        h = self.period_s
+        self._turn[:-1] = self._turn[1:]
+        self._turn[-1] = self._turn[-2] + w * h
+        self._dist[:-1] = self._dist[1:]
+        self._dist[-1] = self._dist[-2] + v * h
+        self._pushed += 1
+        return self.estimate_s
+
+    def _update(self, measured: float) -> None:
+        # the heading now minus window periods ago, against the commands sent over the
+        # window periods ending d periods ago (index -1: the last command, sent one period ago)
+        W, n = self.window, self.n_candidates
+        end = len(self._turn) - 1 - np.arange(n)
+        x = np.stack([self._turn[end] - self._turn[end - W],
+                      self._dist[end] - self._dist[end - W]], axis=1)        # (n, 2)
+        lam = self.forget
+        self._sxx = lam * self._sxx + x[:, :, None] * x[:, None, :]
+        self._sxy = lam * self._sxy + x * measured
+        self._syy = lam * self._syy + measured * measured
+        reg = 1e-9 + 1e-6 * np.trace(self._sxx, axis1=1, axis2=2)
+        a = self._sxx + reg[:, None, None] * np.eye(2)
+        beta = np.linalg.solve(a, self._sxy[:, :, None])[:, :, 0]
+        self.costs = self._syy - np.einsum('ni,ni->n', beta, self._sxy)
+        self._choose()
+
+    def _choose(self) -> None:
+        c = self.costs
+        k = int(np.argmin(c))
+        prior_k = min(int(round(self.prior_s / self.period_s)), self.n_candidates - 1)
+        if c[prior_k] - c[k] <= self.contrast * c[k]:
+            self.estimate_s = self.prior_s
+            return
+        offset = 0.0
+        if 0 < k < len(c) - 1:
+            curv = c[k - 1] - 2.0 * c[k] + c[k + 1]
+            if curv > 0.0:
+                offset = 0.5 * (c[k - 1] - c[k + 1]) / curv
+        self.estimate_s = max(0.0, (k + offset) * self.period_s)
+
+
 def unicycle_arc(x: float, y: float, phi: float, v: float, w: float, t: float
                  ) -> tuple[float, float, float]:
     """Exact unicycle motion over t [s] at constant v [m/s] and w [rad/s]."""
@@ -88,4 +223,4 @@ def unicycle_arc(x: float, y: float, phi: float, v: float, w: float, t: float
             y - r * (math.cos(phi + dphi) - math.cos(phi)), phi + dphi)
 
 
-__all__ = ['LoopDelayPredictor', 'unicycle_arc']
+__all__ = ['LoopDelayEstimator', 'LoopDelayPredictor', 'unicycle_arc']

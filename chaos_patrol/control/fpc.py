@@ -45,7 +45,7 @@ import numpy as np
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.control.base import Limits, PreviewSanitizer, limit_command
 from chaos_patrol.control.bbo import BBO
-from chaos_patrol.control.delay import LoopDelayPredictor
+from chaos_patrol.control.delay import LoopDelayEstimator, LoopDelayPredictor
 from chaos_patrol.control.estimator import FractionalEstimator
 from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import N_INPUTS, make_fls
@@ -127,6 +127,11 @@ class FPCConfig:
                                 'and steered to the reference of t + D (a Smith predictor, '
                                 'chaos_patrol.control.delay); 0 = off [s]',
                                 low=0.0, high=1.0)
+    loop_delay_estimate: bool = param(True, 'estimate the loop delay online from the '
+                                      'commands and the measured heading, starting at '
+                                      'loop_delay_s (chaos_patrol.control.delay)')
+    loop_delay_max_s: float = param(0.25, 'largest loop delay the online estimate may '
+                                    'find [s]', low=0.0, high=1.0)
     offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
@@ -226,7 +231,10 @@ class FuzzyPredictiveController:
             self.fls, self.horizon.memberships, 2, q, cfg.memory_window, cfg.delay_samples,
             cfg.adaptation_rate, cfg.observer_gain, cfg.theta_f_bound)
         self._preview_rows = cfg.horizon_steps + 1
-        self.delay = LoopDelayPredictor(cfg.loop_delay_s)
+        self._max_delay_s = (max(cfg.loop_delay_max_s, cfg.loop_delay_s)
+                             if cfg.loop_delay_estimate else cfg.loop_delay_s)
+        self.delay = LoopDelayPredictor(cfg.loop_delay_s, self._max_delay_s)
+        self.delay_estimator = None
         self.output_spread = output_spread(self.fls, cfg.t2_alpha, cfg.mf_half_width)
         self.reset()
 
@@ -243,6 +251,9 @@ class FuzzyPredictiveController:
         self.population = rng.uniform(-spread, spread, (2, cfg.population, P))
         self.estimator.reset()
         self.delay.reset()
+        self.delay.delay_s = cfg.loop_delay_s
+        if self.delay_estimator is not None:
+            self.delay_estimator.reset()
         self._lead_shift = np.zeros(2)
         self._de_op = GLOperator(q, cfg.memory_window, (2,))
         self._ie_op = GLOperator(-q, cfg.memory_window, (2,))
@@ -263,14 +274,18 @@ class FuzzyPredictiveController:
         """Rebuild what depends on the control period: ABM tables and the look-ahead rows."""
         self._dt = h
         self.horizon.set_step(h)
-        rows = int(round(self.config.corner_lookahead_s / h))
-        self._delay_rows = self.config.loop_delay_s / h
+        cfg = self.config
+        rows = int(round(cfg.corner_lookahead_s / h))
+        if cfg.loop_delay_estimate and (self.delay_estimator is None
+                                        or self.delay_estimator.period_s != h):
+            self.delay_estimator = LoopDelayEstimator(cfg.loop_delay_s, cfg.loop_delay_max_s, h)
+            self.delay.delay_s = cfg.loop_delay_s
         # the horizon model moves a held nu by (x h)^q / Gamma(q + 1) in x steps, the
         # kinematics of P (dP/dt = u) by x h: the feed-forward's excess in the model
         q = self.config.fractional_order
         x_h = h * np.arange(1, self.config.horizon_steps + 1)
         self._ff_model_excess = x_h ** q / math.gamma(q + 1.0) - x_h
-        n = self._preview_rows + rows + math.ceil(self._delay_rows) + 1
+        n = self._preview_rows + rows + math.ceil(self._max_delay_s / h - 1e-9) + 1
         if self._preview is None or n != self._preview.n:
             self._lookahead_rows = rows
             self._preview = PreviewSanitizer(n)
@@ -280,6 +295,9 @@ class FuzzyPredictiveController:
         """Return the limited command [v, w] (see :meth:`_step`); records it for the delay."""
         cmd = self._step(pose, ref, dt)
         self.delay.push(cmd, self._dt)
+        if self.delay_estimator is not None:
+            heading = self._heading if self._pose_ok else None
+            self.delay.delay_s = self.delay_estimator.push(cmd, heading)
         return cmd
 
     def _step(self, pose, ref, dt: float) -> np.ndarray:
@@ -310,6 +328,9 @@ class FuzzyPredictiveController:
         h = self._dt
         values = np.asarray(pose, dtype=float).reshape(-1).tolist()
         pose_ok = len(values) == 3 and all(map(math.isfinite, values))
+        self._pose_ok = pose_ok
+        if pose_ok:
+            self._heading = values[2]
         if pose_ok:
             d = cfg.offset_m
             measured = np.array([values[0] + d * math.cos(values[2]),
@@ -329,7 +350,7 @@ class FuzzyPredictiveController:
             xi = None
         xi_hat = est.xi_hat
         self.estimate = xi_hat * ell - self._lead_shift
-        preview = shift_preview(self._preview(ref, xi_hat * ell), self._delay_rows,
+        preview = shift_preview(self._preview(ref, xi_hat * ell), self.delay.delay_s / h,
                                 self._preview_rows + self._lookahead_rows)
         m = self._lookahead_rows
         if self._past is None:
@@ -338,7 +359,12 @@ class FuzzyPredictiveController:
         if m:
             self._past[:-1] = self._past[1:]
             self._past[-1] = preview[0]
-        lead = lead_reference_centred(path, m, self._preview_rows, cfg.offset_m, self._phi)
+        # the last row of path that is the given preview (not held by the sanitizer)
+        given = (len(ref) if np.ndim(ref) == 2 else 1) - 1
+        last = m + max(0, math.floor(min(given, self._preview.n - 1) - self.delay.delay_s / h
+                                     + 1e-9))
+        lead = lead_reference_centred(path, m, self._preview_rows, cfg.offset_m, self._phi,
+                                      last_row=last)
         ref_n = lead / ell                                          # (pi + 1, 2)
         nu_ff = ((lead[1] - lead[0]) / (h * self.u_bound) if cfg.feed_forward
                  else np.zeros(2))                                 # u_ff / U
@@ -464,12 +490,14 @@ def position_inputs(config: FPCConfig, area=None) -> tuple[np.ndarray, float]:
 
 
 def lead_reference_centred(path: np.ndarray, past_rows: int, n_rows: int, offset_m: float,
-                           heading: float, min_chord_m: float = 1e-4) -> np.ndarray:
+                           heading: float, min_chord_m: float = 1e-4,
+                           last_row: int | None = None) -> np.ndarray:
     """Reference of the point ``offset_m`` ahead of the axle, led along a centred chord.
 
     Row k of the result is ``path[past_rows + k] + offset_m u_k``, u_k the unit chord from
-    ``path[past_rows + k - past_rows]`` to ``path[past_rows + k + past_rows]`` (clipped to
-    the rows given). On a line and on a circle at constant speed the chord is the tangent;
+    ``path[past_rows + k - past_rows]`` to ``path[past_rows + k + past_rows]``; where that
+    passes ``last_row`` (the end of the given preview; default the last row) both ends move
+    in by the same number of rows. On a line and on a circle at constant speed the chord is the tangent;
     at a corner it turns over the window. Where the chord is shorter than ``min_chord_m``
     (the path stands still) the direction of the row before is kept, and before any the
     robot's ``heading``. ``past_rows = 0`` is the forward difference.
@@ -486,10 +514,15 @@ def lead_reference_centred(path: np.ndarray, past_rows: int, n_rows: int, offset
     ndarray, shape (n_rows, 2)
     """
     m = past_rows
-    last = len(path) - 1
+    last = len(path) - 1 if last_row is None else min(int(last_row), len(path) - 1)
     k = m + np.arange(n_rows)
-    back = k - m
-    ahead = np.minimum(k + max(m, 1), last)
+    if m:
+        # near the end of the preview the chord shrinks symmetrically (still the tangent
+        # of a circle) rather than lean back
+        half = np.clip(np.minimum(m, last - k), 0, None)
+        back, ahead = k - half, k + half
+    else:
+        back, ahead = k, np.minimum(k + 1, last)
     chord = path[ahead] - path[back]
     length = np.hypot(chord[:, 0], chord[:, 1])
     good = length > min_chord_m
