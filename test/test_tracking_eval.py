@@ -132,9 +132,13 @@ def test_the_shipped_tracking_scenarios():
     kinds = {r.config.kind for r in sc.references if r.is_curve}
     assert {'circle', 'lissajous', 'polygon'} <= kinds
     assert [r.name for r in sc.references if r.stress] == ['example1_jumps']
+    mapped = {r.name: r.config.map.yaml_file for r in sc.references
+              if not r.is_curve and r.config.guidance == 'mapped'}
+    assert mapped == {'room': 'room.yaml', 'office': 'office.yaml'}
     abl = load_scenario(SCENARIOS / 'tracking_ablations.yaml')
     assert {v.name for v in abl.variants} == {'t3fpc_no_adaptation', 't3fpc_no_bbo',
-                                              't3fpc_no_predictive', 't3fpc_no_observer'}
+                                              't3fpc_no_predictive', 't3fpc_no_observer',
+                                              't3fpc_no_delay_prediction'}
     assert load_scenario(SCENARIOS / 'tracking_npc.yaml').controllers == ('t3fpc', 'npc')
 
 

@@ -40,6 +40,42 @@ references:
   # the paper's Examples 1 and 2, bumpless (chaos_patrol.evaluation.scenario.EXAMPLES)
   - example1
   - example2
+  # the feasible paths of mapped guidance (docs/maps.md) on two shipped maps: the patrol
+  # design of config/sim.yaml (two hyperchaotic systems, waypoints among the least recently
+  # visited reachable cells, legs planned round the obstacles and rounded into 0.6 m arcs),
+  # with legs of 0.8-2 m instead of 2-6 m so that a 12 s run holds turns as well as lines
+  - name: room
+    config: &mapped
+      systems: [hyper_lorenz, hyper_chen]
+      switching_signal: '1.1'
+      mode_thresholds: [-10.0, 0.0, 10.0]
+      mode_x_signals: ['1.4', '2.3', '2.2', '2.1']
+      mode_y_signals: ['2.1', '1.3', '2.3', '2.2']
+      switching_period_s: 5.0
+      guidance: mapped
+      mapping: quantile
+      randomize_table: true
+      randomize_thresholds: true
+      chaos_step: 0.025
+      area_width_m: 10.0
+      area_height_m: 10.0
+      margin_m: 0.6
+      max_speed_mps: 0.2
+      start_x_m: 1.0
+      start_y_m: 1.0
+      waypoint: {chaos_time_per_switch: 1.0, min_distance_m: 0.8, max_distance_m: 2.0}
+      mapped: {corner_radius_m: 0.6, turn_rate_max_rps: 1.0, accel_max_mps2: 0.3}
+      map: {yaml_file: room.yaml, robot_radius_m: 0.15, clearance_m: 0.1}
+  - name: office
+    config:
+      <<: *mapped
+      area_width_m: 30.0
+      area_height_m: 20.0
+      start_x_m: 1.0
+      start_y_m: 10.0
+      waypoint: {chaos_time_per_switch: 1.0, min_distance_m: 0.8, max_distance_m: 2.0,
+                 long_min_distance_m: 2.0, long_max_distance_m: 6.0}
+      map: {yaml_file: office.yaml, robot_radius_m: 0.15, clearance_m: 0.1}
   # stress: Example 1 with the paper's jumps
   - {name: example1_jumps, base: example1, config: {track: {switching: jump}}, stress: true}
 robot:
