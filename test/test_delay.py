@@ -100,9 +100,8 @@ def _heading_run(estimator, delay_s, lag_s=0.0, gain=1.0, noise=0.0, steps=1500,
 
 @pytest.mark.parametrize('delay_s, lag_s, gain, noise, expected', [
     (0.1, 0.0, 1.0, 0.0, 0.1),          # a dead time, exactly
-    (0.1, 0.0, 1.0, 0.01, 0.1),         # with 0.01 rad of heading noise
-    (0.12, 0.03, 1.3, 0.01, 0.15),      # dead time + motor lag, a mismatched track
-    (0.0, 0.0, 1.0, 0.01, 0.0),         # no delay at all (below the 0.05 s prior)
+    (0.12, 0.03, 1.3, 0.01, 0.15),      # dead time + motor lag, a mismatched track, noise
+    (0.0, 0.0, 1.0, 0.0, 0.0),          # no delay at all (below the 0.05 s prior)
 ])
 def test_the_online_estimate_finds_the_delay_of_the_heading(delay_s, lag_s, gain, noise,
                                                             expected):

@@ -19,7 +19,11 @@ delay d (a whole number of periods up to a bound) the heading change measured ov
 turn, they do not shift it in time); the estimate is the d of least residual with forgetting,
 refined between periods by a parabola through the three costs around it. While the commands
 do not change (a circle) every candidate explains the heading alike and the estimate stays at
-the configured prior; it moves only when one candidate is clearly better.
+the configured prior; it moves only when one candidate is clearly better (its residual half
+that of the prior's or less). In closed loop with noisy headings the residuals are flat and
+their minimum biased (the commands react to the noise): there a weaker threshold (0.1) made
+the estimate settle 0.13-0.16 s against a true 0.09 s and cost 30 % of tracking error, so
+the estimate keeps the prior unless the evidence is strong.
 
 Pure numpy; no ROS.
 """
@@ -123,7 +127,7 @@ class LoopDelayEstimator:
     """
 
     def __init__(self, prior_s: float, max_s: float, period_s: float, window: int = 10,
-                 memory_s: float = 6.0, contrast: float = 0.1):
+                 memory_s: float = 6.0, contrast: float = 0.5):
         for name, value in (('prior_s', prior_s), ('max_s', max_s), ('period_s', period_s),
                             ('memory_s', memory_s)):
             if not (math.isfinite(value) and value >= 0.0):
