@@ -497,10 +497,10 @@ def lead_reference_centred(path: np.ndarray, past_rows: int, n_rows: int, offset
     Row k of the result is ``path[past_rows + k] + offset_m u_k``, u_k the unit chord from
     ``path[past_rows + k - past_rows]`` to ``path[past_rows + k + past_rows]``; where that
     passes ``last_row`` (the end of the given preview; default the last row) both ends move
-    in by the same number of rows. On a line and on a circle at constant speed the chord is the tangent;
-    at a corner it turns over the window. Where the chord is shorter than ``min_chord_m``
-    (the path stands still) the direction of the row before is kept, and before any the
-    robot's ``heading``. ``past_rows = 0`` is the forward difference.
+    in by the same number of rows. On a line and on a circle at constant speed the chord is
+    the tangent; at a corner it turns over the window. Where the chord is shorter than
+    ``min_chord_m`` (the path stands still) the direction of the row before is kept, and
+    before any the robot's ``heading``. ``past_rows = 0`` is the forward difference.
 
     Parameters
     ----------
