@@ -13,7 +13,18 @@ takes the nearest reading ``d`` among them:
 * otherwise unchanged (state ``clear``).
 
 A stopped direction resumes only when ``d > stop_distance_m + resume_margin_m`` (hysteresis,
-so noise at the threshold does not make the robot stutter). Readings follow REP 117:
+so noise at the threshold does not make the robot stutter).
+
+The two forward beams are parallel and narrow: an obstacle approached off-centre, or one beside
+the robot that a curve swings into, is not in them. With the sensors' mounting positions
+(``sensor_xy_m``) the guard therefore also sweeps the footprint (a disc of
+``footprint_radius_m + sweep_margin_m``) along the commanded arc (constant ``v`` and ``w``) for
+``slowdown_distance_m`` of travel, against the points every sensor sees (side sensors
+included). ``s`` is the travel until the disc first touches a point it is closing in on; it
+counts as a reading of ``s + stop_distance_m - sweep_stop_m``, so the footprint stops
+``sweep_stop_m`` short of the contact and slows down over the same span as for the beams.
+A point the robot moves away from never stops it, so a robot can always back or turn off.
+Readings follow REP 117:
 ``+inf`` = nothing in range, ``-inf`` = closer than the minimum range (treated as 0 m), NaN =
 no reading, treated as an obstacle at 0 m when ``unknown_is_obstacle`` (fail safe).
 
@@ -34,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from chaos_patrol.config import ConfigError, param
+from chaos_patrol.ranging import hit_points
 
 STATES = ('disabled', 'clear', 'slowing', 'stopped')
 
@@ -64,6 +76,15 @@ class GuardConfig:
     blind_release_steps: int = param(20, 'commands moving away from (or turning in place '
                                      'before) a latched sensor that release it',
                                      low=1, high=10000)
+    sweep_enabled: bool = param(True, 'also sweep the footprint along the commanded arc '
+                                'against the points all sensors see (needs the sensor '
+                                'positions)')
+    footprint_radius_m: float = param(0.12, 'radius of the robot\'s footprint disc [m]',
+                                      low=0.0, high=10.0)
+    sweep_margin_m: float = param(0.02, 'margin added to the footprint for the sweep [m]',
+                                  low=0.0, high=1.0)
+    sweep_stop_m: float = param(0.08, 'stop when the swept footprint would touch a seen point '
+                                'within this travel [m]', low=0.0, high=10.0)
 
     def __post_init__(self):
         if self.stop_distance_m >= self.slowdown_distance_m:
@@ -81,6 +102,8 @@ class SafetyGuard:
     sensor_angles_rad : array_like, shape (n,)
         Mounting yaw of each sensor in base_link (0 = straight ahead, CCW positive), in the
         order of the ``ranges`` passed to :meth:`filter`.
+    sensor_xy_m : array_like, shape (n, 2), optional
+        Mounting position of each sensor in base_link [m]; without it, no footprint sweep.
 
     Attributes
     ----------
@@ -97,11 +120,19 @@ class SafetyGuard:
         How many times the guard went into ``stopped``.
     """
 
-    def __init__(self, config: GuardConfig, sensor_angles_rad) -> None:
+    def __init__(self, config: GuardConfig, sensor_angles_rad, sensor_xy_m=None) -> None:
         angles = np.asarray(sensor_angles_rad, dtype=float).reshape(-1)
         if angles.size == 0 or not np.all(np.isfinite(angles)):
             raise ConfigError('sensor_angles_rad: expected a non-empty list of finite angles')
         self.angles = angles
+        self.mounts = None
+        if sensor_xy_m is not None:
+            xy = np.asarray(sensor_xy_m, dtype=float)
+            if xy.shape != (angles.size, 2) or not np.all(np.isfinite(xy)):
+                raise ConfigError(f'sensor_xy_m: expected {angles.size} finite (x, y) '
+                                  f'positions, got shape {xy.shape}')
+            self.mounts = xy
+        self.swept_m = math.inf
         self.config = config
         self.state = 'clear' if config.enabled else 'disabled'
         self.nearest_m = math.inf
@@ -142,6 +173,35 @@ class SafetyGuard:
         if not math.isfinite(d[i]):
             return math.inf, -1
         return float(d[i]), i
+
+    def swept_travel(self, ranges, v: float, w: float) -> tuple[float, int]:
+        """Travel [m] along the arc of (v, w) before the footprint (plus margin) touches a
+        point a sensor sees and that it closes in on, and that sensor's index; (inf, -1) if
+        none within ``slowdown_distance_m``."""
+        cfg = self.config
+        if self.mounts is None or v == 0.0:
+            return math.inf, -1
+        pts, idx = hit_points(ranges, mounts_xy=self.mounts, yaws=self.angles)
+        if not len(pts):
+            return math.inf, -1
+        step = 0.01
+        s = np.arange(0.0, cfg.slowdown_distance_m + step, step)
+        kappa = w / abs(v)
+        sign = 1.0 if v > 0.0 else -1.0
+        if abs(kappa) < 1e-9:
+            cx, cy = sign * s, np.zeros_like(s)
+        else:
+            cx = sign * np.sin(kappa * s) / kappa
+            cy = sign * (1.0 - np.cos(kappa * s)) / kappa
+        d = np.hypot(pts[:, 0, None] - cx[None, :], pts[:, 1, None] - cy[None, :])
+        reach = cfg.footprint_radius_m + cfg.sweep_margin_m
+        touch = (d[:, 1:] < reach) & (d[:, 1:] < d[:, :-1])
+        hit = touch.any(axis=1)
+        if not hit.any():
+            return math.inf, -1
+        first = np.where(hit, np.argmax(touch, axis=1), len(s))
+        k = int(np.argmin(first))
+        return float(s[first[k]]), int(idx[k])
 
     def _blind_zone(self, ranges, v: float, w: float) -> np.ndarray:
         """Readings with latched (blind-zone) sensors at 0 m; updates the latches."""
@@ -186,6 +246,13 @@ class SafetyGuard:
             return v, w
         direction = 1 if v > 0.0 else -1
         d, i = self.nearest(ranges, direction)
+        self.swept_m = math.inf
+        if cfg.sweep_enabled:
+            swept, j = self.swept_travel(ranges, v, w)
+            self.swept_m = swept
+            equivalent = swept + cfg.stop_distance_m - cfg.sweep_stop_m
+            if equivalent < d:
+                d, i = equivalent, j
         self.nearest_m, self.nearest_index = d, i
         if self._blocked[direction]:
             if d > cfg.stop_distance_m + cfg.resume_margin_m:
@@ -210,4 +277,4 @@ class SafetyGuard:
         """Key/values for diagnostics."""
         return {'guard_state': self.state, 'guard_nearest_m': self.nearest_m,
                 'guard_nearest_sensor': self.nearest_index, 'guard_scale': self.scale,
-                'guard_stops': self.stops}
+                'guard_stops': self.stops, 'guard_swept_m': self.swept_m}

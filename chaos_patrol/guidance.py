@@ -22,6 +22,12 @@ switching signal. Each strategy has its own parameter section:
   ``block_radius_m`` assumed just ahead of it (the lattice nodes within that radius plus the
   inflation stay blocked for ``block_memory_s``), or picks another waypoint when the old one
   cannot be reached any more (state ``re-planned``).
+  The IR readings (:meth:`MappedGuidance.sense`) feed a short-memory obstacle layer
+  (:class:`~chaos_patrol.planning.ObstacleLayer`): a point a sensor hits that the map does not
+  explain blocks the cells within the inflation around it for ``ir_memory_s``. When newly
+  blocked cells touch the curve or the route ahead, the path brakes onto a short straight
+  lead-in and plans the rest of the leg around them at once (a *diversion*), before the robot
+  gets there. A new map (:meth:`MappedGuidance.set_map`) re-plans the same way.
 
 Pure numpy; no ROS.
 """
@@ -36,7 +42,7 @@ from typing import Protocol
 
 import numpy as np
 
-from chaos_patrol import planning
+from chaos_patrol import planning, ranging
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.maps import OccupancyMap
 
@@ -142,6 +148,12 @@ class MappedConfig:
                                   low=0.01, high=10.0, read_only=True)
     block_memory_s: float = param(60.0, 'how long blocked cells stay out of the plans [s]',
                                   low=0.0, high=1e6, read_only=True)
+    ir_memory_s: float = param(60.0, 'how long cells around an IR hit the map does not '
+                               'explain stay out of the plans; 0 = ignore the IR [s]',
+                               low=0.0, high=1e6, read_only=True)
+    ir_map_tolerance_m: float = param(0.1, 'an IR hit this near an occupied map cell is the '
+                                      'map itself (localisation and range error) [m]',
+                                      low=0.0, high=10.0, read_only=True)
 
 
 # ---------------------------------------------------------------------- strategies
@@ -160,6 +172,9 @@ class Guidance(abc.ABC):
     def observe(self, t: float, pose, lag_m: float, guard_stopped: bool = False,
                 held_back: bool = False) -> None:
         """Feedback from the robot (pose in the path's frame); ignored by default."""
+
+    def sense(self, t: float, pose, ranges) -> None:
+        """The IR readings (8,) [m, REP 117] at the robot's pose; ignored by default."""
 
     def status(self) -> dict[str, object]:
         """Key/values for diagnostics (never anything secret)."""
@@ -379,8 +394,10 @@ class MappedGuidance(Guidance):
         self.radii = sorted(set(radii), reverse=True)
         # arcs stored at about one sample's travel, so the samples turn smoothly
         self.spacing = max(1e-3, min(0.005, speed_mps * sample_period_s))
-        self.block_until = np.full(len(pg.node_xy), -np.inf)
-        self.blocks: list[tuple[float, float, float, float]] = []   # x, y, radius, until
+        self.layer = planning.ObstacleLayer(grid)
+        self._layer_seen = 0
+        self._map_changed = False
+        self._blocked_cache: tuple | None = None
         self.heading0 = heading
         # walker: dense committed points ahead, cumulative length, speed limits
         self.pts = start[None, :].copy()
@@ -400,23 +417,33 @@ class MappedGuidance(Guidance):
         self.legs = 0
         self.failed_plans = 0
         self.forgotten = 0
+        self.diversions = 0
+        self.ir_hits = 0
         self.history: deque = deque()
         self.hold = False
         self._replan_from: tuple | None = None
 
     # ------------------------------------------------------------------ planning
+    def blocked_nodes(self) -> np.ndarray:
+        """Bool per lattice node: left out of the plans now (the obstacle layer)."""
+        # cached until the layer changes or its next block expires (status asks every step)
+        key = (id(self.layer), self.layer.version)
+        cache = self._blocked_cache
+        if cache is None or cache[0] != key or not cache[1] <= self.t < cache[2]:
+            until = self.layer.until[np.ix_(self.planner.node_rows, self.planner.node_cols)]
+            until = until.reshape(-1)
+            mask = until > self.t
+            expiry = float(until[mask].min()) if mask.any() else math.inf
+            cache = self._blocked_cache = (key, self.t, expiry, mask)
+        return cache[3]
+
     def _blocked_nodes(self) -> np.ndarray | None:
-        blocked = self.block_until > self.t
+        blocked = self.blocked_nodes()
         return blocked if blocked.any() else None
 
     def _in_block(self, points) -> np.ndarray:
-        """True for points (n, 2) inside a blocked area that is still remembered."""
-        self.blocks = [b for b in self.blocks if b[3] > self.t]
-        points = np.asarray(points, dtype=float).reshape(-1, 2)
-        hit = np.zeros(len(points), dtype=bool)
-        for x, y, r, _ in self.blocks:
-            hit |= np.hypot(points[:, 0] - x, points[:, 1] - y) < r
-        return hit
+        """True for points (n, 2) on cells that are still remembered as blocked."""
+        return self.layer.blocked_at(np.asarray(points, dtype=float).reshape(-1, 2), self.t)
 
     def _usable(self, points) -> bool:
         """All points keep the inflation and stay out of the blocked areas."""
@@ -443,7 +470,7 @@ class MappedGuidance(Guidance):
                     exclude[cell] = True
                 continue
             legs = planning.shortcut(self.planner, path, self.config.comfort_m,
-                                     self._in_block if self.blocks else None)
+                                     self._in_block if blocked is not None else None)
             if len(legs) < 2:
                 continue
             if fallback is None:
@@ -472,10 +499,10 @@ class MappedGuidance(Guidance):
         elif self.heading0 is not None:
             heading = self.heading0
         legs = self._plan_leg(view, origin, heading)
-        if legs is None and self.blocks:
+        if legs is None and self._blocked_nodes() is not None:
             # walled in by remembered blocks: forget them rather than stand still for good
-            self.blocks.clear()
-            self.block_until[:] = -np.inf
+            self.layer.clear()
+            self._layer_seen = self.layer.version
             self.forgotten += 1
             legs = self._plan_leg(view, origin, heading)
         if legs is None:
@@ -589,6 +616,11 @@ class MappedGuidance(Guidance):
             self._replan_from = None
         elif jumped and self.waypoint.retarget_on_switch and len(self.route) > 2:
             self.route = self.route[:2]   # the next corner stays; the rest is redrawn
+        if self._map_changed or self.layer.version != self._layer_seen:
+            self._layer_seen = self.layer.version
+            if self._map_changed or self._ahead_blocked():
+                self._divert(view)
+            self._map_changed = False
         a = self.config.accel_max_mps2
         horizon = self.speed * 1.0 + 0.5
         while self.cum[-1] - self.s < horizon:
@@ -630,6 +662,132 @@ class MappedGuidance(Guidance):
         self.heading0 = None   # the robot faces what blocked it: any way out will do
         self.out = xy.copy()
 
+    # ------------------------------------------------------------------ diversions
+    def _ahead_blocked(self) -> bool:
+        """True if the committed curve ahead of the walker or the route after it touches a
+        blocked cell (or, after a map change, leaves the free space)."""
+        k = max(int(np.searchsorted(self.cum, self.s, side='right')) - 1, 0)
+        pts = [self.pts[k:]]
+        for a, b in zip(self.route[:-1], self.route[1:]):
+            pts.append(planning._samples(a, b, self.planner.grid.resolution))
+        pts = np.vstack(pts)
+        return bool(self._in_block(pts).any() or not self.planner.is_free(pts).all())
+
+    def _truncate(self, s_cut: float) -> None:
+        """End the committed curve at arc length ``s_cut``."""
+        j = int(np.searchsorted(self.cum, s_cut, side='right'))
+        if j >= len(self.cum):
+            return
+        j = max(j, 1)
+        f = (s_cut - self.cum[j - 1]) / max(self.cum[j] - self.cum[j - 1], 1e-12)
+        end = self.pts[j - 1] + f * (self.pts[j] - self.pts[j - 1])
+        self.pts = np.vstack([self.pts[:j], end])
+        self.cum = np.append(self.cum[:j], s_cut)
+        self.limits = deque((a, min(b, s_cut), v) for a, b, v in self.limits if a < s_cut)
+
+    def _divert(self, view: ChaosView) -> None:
+        """Re-plan the rest of the leg from just ahead of the walker, around what is blocked
+        now: brake onto the committed curve, run a short straight lead-in along its tangent
+        (so the first new corner is rounded), then plan to the same waypoint (another one
+        when it cannot be reached)."""
+        a = self.config.accel_max_mps2
+        k = max(int(np.searchsorted(self.cum, self.s, side='right')) - 1, 0)
+        ahead = self.pts[k:]
+        bad = self._in_block(ahead) | ~self.planner.is_free(ahead)
+        if bad.any():
+            # stop short of the first blocked point if the brakes allow; never behind the walker
+            brake = self.v * self.v / (2.0 * a) + self.v * self.dt
+            self._truncate(self.s + brake)
+        origin = self.pts[-1].copy()
+        d = self.pts[-1] - self.pts[-2] if len(self.pts) >= 2 else None
+        heading = None
+        if d is not None and float(np.hypot(*d)) > 1e-9:
+            heading = math.atan2(d[1], d[0])
+        goal = self.goal if len(self.route) > 1 else None   # the waypoint still ahead
+        self.route = [origin]
+        if heading is not None:
+            u = np.array([math.cos(heading), math.sin(heading)])
+            for lead in (0.4, 0.2, 0.1):
+                end = origin + lead * u
+                if self._usable(planning._samples(origin, end, self.planner.grid.resolution)):
+                    self.route.append(end)
+                    break
+        lead_in = len(self.route) > 1
+        start = self.route[-1]
+        legs = None
+        if goal is not None and float(np.hypot(*(goal - start))) > self.planner.lattice_m:
+            blocked = self._blocked_nodes()
+            path = self.planner.plan(start, goal, blocked)
+            if path is not None:
+                legs = planning.shortcut(self.planner, path, self.config.comfort_m,
+                                         self._in_block if blocked is not None else None)
+                if len(legs) < 2:
+                    legs = None
+        if legs is None:
+            legs = self._plan_leg(view, start, heading)
+        if legs is None and self._blocked_nodes() is not None:
+            self.layer.clear()
+            self._layer_seen = self.layer.version
+            self.forgotten += 1
+            legs = self._plan_leg(view, start, heading)
+        if legs is not None:
+            self.goal = legs[-1]
+            self.route.extend(legs[1:])
+        if heading is not None and not lead_in:
+            # no lead-in: the turn onto the new leg happens at the origin, crawled through
+            self.limits.append((self.cum[-1] - 1e-3, self.cum[-1] + 1e-3, CRAWL_MPS))
+        self.diversions += 1
+
+    def sense(self, t: float, pose, ranges) -> None:
+        """IR readings (8,) [m, REP 117] at the robot's pose (x, y, yaw) in the map frame.
+
+        Hits farther than ``ir_map_tolerance_m`` from every occupied map cell are obstacles
+        the map lacks: the cells within the inflation of each are blocked for
+        ``ir_memory_s`` (never the robot's own place: the radius stays a lattice step short
+        of it).
+        """
+        c = self.config
+        pose = np.asarray(pose, dtype=float)
+        if c.ir_memory_s <= 0.0 or not np.all(np.isfinite(pose[:3])):
+            return
+        pts, _ = ranging.hit_points(ranges, pose)
+        if not len(pts):
+            return
+        pts = pts[self.planner.clearance_at(pts) > c.ir_map_tolerance_m]
+        if not len(pts):
+            return
+        self.ir_hits += len(pts)
+        gap = np.hypot(pts[:, 0] - pose[0], pts[:, 1] - pose[1]) - self.planner.lattice_m
+        self.layer.mark(pts, np.minimum(self.planner.inflation_m, gap), t + c.ir_memory_s, t)
+
+    def set_map(self, grid: OccupancyMap, prepared: planning.PlanningGrid | None = None
+                ) -> None:
+        """Patrol ``grid`` from now on: the rest of the current leg is re-planned at the
+        next step. Raises ConfigError (and keeps the old map) if the path's current point
+        is not near the new map's free space."""
+        pg = prepared if prepared is not None else planning.prepare(
+            grid, self.planner.inflation_m, self.config.lattice_m)
+        node = pg.nearest_node(self.out, max_m=max(1.0, 4 * pg.lattice_m))
+        if node < 0:
+            raise ConfigError(f'map {grid.name!r}: the path\'s point ({self.out[0]:.2f}, '
+                              f'{self.out[1]:.2f}) is not within 1 m of its free space')
+        old = self.memory
+        self.planner = pg
+        self.component = int(pg.component[node])
+        self.reachable = pg.component == self.component
+        x0, y0, x1, y1 = grid.bounds()
+        self.memory = VisitMemory((x0, y0), (x1, y1), self.waypoint, pg.node_xy[self.reachable])
+        # the visits so far carry over, cell by cell
+        for i, centre in enumerate(self.memory.centre):
+            ij = np.floor((centre - old.origin) / self.waypoint.cell_m).astype(int)
+            if 0 <= ij[0] < old.n[0] and 0 <= ij[1] < old.n[1]:
+                slot = old.slot[ij[0] * old.n[1] + ij[1]]
+                if slot >= 0:
+                    self.memory.last_visit[i] = old.last_visit[slot]
+        self.layer = planning.ObstacleLayer(grid)
+        self._layer_seen = self.layer.version
+        self._map_changed = True
+
     # ------------------------------------------------------------------ feedback
     def observe(self, t: float, pose, lag_m: float, guard_stopped: bool = False,
                 held_back: bool = False) -> None:
@@ -669,10 +827,8 @@ class MappedGuidance(Guidance):
                 centre = pose[:2] + (self.planner.inflation_m + c.block_radius_m) * \
                     np.array([math.cos(heading), math.sin(heading)])
                 reach = c.block_radius_m + self.planner.inflation_m
-                near = self.planner.nodes_near(centre, reach)
-                self.block_until[near] = t + c.block_memory_s
-                self.blocks.append((float(centre[0]), float(centre[1]), reach - 1e-6,
-                                    t + c.block_memory_s))
+                self.layer.mark(centre[None, :], reach, t + c.block_memory_s, t)
+                self._layer_seen = self.layer.version   # the restart avoids them anyway
                 self._replan_from = (pose[:2].copy(), heading)
                 self.replans += 1
                 self.hold = False
@@ -685,4 +841,5 @@ class MappedGuidance(Guidance):
     def status(self) -> dict[str, object]:
         return {'guidance_state': self.state, 'replans': self.replans,
                 'legs': self.legs, 'sharp_corners': self.sharp_corners,
-                'blocked_nodes': int((self.block_until > self.t).sum())}
+                'blocked_nodes': int(self.blocked_nodes().sum()),
+                'diversions': self.diversions, 'ir_hits': self.ir_hits}

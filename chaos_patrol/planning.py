@@ -16,7 +16,9 @@
 scipy.sparse.csgraph, bounded by a search radius first), :func:`shortcut` pulls it tight
 where the straight line keeps the clearance the lattice path had (Theta*-like any-angle
 legs), and :func:`fillet` replaces a corner by a circular arc of bounded curvature that
-stays in free space. Pure numpy/scipy; no ROS.
+stays in free space. :class:`ObstacleLayer` holds cells blocked for a while (obstacles the IR
+sensors saw that the map lacks, places where the robot got stuck), which the plans avoid.
+Pure numpy/scipy; no ROS.
 """
 
 from __future__ import annotations
@@ -300,6 +302,70 @@ def line_points(a, b, spacing_m: float) -> np.ndarray:
     n = max(1, int(math.ceil(float(np.hypot(*(b - a))) / spacing_m)))
     s = np.arange(1, n + 1)[:, None] / n
     return a + s * (b - a)
+
+
+class ObstacleLayer:
+    """Short-memory blocked cells over a map: discs stamped with an expiry time.
+
+    The cells are the map's. A disc marks every cell whose centre lies within its radius;
+    a cell stays blocked until the latest expiry stamped on it. The planner leaves out the
+    lattice nodes on blocked cells (:meth:`blocked_nodes`) and checks curves against
+    :meth:`blocked_at`.
+
+    Attributes
+    ----------
+    until : (rows, cols) float32
+        Expiry time of each cell [s]; ``-inf`` = never blocked.
+    version : int
+        Grows each time a stamp blocks a cell that was not blocked: a path checked at one
+        version is still clear while the version has not changed.
+    """
+
+    def __init__(self, grid: OccupancyMap):
+        self.grid = grid
+        self.until = np.full(grid.shape, -np.inf, dtype=np.float32)
+        self.version = 0
+
+    def mark(self, centres, radii_m, until_s: float, t: float) -> None:
+        """Block the cells within ``radii_m`` (scalar or (n,)) of ``centres`` (n, 2) until
+        ``until_s``; ``t`` is now (to tell newly blocked cells)."""
+        centres = np.asarray(centres, dtype=float).reshape(-1, 2)
+        radii = np.broadcast_to(np.asarray(radii_m, dtype=float), (len(centres),))
+        rows, cols = self.grid.shape
+        res = self.grid.resolution
+        for (u, v), radius in zip(self.grid.world_to_grid(centres), radii):
+            rad = radius / res
+            if not rad > 0.0:
+                continue
+            c0, c1 = max(0, int(math.floor(u - rad))), min(cols - 1, int(math.floor(u + rad)))
+            r0, r1 = max(0, int(math.floor(v - rad))), min(rows - 1, int(math.floor(v + rad)))
+            if c1 < c0 or r1 < r0:
+                continue
+            cc = np.arange(c0, c1 + 1) + 0.5 - u
+            rr = np.arange(r0, r1 + 1) + 0.5 - v
+            inside = rr[:, None] ** 2 + cc[None, :] ** 2 <= rad * rad
+            window = self.until[r0:r1 + 1, c0:c1 + 1]
+            if np.any(inside & (window <= t)):
+                self.version += 1
+            window[inside] = np.maximum(window[inside], until_s)
+
+    def blocked_at(self, xy, t: float) -> np.ndarray:
+        """True where points (..., 2) lie on a cell blocked at time ``t``."""
+        r, c, inside = self.grid.cell_of(xy)
+        return inside & (self.until[r, c] > t)
+
+    def blocked_nodes(self, planner: PlanningGrid, t: float) -> np.ndarray:
+        """Bool per lattice node of ``planner`` (same map): on a cell blocked at ``t``."""
+        return (self.until[np.ix_(planner.node_rows, planner.node_cols)] > t).reshape(-1)
+
+    def count(self, t: float) -> int:
+        """How many cells are blocked at ``t``."""
+        return int((self.until > t).sum())
+
+    def clear(self) -> None:
+        """Forget every block."""
+        self.until[:] = -np.inf
+        self.version += 1
 
 
 def prepare(grid: OccupancyMap, inflation_m: float, lattice_m: float) -> PlanningGrid:

@@ -8,6 +8,8 @@ minimum range is ``-inf`` and nothing within the maximum range is ``+inf``.
 
 :meth:`IRArray.collides` tells whether the robot's footprint (a disc of
 ``footprint_radius_m``) touches an obstacle: the simulator counts collisions with it.
+:func:`hit_points` turns readings back into the points the sensors saw, in base_link or in
+the frame of a pose (the local obstacle layer of mapped guidance, the guard's swept footprint).
 Pure numpy; no ROS.
 """
 
@@ -34,6 +36,27 @@ SENSOR_MOUNTS = (
 )
 SENSOR_NAMES = tuple(m[0] for m in SENSOR_MOUNTS)
 SENSOR_YAWS = np.array([m[3] for m in SENSOR_MOUNTS])
+SENSOR_XY = np.array([m[1:3] for m in SENSOR_MOUNTS])
+
+
+def hit_points(ranges, pose=(0.0, 0.0, 0.0), mounts_xy=SENSOR_XY, yaws=SENSOR_YAWS):
+    """The points the sensors hit: finite readings only, (m, 2) [m], and their indices (m,).
+
+    ``ranges`` (n,) follow REP 117 (``+inf`` nothing, ``-inf`` too near, NaN no reading: none
+    of these gives a point). The points are in the frame of ``pose`` (x, y, yaw of base_link
+    in it; default: base_link itself).
+    """
+    r = np.asarray(ranges, dtype=float).reshape(-1)
+    yaws = np.asarray(yaws, dtype=float).reshape(-1)
+    if r.shape != yaws.shape:
+        raise ValueError(f'ranges: expected {yaws.size} readings, got {r.size}')
+    idx = np.flatnonzero(np.isfinite(r) & (r >= 0.0))
+    mx, my = np.asarray(mounts_xy, dtype=float)[idx].T
+    bx = mx + r[idx] * np.cos(yaws[idx])
+    by = my + r[idx] * np.sin(yaws[idx])
+    x, y, phi = (float(v) for v in pose[:3])
+    c, s = math.cos(phi), math.sin(phi)
+    return np.column_stack([x + c * bx - s * by, y + s * bx + c * by]), idx
 
 
 @dataclass(frozen=True)

@@ -147,7 +147,7 @@ def test_a_blocked_robot_makes_the_path_hold_then_replan_around_the_block():
     assert gen.guidance.status()['replans'] >= 1
     reach = cfg.map.inflation_m + cfg.mapped.block_radius_m
     centre = pose[:2] + reach * np.array([math.cos(pose[2]), math.sin(pose[2])])
-    blocked_nodes = gen.guidance.planner.node_xy[gen.guidance.block_until > t]
+    blocked_nodes = gen.guidance.planner.node_xy[gen.guidance.blocked_nodes()]
     assert np.hypot(*(blocked_nodes - centre).T).max() <= reach + 1e-9
     # the new route keeps the inflation from the obstacle assumed there
     after = points[k + 1:]

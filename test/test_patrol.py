@@ -27,15 +27,36 @@ def test_sim_yaml_patrols_the_room_map_without_collision():
     assert s['tracking_error_p99_m'] < 0.05             # a drivable path is followed closely
 
 
-def test_an_obstacle_missing_from_the_map_blocks_then_the_patrol_goes_around():
-    setup = load_setup([SIM])
-    # put a round obstacle the map does not know squarely on the first leg, 2 m out
+def obstacle_on_the_first_leg(radius_m=0.25, changes=None):
+    """A setup with a round obstacle the map does not know squarely on the first leg, 2 m
+    out, and that spot."""
+    setup = load_setup([SIM], changes)
     gen = SecureReference(setup.reference, KEY, b'', setup.start)
     _, xy, _ = gen.trajectory(30.0)
     travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
     spot = xy[np.searchsorted(travelled, 2.0)]
-    setup = load_setup([SIM], {'ranging': {'circle_obstacles': [float(spot[0]),
-                                                                float(spot[1]), 0.25]}})
+    changes = {**(changes or {}), 'ranging': {'circle_obstacles': [float(spot[0]),
+                                                                   float(spot[1]), radius_m]}}
+    return load_setup([SIM], changes), spot
+
+
+def test_the_ir_layer_plans_round_an_obstacle_missing_from_the_map_before_the_robot_is_there():
+    setup, spot = obstacle_on_the_first_leg()
+    result = run_patrol(setup, KEY, 120.0, 'pure_pursuit', record_period_s=0.1)
+    s = result.summary()
+    # seen by the IR, the path turns off in time: no guard stop, no block, no collision
+    assert s['diversions'] >= 1
+    assert s['guard_stops'] == 0 and s['blocked_episodes'] == 0 and s['collisions'] == 0
+    # the robot kept its footprint and some margin off the obstacle, and patrolled on
+    d = np.hypot(*(result.pose[:, :2] - spot).T)
+    assert d.min() > 0.25 + 0.12 + 0.02
+    assert d[-1] > 1.0 and s['distance_m'] > 0.9 * 0.2 * 100.0
+
+
+def test_an_obstacle_missing_from_the_map_blocks_then_the_patrol_goes_around():
+    # without the IR layer the guard's stop is the safety net: blocked, then re-planned
+    setup, spot = obstacle_on_the_first_leg(
+        changes={'reference': {'mapped': {'ir_memory_s': 0.0}}})
     result = run_patrol(setup, KEY, 120.0, 'pure_pursuit', record_period_s=0.1)
     s = result.summary()
     assert s['guard_stops'] >= 1 and s['blocked_episodes'] >= 1 and s['replans'] >= 1

@@ -5,7 +5,9 @@ controller_node and sim_base_node do between them, with the same core code and t
 parameter files: the reference (with its feedback from the robot, so mapped guidance can
 hold and re-plan), :class:`~chaos_patrol.control.base.SafeController`, the IR sensors
 ray-cast on the map, the :class:`~chaos_patrol.guard.SafetyGuard` between controller and
-wheels, and the simulated robot. It counts what a patrol must never do:
+wheels, and the simulated robot. The reference also gets the IR readings, placed from the
+localised pose (mapped guidance's local obstacle layer). It counts what a patrol must never
+do:
 
 * a *collision*: the robot's footprint disc touches an occupied cell or an obstacle (counted
   once per contact);
@@ -29,7 +31,7 @@ from chaos_patrol.config import ConfigError, build, load_yaml, merge, ros_sectio
 from chaos_patrol.control.base import SafeController
 from chaos_patrol.control.registry import ControllerSuiteConfig, make_controller
 from chaos_patrol.guard import GuardConfig, SafetyGuard
-from chaos_patrol.ranging import SENSOR_YAWS, IRArray, RangingConfig
+from chaos_patrol.ranging import SENSOR_XY, SENSOR_YAWS, IRArray, RangingConfig
 from chaos_patrol.reference import ReferenceBuffer, ReferenceConfig, SecureReference
 from chaos_patrol.robot import DiffDriveSim, RobotParams, wheel_rates_from_twist
 
@@ -106,6 +108,7 @@ class PatrolResult:
     blocked_episodes: int
     sharp_corners: int
     wall_time_s: float
+    diversions: int = 0
     error_m: np.ndarray = field(default_factory=lambda: np.empty(0))
     collision_at: list = field(default_factory=list)
 
@@ -118,7 +121,8 @@ class PatrolResult:
             'stuck_events': self.stuck_events, 'longest_stuck_s': round(self.longest_stuck_s, 2),
             'guard_stops': self.guard_stops, 'guard_stopped_s': round(self.guard_stopped_s, 2),
             'replans': self.replans, 'blocked_episodes': self.blocked_episodes,
-            'sharp_corners': self.sharp_corners, 'collision_at': self.collision_at[:20],
+            'sharp_corners': self.sharp_corners, 'diversions': self.diversions,
+            'collision_at': self.collision_at[:20],
             'tracking_error_p50_m': float(np.median(err)) if err.size else math.nan,
             'tracking_error_p99_m': float(np.quantile(err, 0.99)) if err.size else math.nan,
             'distance_m': float(np.hypot(*np.diff(self.pose[:, :2], axis=0).T).sum()),
@@ -140,7 +144,7 @@ def run_patrol(setup: PatrolSetup, key: bytes, duration_s: float, controller: st
     rng = np.random.default_rng([seed, 11])
     sim = DiffDriveSim(setup.robot, rng, setup.start)
     ir = IRArray(setup.ranging, rng)
-    guard = SafetyGuard(setup.guard, SENSOR_YAWS)
+    guard = SafetyGuard(setup.guard, SENSOR_YAWS, SENSOR_XY)
     name = controller or setup.control.controller
     ctl = make_controller(setup.control, name)
     safe = SafeController(ctl, setup.control.limits)
@@ -172,6 +176,7 @@ def run_patrol(setup: PatrolSetup, key: bytes, duration_s: float, controller: st
         v, w = result.command
         if k % ir_every == 0:
             ranges = ir.ranges(pose)
+            gen.sense(t, meas, ranges)   # hit points placed from the localised pose
         v, w = guard.filter(v, w, ranges)
         stopped = guard.state == 'stopped'
         if stopped:
@@ -211,4 +216,4 @@ def run_patrol(setup: PatrolSetup, key: bytes, duration_s: float, controller: st
                         collision_time, stuck_events, longest_stuck, guard.stops,
                         guard_stopped_s, int(status.get('replans', 0)), blocked_episodes,
                         int(status.get('sharp_corners', 0)), time.perf_counter() - wall0,
-                        err[:j], collision_at)
+                        int(status.get('diversions', 0)), err[:j], collision_at)

@@ -42,7 +42,7 @@ from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, OdomTf, cm
                                        imu_msg, obstacle_markers, occupancy_grid_msg,
                                        odometry_msg, pose_msg,
                                        range_msgs, run_node, twist_from_msg)
-from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_YAWS, IRArray, RangingConfig
+from chaos_patrol.ranging import SENSOR_NAMES, SENSOR_XY, SENSOR_YAWS, IRArray, RangingConfig
 from chaos_patrol.robot import DiffDriveSim, RobotParams
 
 
@@ -105,7 +105,7 @@ class SimBaseNode(Node):
         self.start_pose = self.sim.pose           # the odom frame's origin in map
         self.odom_frame = prefixed(c.frame_prefix, c.odom_frame_id)
         self.base_frame = prefixed(c.frame_prefix, c.base_frame_id)
-        self.guard = SafetyGuard(c.guard, SENSOR_YAWS)
+        self.guard = SafetyGuard(c.guard, SENSOR_YAWS, SENSOR_XY)
         self.ranges = np.full(len(SENSOR_NAMES), np.inf)
         self.cmd = (0.0, 0.0)
         self.cmd_time = -math.inf
@@ -145,7 +145,7 @@ class SimBaseNode(Node):
 
     def on_config(self, config: SimBaseConfig) -> None:
         """Apply runtime changes of the guard (the robot's parameters are fixed per run)."""
-        self.guard = SafetyGuard(config.guard, SENSOR_YAWS)
+        self.guard = SafetyGuard(config.guard, SENSOR_YAWS, SENSOR_XY)
 
     def on_cmd(self, msg) -> None:
         """Latest velocity command; non-finite commands are rejected and counted."""
