@@ -20,7 +20,8 @@ the robot that a curve swings into, is not in them. With the sensors' mounting p
 (``sensor_xy_m``) the guard therefore also sweeps the footprint (a disc of
 ``footprint_radius_m + sweep_margin_m``) along the commanded arc (constant ``v`` and ``w``) for
 ``slowdown_distance_m`` of travel, against the points every sensor sees (side sensors
-included). ``s`` is the travel until the disc first touches a point it is closing in on; it
+included; a reading too near to resolve counts as a point at the sensor itself, which stops a
+side sensor from being driven along an obstacle it is touching). ``s`` is the travel until the disc first touches a point it is closing in on; it
 counts as a reading of ``s + stop_distance_m - sweep_stop_m``, so the footprint stops
 ``sweep_stop_m`` short of the contact and slows down over the same span as for the beams.
 A point the robot moves away from never stops it, so a robot can always back or turn off.
@@ -182,6 +183,10 @@ class SafetyGuard:
         if self.mounts is None or v == 0.0:
             return math.inf, -1
         pts, idx = hit_points(ranges, mounts_xy=self.mounts, yaws=self.angles)
+        # too near to resolve (or latched in the blind zone): somewhere between the sensor
+        # and its minimum range; the sensor itself is the worst case
+        near = np.flatnonzero(np.isneginf(np.asarray(ranges, dtype=float)))
+        pts, idx = np.vstack([pts, self.mounts[near]]), np.concatenate([idx, near])
         if not len(pts):
             return math.inf, -1
         step = 0.01

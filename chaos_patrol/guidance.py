@@ -758,7 +758,9 @@ class MappedGuidance(Guidance):
             return
         self.ir_hits += len(pts)
         gap = np.hypot(pts[:, 0] - pose[0], pts[:, 1] - pose[1]) - self.planner.lattice_m
-        self.layer.mark(pts, np.minimum(self.planner.inflation_m, gap), t + c.ir_memory_s, t)
+        now = max(t, self.t)   # blocks expire on the path's clock, which runs ahead
+        self.layer.mark(pts, np.minimum(self.planner.inflation_m, gap), now + c.ir_memory_s,
+                        now)
 
     def set_map(self, grid: OccupancyMap, prepared: planning.PlanningGrid | None = None
                 ) -> None:
@@ -827,7 +829,8 @@ class MappedGuidance(Guidance):
                 centre = pose[:2] + (self.planner.inflation_m + c.block_radius_m) * \
                     np.array([math.cos(heading), math.sin(heading)])
                 reach = c.block_radius_m + self.planner.inflation_m
-                self.layer.mark(centre[None, :], reach, t + c.block_memory_s, t)
+                now = max(t, self.t)
+                self.layer.mark(centre[None, :], reach, now + c.block_memory_s, now)
                 self._layer_seen = self.layer.version   # the restart avoids them anyway
                 self._replan_from = (pose[:2].copy(), heading)
                 self.replans += 1

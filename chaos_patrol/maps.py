@@ -129,6 +129,10 @@ def points_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     return inside
 
 
+#: Largest grid accepted from a message (2 bytes a cell while it is read) [cells].
+MAX_CELLS = 100_000_000
+
+
 class OccupancyMap:
     """An occupancy grid in the map frame.
 
@@ -192,6 +196,9 @@ class OccupancyMap:
         Values >= ``occupied_threshold`` (0..100) and -1 (unknown) count as occupied, as
         Nav2's costmap does with its default ``lethal``/``unknown`` handling.
         """
+        if width * height > MAX_CELLS:
+            raise ConfigError(f'{name}: OccupancyGrid of {width} x {height} cells is larger '
+                              f'than {MAX_CELLS} cells')
         values = np.asarray(data, dtype=np.int16).reshape(-1)
         if values.size != width * height or width < 1 or height < 1:
             raise ConfigError(f'{name}: OccupancyGrid data has {values.size} cells, expected '

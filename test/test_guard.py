@@ -136,3 +136,80 @@ def test_the_sharp_blind_zone_is_not_clear():
         guard.filter(-0.05, 0.0, np.full(8, np.inf))
     assert not guard.latched.any()
     assert guard.filter(0.05, 0.0, np.full(8, np.inf)) == (0.05, 0.0)
+
+
+# ---------------------------------------------------------------------- the swept footprint
+def drive_past(circle, sweep=True, v=0.2, seconds=8.0):
+    """Drive straight along +x from the origin past a round obstacle the forward beams miss,
+    through the guard; the closest the footprint's centre came to the obstacle's centre."""
+    from chaos_patrol.ranging import SENSOR_XY, IRArray, RangingConfig
+    guard = SafetyGuard(GuardConfig(sweep_enabled=sweep), SENSOR_YAWS, SENSOR_XY)
+    pose = np.array([50.0, 50.0, 0.0])
+    cx, cy = 50.0 + circle[0], 50.0 + circle[1]
+    ir = IRArray(build(RangingConfig, {'noise_m': 0.0, 'area_width_m': 100.0,
+                                       'area_height_m': 100.0,
+                                       'circle_obstacles': [cx, cy, circle[2]]}))
+    dt, closest = 0.02, math.inf
+    for k in range(int(seconds / dt)):
+        if k % 2 == 0:
+            ranges = ir.ranges(pose)
+        u, _ = guard.filter(v, 0.0, ranges)
+        pose[0] += u * dt
+        closest = min(closest, math.hypot(pose[0] - cx, pose[1] - cy))
+    return closest, guard
+
+
+def test_the_swept_footprint_stops_short_of_an_obstacle_the_forward_beams_miss():
+    # centre 0.3 m to the side of the line of travel, radius 0.2: the 0.12 m footprint
+    # would graze it, and the beams 4 cm either side of the centre line never see it
+    circle = (1.0, 0.3, 0.2)
+    reach = circle[2] + GuardConfig().footprint_radius_m
+    blind, _ = drive_past(circle, sweep=False)
+    assert blind < reach                          # the beams alone let the robot touch it
+    closest, guard = drive_past(circle)
+    assert closest >= reach and guard.stops >= 1 and guard.state == 'stopped'
+
+
+def test_an_obstacle_beside_the_line_of_travel_that_the_footprint_clears_never_stops_it():
+    closest, guard = drive_past((1.0, 0.45, 0.2))
+    assert guard.stops == 0 and closest == pytest.approx(0.45)
+
+
+def test_the_swept_travel_is_the_closed_form_for_a_point_ahead_and_zero_moving_away():
+    from chaos_patrol.ranging import SENSOR_XY
+    cfg = GuardConfig()
+    g = SafetyGuard(cfg, SENSOR_YAWS, SENSOR_XY)
+    reach = cfg.footprint_radius_m + cfg.sweep_margin_m
+    # front_left reads 0.2: a point at (0.28, 0.04), touched after 0.28 - sqrt(reach^2-0.04^2)
+    travel, i = g.swept_travel(readings(front_left=0.2), 0.2, 0.0)
+    assert i == SENSOR_NAMES.index('front_left')
+    assert travel == pytest.approx(0.28 - math.sqrt(reach ** 2 - 0.04 ** 2), abs=0.011)
+    # driving backwards, or turning on the spot, that point never comes nearer
+    assert g.swept_travel(readings(front_left=0.2), -0.2, 0.0) == (math.inf, -1)
+    assert g.swept_travel(readings(front_left=0.2), 0.0, 1.0) == (math.inf, -1)
+
+
+def test_the_swept_travel_on_an_arc_is_where_the_disc_first_touches():
+    from chaos_patrol.ranging import SENSOR_XY
+    cfg = GuardConfig()
+    g = SafetyGuard(cfg, SENSOR_YAWS, SENSOR_XY)
+    reach = cfg.footprint_radius_m + cfg.sweep_margin_m
+    v, w = 0.2, 0.4                   # a left turn of radius 0.5 m
+    r = readings(front_left=0.3)      # a point at (0.38, 0.04), which the turn closes on
+    travel, i = g.swept_travel(r, v, w)
+    assert i == SENSOR_NAMES.index('front_left')
+    # an independent integration of the unicycle in small steps
+    p = np.array([0.08 + 0.3, 0.04])
+    x = y = th = 0.0
+    s, ds, first = 0.0, 1e-4, None
+    while s < cfg.slowdown_distance_m and first is None:
+        x, y, th = x + ds * math.cos(th), y + ds * math.sin(th), th + ds * w / v
+        s += ds
+        if math.hypot(*(p - (x, y))) < reach:
+            first = s
+    assert first is not None and travel == pytest.approx(first, abs=0.011)
+
+
+def test_sensor_positions_of_the_wrong_shape_are_refused_by_name():
+    with pytest.raises(ConfigError, match='sensor_xy_m'):
+        SafetyGuard(GuardConfig(), SENSOR_YAWS, np.zeros((3, 2)))

@@ -109,3 +109,37 @@ def test_fillet_is_tangent_to_both_legs_with_the_radius(turn_deg):
     np.testing.assert_allclose(np.hypot(*(arc - centre).T), 0.4, atol=1e-12)
     # no room: None
     assert fillet(a, v, b, 0.4, t * 0.9, 2.0) is None
+
+
+def test_the_obstacle_layer_blocks_the_cells_within_each_disc_until_it_expires():
+    from chaos_patrol.planning import ObstacleLayer
+    m = OccupancyMap.rectangle(6.0, 4.0, RES)
+    m = OccupancyMap(m.occupied, RES, (1.0, -2.0, 0.3))     # rotated and shifted grid
+    layer = ObstacleLayer(m)
+    rng = np.random.default_rng(5)
+    centres = np.column_stack([rng.uniform(1.5, 5.0, 6), rng.uniform(-1.0, 1.5, 6)])
+    radii = rng.uniform(0.05, 0.4, 6)
+    layer.mark(centres[:3], radii[:3], 10.0, 0.0)
+    layer.mark(centres[3:], radii[3:], 20.0, 0.0)
+    # brute force over every cell centre
+    c = m.cell_centres()
+    d = np.hypot(c[..., 0, None] - centres[:, 0], c[..., 1, None] - centres[:, 1])
+    within = d <= radii
+    expect_5 = within.any(axis=-1)
+    expect_15 = within[..., 3:].any(axis=-1)
+    assert np.array_equal(layer.blocked_at(c, 5.0), expect_5)
+    assert np.array_equal(layer.blocked_at(c, 15.0), expect_15)
+    assert layer.count(25.0) == 0
+    # the version grows only when a stamp blocks a cell that was free
+    v = layer.version
+    layer.mark(centres[3:4], radii[3:4] * 0.5, 30.0, 5.0)
+    assert layer.version == v
+    layer.mark(centres[3:4], radii[3:4], 40.0, 25.0)
+    assert layer.version == v + 1
+    # the lattice nodes on blocked cells
+    pg = PlanningGrid(m, 0.1, 0.1)
+    nodes = layer.blocked_nodes(pg, 30.0)
+    r, cc, _ = m.cell_of(pg.node_xy)
+    assert np.array_equal(nodes, layer.until[r, cc] > 30.0) and nodes.any()
+    layer.clear()
+    assert layer.count(0.0) == 0

@@ -58,3 +58,27 @@ def test_bad_ranging_config_is_rejected():
         build(RangingConfig, {'circle_obstacles': [1.0, 2.0]})
     with pytest.raises(ConfigError, match='min_range_m'):
         build(RangingConfig, {'min_range_m': 0.9})
+
+
+def test_hit_points_lie_on_the_obstacle_the_rays_hit():
+    from chaos_patrol.ranging import hit_points
+    sensors = ir(area_width_m=20.0, area_height_m=20.0, circle_obstacles=[10.5, 10.3, 0.3])
+    rng = np.random.default_rng(4)
+    seen = 0
+    for _ in range(40):
+        pose = (10.0 + rng.uniform(-0.2, 0.2), 10.0 + rng.uniform(-0.2, 0.2),
+                rng.uniform(-math.pi, math.pi))
+        r = sensors.true_distances(pose)
+        r = np.where(r > 0.8, np.inf, r)
+        pts, idx = hit_points(r, pose)
+        assert np.array_equal(idx, np.flatnonzero(np.isfinite(r)))
+        on_circle = np.abs(np.hypot(pts[:, 0] - 10.5, pts[:, 1] - 10.3) - 0.3) < 1e-9
+        on_wall = np.isclose(pts, 0.0).any(axis=1) | np.isclose(pts, 20.0).any(axis=1)
+        assert np.all(on_circle | on_wall)
+        seen += on_circle.sum()
+    assert seen >= 10
+    # nothing, too near and no reading give no point
+    pts, idx = hit_points([np.inf, -np.inf, np.nan, 0.5, np.inf, np.inf, np.inf, np.inf])
+    assert idx.tolist() == [3] and pts.shape == (1, 2)
+    with pytest.raises(ValueError, match='ranges'):
+        hit_points([1.0, 2.0])

@@ -30,9 +30,16 @@ the robot follows or is blocked; ``/diagnostics`` then says ``blocked`` and ``re
 (docs/maps.md).
 
 The patrol map of mapped guidance is ``reference.map.yaml_file`` or, with
-``reference.map.use_map_topic``, the ``map`` topic (nav_msgs/OccupancyGrid, transient local, as
-map_server and SLAM nodes publish it); the path starts once map and pose are known, and a new
-map applies from the next start.
+``reference.map.use_map_topic``, the ``map`` topic (nav_msgs/OccupancyGrid, transient local,
+reliable, as map_server and SLAM nodes publish it); the path starts once map and pose are known.
+A map in another frame than the path's, or with bad fields, is refused with an error naming
+them. A new map takes effect at once: the rest of the current leg is re-planned on it (the
+samples already handed out, at most the preview ahead, stay).
+
+With mapped guidance it also subscribes the eight ``ir/<sensor>`` ranges (sensor_msgs/Range):
+placed from the localised pose, hits that the map does not explain block cells for a while,
+and the path plans round them before the robot gets there (docs/maps.md, "Obstacles the map
+lacks").
 
 With ``governor.enabled`` (default) the path's clock is the progress governor's
 (:mod:`chaos_patrol.governor`): when the robot falls behind (a weak wheel, a slope, a blocked
@@ -53,7 +60,8 @@ import numpy as np
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import Range
 from std_msgs.msg import Float64, Int32
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
@@ -67,12 +75,15 @@ from chaos_patrol.nodes.common import (ConfigParameters, Diagnostics, RobotPose,
                                        autostart, lifecycle_state, line_marker, path_msg,
                                        quaternion_to_yaw, run_node)
 from chaos_patrol.patrol import PatrolState
-from chaos_patrol.planning import PlanningGrid
+from chaos_patrol.planning import PlanningGrid, prepare
+from chaos_patrol.ranging import SENSOR_NAMES
 from chaos_patrol.reference import (ReferenceBuffer, ReferenceConfig, SecureReference,
                                     calibrate, load_patrol_map)
 
 #: Longest preview the node publishes: a controller needs a horizon, not the future path.
 MAX_PREVIEW_S = 2.0
+#: IR readings older than this are not placed on the map [s].
+IR_MAX_AGE_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -145,6 +156,14 @@ class ReferenceNode(LifecycleNode):
             latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                                  reliability=ReliabilityPolicy.RELIABLE)
             self.sub_map = self.create_subscription(OccupancyGrid, 'map', self.on_map, latched)
+        self.ranges = np.full(len(SENSOR_NAMES), np.nan)
+        self.ranges_time = np.full(len(SENSOR_NAMES), -np.inf)
+        self.ranges_new = False
+        if r.guidance == 'mapped':
+            for i, name in enumerate(SENSOR_NAMES):
+                self.create_subscription(Range, f'ir/{name}',
+                                         lambda msg, i=i: self.on_range(i, msg),
+                                         qos_profile_sensor_data)
         self.robot = RobotPose(self, prefixed(c.frame_prefix, c.odom_frame_id),
                                c.map_frame_id, self.on_robot_pose)
         for name in ('start', 'pause', 'resume', 'stop'):
@@ -256,19 +275,23 @@ class ReferenceNode(LifecycleNode):
         """Node clock [s]."""
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def set_map(self, grid: OccupancyMap) -> None:
-        """Use ``grid`` (zones and keep-out applied) as the patrol map from the next start."""
+    def set_map(self, grid: OccupancyMap, prepared: PlanningGrid | None = None) -> None:
+        """Use ``grid`` (zones and keep-out applied) as the patrol map."""
         r = self.params.config.reference
         self.grid = grid
-        self.prepared = PlanningGrid(grid, r.map.inflation_m, r.mapped.lattice_m)
+        self.prepared = prepared if prepared is not None else \
+            PlanningGrid(grid, r.map.inflation_m, r.mapped.lattice_m)
         self.get_logger().info(f'patrol map {grid.name!r}: {grid.shape[1]} x {grid.shape[0]} '
                                f'cells of {grid.resolution} m, {len(grid.targets)} targets')
 
     def on_map(self, msg: OccupancyGrid) -> None:
-        """A map from the ``map`` topic (map_server, SLAM): the patrol area from now on."""
-        if msg.header.frame_id and msg.header.frame_id != self.frame_id:
-            self.get_logger().warning(f'map is in frame {msg.header.frame_id!r}, the path in '
-                                      f'{self.frame_id!r}: ignored', throttle_duration_sec=5.0)
+        """A map from the ``map`` topic (map_server, SLAM): the patrol area from now on; the
+        rest of the current leg is re-planned on it at once."""
+        r = self.params.config.reference
+        if msg.header.frame_id != self.frame_id:
+            self.get_logger().error(f'map topic: header.frame_id {msg.header.frame_id!r} is not '
+                                    f'the path\'s frame {self.frame_id!r} (frame_id): map '
+                                    'ignored', throttle_duration_sec=5.0)
             return
         info, o = msg.info, msg.info.origin
         try:
@@ -276,10 +299,18 @@ class ReferenceNode(LifecycleNode):
                                           (o.position.x, o.position.y,
                                            quaternion_to_yaw(o.orientation)), msg.data,
                                           name='map topic')
-            self.set_map(load_patrol_map(self.params.config.reference, grid))
+            grid = load_patrol_map(r, grid)
+            prepared = prepare(grid, r.map.inflation_m, r.mapped.lattice_m)
         except ConfigError as exc:
-            self.get_logger().error(f'map topic: {exc}', throttle_duration_sec=5.0)
+            self.get_logger().error(f'map topic: {exc}; map ignored', throttle_duration_sec=5.0)
             return
+        if self.buffer is not None:
+            try:
+                self.buffer.generator.guidance.set_map(grid, prepared)
+            except ConfigError as exc:
+                self.get_logger().warning(f'{exc}: a new path starts from the robot')
+                self.buffer = None
+        self.set_map(grid, prepared)
         if self.buffer is None and self.patrol.state == 'patrolling':
             if self.params.config.start_at_robot_pose:
                 self.on_robot_pose()
@@ -327,6 +358,17 @@ class ReferenceNode(LifecycleNode):
         # held-back path rather than as distance
         held_back = self.params.config.governor.enabled and self.governor.target_rate < 0.5
         self.buffer.generator.observe(now - self.start, pose, lag, held_back=held_back)
+        if self.ranges_new:
+            self.ranges_new = False
+            fresh = now - self.ranges_time <= IR_MAX_AGE_S
+            self.buffer.generator.sense(now - self.start, pose,
+                                        np.where(fresh, self.ranges, np.nan))
+
+    def on_range(self, index: int, msg: Range) -> None:
+        """One IR reading (REP 117: +inf nothing, -inf too near); placed at the next pose."""
+        self.ranges[index] = msg.range
+        self.ranges_time[index] = self.now_s()
+        self.ranges_new = True
 
     def on_timer(self) -> None:
         """Publish the preview, the current point and the mode."""
