@@ -20,8 +20,9 @@ the robot that a curve swings into, is not in them. With the sensors' mounting p
 (``sensor_xy_m``) the guard therefore also sweeps the footprint (a disc of
 ``footprint_radius_m + sweep_margin_m``) along the commanded arc (constant ``v`` and ``w``) for
 ``slowdown_distance_m`` of travel, against the points every sensor sees (side sensors
-included; a reading too near to resolve counts as a point at the sensor itself, which stops a
-side sensor from being driven along an obstacle it is touching). ``s`` is the travel until the disc first touches a point it is closing in on; it
+included). A reading too near to resolve counts as a point at the sensor itself, which stops
+a side sensor from being driven into an obstacle at its flank; a sensor latched in the blind
+zone counts at the distance it last resolved. ``s`` is the travel until the disc first touches a point it is closing in on; it
 counts as a reading of ``s + stop_distance_m - sweep_stop_m``, so the footprint stops
 ``sweep_stop_m`` short of the contact and slows down over the same span as for the beams.
 A point the robot moves away from never stops it, so a robot can always back or turn off.
@@ -143,6 +144,7 @@ class SafetyGuard:
         self._blocked = {1: False, -1: False}
         self._last = np.full(angles.shape, np.inf)
         self.latched = np.zeros(angles.shape, dtype=bool)
+        self.latch_range_m = np.zeros(angles.shape)
         self._away = np.zeros(angles.shape, dtype=int)
         self._set_cones()
 
@@ -182,11 +184,11 @@ class SafetyGuard:
         cfg = self.config
         if self.mounts is None or v == 0.0:
             return math.inf, -1
-        pts, idx = hit_points(ranges, mounts_xy=self.mounts, yaws=self.angles)
-        # too near to resolve (or latched in the blind zone): somewhere between the sensor
-        # and its minimum range; the sensor itself is the worst case
-        near = np.flatnonzero(np.isneginf(np.asarray(ranges, dtype=float)))
-        pts, idx = np.vstack([pts, self.mounts[near]]), np.concatenate([idx, near])
+        # too near to resolve: somewhere between the sensor and its minimum range, and the
+        # sensor itself is the worst case
+        r = np.asarray(ranges, dtype=float)
+        pts, idx = hit_points(np.where(np.isneginf(r), 0.0, r), mounts_xy=self.mounts,
+                              yaws=self.angles)
         if not len(pts):
             return math.inf, -1
         step = 0.01
@@ -217,6 +219,10 @@ class SafetyGuard:
         near_limit = cfg.blind_zone_m + cfg.blind_jump_m
         far = np.where(np.isnan(r), np.inf, r)
         jumped = (self._last <= near_limit) & (far > self._last + cfg.blind_jump_m)
+        # where the sweep places a latched sensor's object: its last resolvable distance
+        # (0 = at the sensor, for a reading too near to resolve)
+        self.latch_range_m = np.where(jumped & ~self.latched, self._last, self.latch_range_m)
+        self.latch_range_m = np.where(np.isneginf(r), 0.0, self.latch_range_m)
         self.latched |= jumped | np.isneginf(r)
         seen = np.isfinite(r) & (r >= cfg.blind_zone_m) & (r <= near_limit) & ~jumped
         # moving away from a sensor (it faces backwards of the motion), or turning: a stopped
@@ -253,7 +259,9 @@ class SafetyGuard:
         d, i = self.nearest(ranges, direction)
         self.swept_m = math.inf
         if cfg.sweep_enabled:
-            swept, j = self.swept_travel(ranges, v, w)
+            # a latched sensor's object stays where the sensor last resolved it
+            swept, j = self.swept_travel(np.where(self.latched, self.latch_range_m, ranges),
+                                         v, w)
             self.swept_m = swept
             equivalent = swept + cfg.stop_distance_m - cfg.sweep_stop_m
             if equivalent < d:

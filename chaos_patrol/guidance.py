@@ -154,6 +154,10 @@ class MappedConfig:
     ir_map_tolerance_m: float = param(0.1, 'an IR hit this near an occupied map cell is the '
                                       'map itself (localisation and range error) [m]',
                                       low=0.0, high=10.0, read_only=True)
+    ir_obstacle_radius_m: float = param(0.15, 'an IR hit is taken as the near side of a round '
+                                        'obstacle of this radius behind it (a beam samples '
+                                        'one point of an object) [m]', low=0.0, high=10.0,
+                                        read_only=True)
 
 
 # ---------------------------------------------------------------------- strategies
@@ -742,25 +746,31 @@ class MappedGuidance(Guidance):
         """IR readings (8,) [m, REP 117] at the robot's pose (x, y, yaw) in the map frame.
 
         Hits farther than ``ir_map_tolerance_m`` from every occupied map cell are obstacles
-        the map lacks: the cells within the inflation of each are blocked for
-        ``ir_memory_s`` (never the robot's own place: the radius stays a lattice step short
-        of it).
+        the map lacks. Each is taken as the near side of a round obstacle of
+        ``ir_obstacle_radius_m``; the cells within that radius plus the inflation of its
+        centre are blocked for ``ir_memory_s`` (never the robot's own place: the radius
+        stays a lattice step short of it).
         """
         c = self.config
         pose = np.asarray(pose, dtype=float)
         if c.ir_memory_s <= 0.0 or not np.all(np.isfinite(pose[:3])):
             return
-        pts, _ = ranging.hit_points(ranges, pose)
+        pts, idx = ranging.hit_points(ranges, pose)
         if not len(pts):
             return
-        pts = pts[self.planner.clearance_at(pts) > c.ir_map_tolerance_m]
+        new = self.planner.clearance_at(pts) > c.ir_map_tolerance_m
+        pts, idx = pts[new], idx[new]
         if not len(pts):
             return
         self.ir_hits += len(pts)
-        gap = np.hypot(pts[:, 0] - pose[0], pts[:, 1] - pose[1]) - self.planner.lattice_m
+        # the obstacle's assumed centre: its radius further along the beam
+        yaw = pose[2] + ranging.SENSOR_YAWS[idx]
+        centres = pts + c.ir_obstacle_radius_m * np.column_stack([np.cos(yaw), np.sin(yaw)])
+        gap = np.hypot(centres[:, 0] - pose[0], centres[:, 1] - pose[1]) - \
+            self.planner.lattice_m
+        radius = np.minimum(c.ir_obstacle_radius_m + self.planner.inflation_m, gap)
         now = max(t, self.t)   # blocks expire on the path's clock, which runs ahead
-        self.layer.mark(pts, np.minimum(self.planner.inflation_m, gap), now + c.ir_memory_s,
-                        now)
+        self.layer.mark(centres, radius, now + c.ir_memory_s, now)
 
     def set_map(self, grid: OccupancyMap, prepared: planning.PlanningGrid | None = None
                 ) -> None:
