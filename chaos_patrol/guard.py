@@ -20,12 +20,14 @@ the robot that a curve swings into, is not in them. With the sensors' mounting p
 (``sensor_xy_m``) the guard therefore also sweeps the footprint (a disc of
 ``footprint_radius_m + sweep_margin_m``) along the commanded arc (constant ``v`` and ``w``) for
 ``slowdown_distance_m`` of travel, against the points every sensor sees (side sensors
-included). A reading too near to resolve counts as a point at the sensor itself, which stops
-a side sensor from being driven into an obstacle at its flank; a sensor latched in the blind
-zone counts at the distance it last resolved. ``s`` is the travel until the disc first touches a point it is closing in on; it
+included). ``s`` is the travel until the disc first touches a point it is closing in on; it
 counts as a reading of ``s + stop_distance_m - sweep_stop_m``, so the footprint stops
 ``sweep_stop_m`` short of the contact and slows down over the same span as for the beams.
 A point the robot moves away from never stops it, so a robot can always back or turn off.
+A reading too near to resolve counts as a point at the sensor itself, which stops a side
+sensor from being driven into an obstacle at its flank; a sensor latched in the blind zone
+(below) counts at the distance it last resolved.
+
 Readings follow REP 117:
 ``+inf`` = nothing in range, ``-inf`` = closer than the minimum range (treated as 0 m), NaN =
 no reading, treated as an obstacle at 0 m when ``unknown_is_obstacle`` (fail safe).
