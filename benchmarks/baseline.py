@@ -12,8 +12,10 @@ Used by ``bench_controller.py --baseline REV`` and ``bench_closed_loop.py --base
 
 from __future__ import annotations
 
+import atexit
 import io
 import re
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -31,7 +33,8 @@ NAME = 'chaos_patrol_baseline'
 def load_baseline(rev: str) -> str:
     """Make ``chaos_patrol`` at git revision ``rev`` importable as ``chaos_patrol_baseline``.
 
-    Returns the package name. Raises SystemExit with git's message if ``rev`` is unknown.
+    Returns the package name; the folder is removed when the process exits. Raises
+    SystemExit with git's message if ``rev`` is unknown.
     """
     try:
         tar = subprocess.run(['git', '-C', str(ROOT), 'archive', rev, 'chaos_patrol'],
@@ -40,6 +43,7 @@ def load_baseline(rev: str) -> str:
         raise SystemExit(f'--baseline: git archive {rev} failed: '
                          f'{exc.stderr.decode().strip()}') from None
     folder = Path(tempfile.mkdtemp(prefix='chaos_patrol_baseline_'))
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
     with tarfile.open(fileobj=io.BytesIO(tar)) as archive:
         archive.extractall(folder, filter='data')
     (folder / 'chaos_patrol').rename(folder / NAME)
