@@ -19,9 +19,9 @@ switching signal. Each strategy has its own parameter section:
   and never stops at a corner. When the robot does not follow (the IR guard stopped it, or it
   made no progress for ``progress_timeout_s`` while the path ran away), the path holds
   (state ``blocked``) for ``hold_s``; then it re-plans from the robot around an obstacle of
-  ``block_radius_m`` assumed just ahead of it (the lattice nodes within that radius plus the
-  inflation stay blocked for ``block_memory_s``), or picks another waypoint when the old one
-  cannot be reached any more (state ``re-planned``).
+  ``block_radius_m`` assumed just ahead of it (the cells within that radius plus the
+  inflation stay blocked in the obstacle layer for ``block_memory_s``), or picks another
+  waypoint when the old one cannot be reached any more (state ``re-planned``).
   The IR readings (:meth:`MappedGuidance.sense`) feed a short-memory obstacle layer
   (:class:`~chaos_patrol.planning.ObstacleLayer`): a point a sensor hits that the map does not
   explain blocks the cells within the inflation around it for ``ir_memory_s``. When newly
