@@ -12,7 +12,11 @@ switching signal. Each strategy has its own parameter section:
   the least recently visited cells at a preferred distance; the path walks a straight leg to
   it. Rectangle only, like ``track``.
 * ``mapped`` (:class:`MappedGuidance`): the waypoints are chosen the same way (the
-  ``waypoint`` section) among the reachable free cells of a map, and each leg is planned
+  ``waypoint`` section) among the reachable free cells of a map or, for the share
+  ``target_fraction`` of the legs that the switching signal's quantile picks, at a point
+  within ``target_radius_m`` of one of the map's targets (the signals pick the target among
+  the ``target_idle_fraction`` longest unvisited, and the point among the stalest half of
+  those near it); a map without targets has coverage legs only. Each leg is planned
   around the obstacles (:mod:`chaos_patrol.planning`), pulled tight and rounded into arcs
   whose turn rate at the path speed stays within ``turn_rate_max_rps``. The path runs at a
   constant speed along the curve, ramps up and down at ``accel_max_mps2``, never reverses
@@ -142,6 +146,18 @@ class MappedConfig:
                                   low=0.01, high=10.0, read_only=True)
     block_memory_s: float = param(60.0, 'how long blocked cells stay out of the plans [s]',
                                   low=0.0, high=1e6, read_only=True)
+    target_fraction: float = param(0.3, 'share of legs, chosen by the switching signal, that '
+                                   'go to one of the map\'s targets instead of a stale cell '
+                                   '(0: the targets are ignored)', low=0.0, high=1.0,
+                                   read_only=True)
+    target_idle_fraction: float = param(0.6, 'a target leg picks among this fraction of the '
+                                        'targets longest unvisited (1: any target, the one '
+                                        'just left included)', low=0.01, high=1.0,
+                                        read_only=True)
+    target_radius_m: float = param(1.0, 'a target leg ends at a point within this distance '
+                                   'of the target, drawn by the signals; being this close '
+                                   'counts as a visit [m]', low=0.05, high=100.0,
+                                   read_only=True)
 
 
 # ---------------------------------------------------------------------- strategies
@@ -366,6 +382,21 @@ class MappedGuidance(Guidance):
         self.reachable = reachable
         x0, y0, x1, y1 = grid.bounds()
         self.memory = VisitMemory((x0, y0), (x1, y1), waypoint, pg.node_xy[reachable])
+        # the map's targets a leg can end at: the reachable nodes near each (targets with
+        # none are left out of the draw)
+        nodes = pg.node_xy[reachable]
+        self.target_xy = np.zeros((0, 2))
+        self.target_points: list[np.ndarray] = []
+        for g in grid.targets if config.target_fraction > 0.0 else ():
+            xy = np.array([g.x, g.y])
+            close = nodes[np.hypot(*(nodes - xy).T) <= config.target_radius_m]
+            if len(close):
+                self.target_xy = np.vstack([self.target_xy, xy])
+                self.target_points.append(close)
+        self.target_visit = np.full(len(self.target_xy), -np.inf)
+        self.target_slots = [self.memory.slot[self._cell_indices(p)] for p in self.target_points]
+        self.target_legs = 0
+        self._to_target = False
         self.speed = speed_mps
         self.dt = sample_period_s
         self.chaos_time_per_s = waypoint.chaos_time_per_switch / switching_period_s
@@ -427,17 +458,27 @@ class MappedGuidance(Guidance):
         blocked = self._blocked_nodes()
         exclude = None
         fallback = None
+        ux, uy, us = view.quantiles()
+        # the switching quantile chooses the kind of leg: a target or a stale cell (whose
+        # band the rest of the quantile chooses)
+        frac = self.config.target_fraction if len(self.target_xy) else 0.0
+        to_target = us < frac
+        self._to_target = to_target
+        us = us / frac if to_target else (us - frac) / (1.0 - frac)
         for attempt in range(8):
-            ux, uy, us = view.quantiles()
+            ux, uy, _ = view.quantiles()
             if attempt:  # later draws: shift the quantiles by the golden ratio
                 ux = (ux + 0.6180339887 * attempt) % 1.0
                 uy = (uy + 0.3819660113 * attempt) % 1.0
-            goal = self.memory.draw(origin, ux, uy, us, exclude)
+            if to_target:
+                goal = self._draw_target(ux, uy)
+            else:
+                goal = self.memory.draw(origin, ux, uy, us, exclude)
             path = self.planner.plan(origin, goal, blocked)
             if path is None:
                 self.failed_plans += 1
                 cell = self.memory.slot[self._cell_index(goal)]
-                if cell >= 0:
+                if cell >= 0 and not to_target:
                     exclude = np.zeros(len(self.memory.cell_id), dtype=bool) \
                         if exclude is None else exclude
                     exclude[cell] = True
@@ -456,6 +497,24 @@ class MappedGuidance(Guidance):
                 return legs
             self.redraws += 1
         return fallback
+
+    def _draw_target(self, ux: float, uy: float) -> np.ndarray:
+        """A point near the target that ``ux`` picks among the ``target_idle_fraction``
+        longest unvisited ones; ``uy`` picks the point."""
+        order = np.argsort(self.target_visit, kind='stable')
+        n = max(1, math.ceil(self.config.target_idle_fraction * len(order) - 1e-9))
+        k = order[min(int(ux * n), n - 1)]
+        points = self.target_points[k]
+        # among the stalest half of the points near it (the visit also covers)
+        age = self.memory.last_visit[self.target_slots[k]]
+        stale = points[age <= np.quantile(age, 0.5, method='lower')]
+        return stale[min(int(uy * len(stale)), len(stale) - 1)].copy()
+
+    def _cell_indices(self, xy) -> np.ndarray:
+        """Flat visit-memory cell index of each point (n, 2) (clipped to the grid)."""
+        ij = np.floor((np.asarray(xy) - self.memory.origin) / self.waypoint.cell_m).astype(int)
+        n = self.memory.n
+        return np.clip(ij[:, 0], 0, n[0] - 1) * n[1] + np.clip(ij[:, 1], 0, n[1] - 1)
 
     def _cell_index(self, xy) -> int:
         ij = np.floor((np.asarray(xy) - self.memory.origin) / self.waypoint.cell_m).astype(int)
@@ -481,6 +540,7 @@ class MappedGuidance(Guidance):
         if legs is None:
             return False
         self.legs += 1
+        self.target_legs += int(self._to_target)
         self.goal = legs[-1]
         self.route.extend(legs[1:])
         return True
@@ -607,6 +667,9 @@ class MappedGuidance(Guidance):
             self.out = self.pts[k - 1] + f * (self.pts[k] - self.pts[k - 1])
         self._trim(k)
         self.memory.visit(self.out, t)
+        if len(self.target_xy):
+            d = np.hypot(*(self.target_xy - self.out).T)
+            self.target_visit[d <= self.config.target_radius_m] = t
         return self.out
 
     def _trim(self, k: int) -> None:
@@ -684,5 +747,6 @@ class MappedGuidance(Guidance):
 
     def status(self) -> dict[str, object]:
         return {'guidance_state': self.state, 'replans': self.replans,
-                'legs': self.legs, 'sharp_corners': self.sharp_corners,
+                'legs': self.legs, 'target_legs': self.target_legs,
+                'sharp_corners': self.sharp_corners,
                 'blocked_nodes': int((self.block_until > self.t).sum())}

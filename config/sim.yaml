@@ -23,8 +23,9 @@
     reference:
       # The secure patrol design of docs/security.md: two hyperchaotic systems, chaotically
       # switched every 5 s; the active mode's signals pick the next waypoint among the least
-      # recently visited reachable cells of the map, joined by legs planned around the
-      # obstacles and rounded into arcs (mapped guidance, docs/maps.md).
+      # recently visited reachable cells of the map or, for a share of the legs, a point near
+      # one of the map's targets; the legs are planned around the obstacles and rounded into
+      # arcs (mapped guidance, docs/maps.md).
       # config/example1.yaml and example2.yaml give the paper's signal-tracking examples.
       systems: [hyper_lorenz, hyper_chen]
       switching_signal: '1.1'
@@ -54,6 +55,9 @@
         corner_radius_m: 0.6
         turn_rate_max_rps: 1.0   # half the controller's w_max_rps
         accel_max_mps2: 0.3      # half the controller's a_max_mps2
+        target_fraction: 0.3     # 30 % of the legs go to a map target (docs/security.md)
+        target_idle_fraction: 0.6  # among the 60 % of targets longest unvisited
+        target_radius_m: 1.0
       map:
         yaml_file: room.yaml     # config/maps/room.yaml: the 10 x 10 m room, obstacle at (6, 4)
         robot_radius_m: 0.15

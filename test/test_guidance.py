@@ -53,7 +53,9 @@ def test_the_mapped_path_is_drivable_constant_speed_bounded_turns_no_reversing(o
     speed = np.hypot(*np.diff(xy, axis=0).T) / dt
     assert speed.max() <= cfg.max_speed_mps + 1e-9
     accel = np.abs(np.diff(speed)) / dt
-    assert accel.max() <= cfg.mapped.accel_max_mps2 + 1e-6
+    # the walker bounds the change of speed along the curve; a sample's chord across the
+    # join of a straight and a tight arc is slightly shorter than the curve (0.2 % measured)
+    assert accel.max() <= cfg.mapped.accel_max_mps2 * 1.01
     # no stop anywhere after the start ramp, hence no stop at a corner
     ramp = cfg.max_speed_mps / cfg.mapped.accel_max_mps2
     assert speed[t[1:] > ramp + 0.1].min() > 0.2 * cfg.max_speed_mps
@@ -163,3 +165,68 @@ def test_preparing_a_map_reuses_a_planning_grid():
     _, xa, _ = a.trajectory(30.0)
     _, xb, _ = SecureReference(cfg, KEY).trajectory(30.0)
     np.testing.assert_array_equal(xa, xb)
+
+
+# ---------------------------------------------------------------------- target legs
+def _visits(xy, dt, targets, radius):
+    """Per target, the start times of the robot's visits (entries into the radius) [s]."""
+    inside = np.hypot(*(xy[None] - targets[:, None]).transpose(2, 0, 1)) <= radius
+    enter = inside[:, 1:] & ~inside[:, :-1]
+    return [np.flatnonzero(row) * dt for row in enter]
+
+
+@pytest.fixture(scope='module')
+def room_targets():
+    grid = load_map('room.yaml')
+    return grid, np.array([(g.x, g.y) for g in grid.targets])
+
+
+def test_target_legs_visit_every_target_often_and_in_no_fixed_order(room_targets):
+    grid, targets = room_targets
+    cfg = shipped_design()
+    assert cfg.mapped.target_fraction == 0.3
+    radius = cfg.mapped.target_radius_m
+    runs = {}
+    for fraction in (0.0, 0.3, 1.0):
+        c = shipped_design(mapped={'target_fraction': fraction})
+        gen = SecureReference(c, KEY, grid=grid)
+        t, xy, _ = gen.trajectory(1200.0)
+        status = gen.guidance.status()
+        runs[fraction] = (_visits(xy, c.sample_period_s, targets, radius), status)
+    assert runs[0.0][1]['target_legs'] == 0
+    assert runs[1.0][1]['target_legs'] == runs[1.0][1]['legs']
+    # the share of target legs follows target_fraction (the switching signal's quantile)
+    share = runs[0.3][1]['target_legs'] / runs[0.3][1]['legs']
+    assert 0.15 < share < 0.45
+    # the more target legs, the more visits, and every target gets them
+    total = {f: sum(len(v) for v in r[0]) for f, r in runs.items()}
+    assert total[0.0] < total[0.3] < total[1.0]
+    assert min(len(v) for v in runs[1.0][0]) >= 2 * min(len(v) for v in runs[0.0][0])
+    # no fixed order: the target visited after a given one varies
+    visits = runs[1.0][0]
+    order = sorted((s, k) for k, times in enumerate(visits) for s in times)
+    seq = [k for _, k in order]
+    following = {a: {b for x, b in zip(seq, seq[1:]) if x == a} for a in set(seq)}
+    assert all(len(v) >= 2 for v in following.values())
+    # return times are spread (a periodic patrol's would not be)
+    gaps = np.concatenate([np.diff(v) for v in visits])
+    assert np.std(gaps) > 0.3 * np.mean(gaps)
+
+
+def test_a_map_without_targets_keeps_the_coverage_waypoints(room_targets):
+    grid, _ = room_targets
+    bare = type(grid)(grid.occupied, grid.resolution, grid.origin, (), grid.name)
+    _, a, _ = SecureReference(shipped_design(), KEY, grid=bare).trajectory(300.0)
+    _, b, _ = SecureReference(shipped_design(mapped={'target_fraction': 0.0}), KEY,
+                              grid=grid).trajectory(300.0)
+    np.testing.assert_array_equal(a, b)
+    _, c, _ = SecureReference(shipped_design(), KEY, grid=grid).trajectory(300.0)
+    assert np.max(np.hypot(*(a - c).T)) > 1.0
+
+
+@pytest.mark.parametrize('key, value', [('target_fraction', 1.5), ('target_fraction', -0.1),
+                                        ('target_idle_fraction', 0.0),
+                                        ('target_radius_m', 0.0)])
+def test_bad_target_settings_are_refused_by_name(key, value):
+    with pytest.raises(ConfigError, match=key):
+        shipped_design(mapped={key: value})

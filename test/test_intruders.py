@@ -154,3 +154,21 @@ def test_restart_check_tells_one_nonce_from_two_and_two_starts_from_two_keys():
     assert dist['same_key']['mean'] == pytest.approx(dist['other_key']['mean'], rel=0.35)
     low, high = rs['difference_m']['ci95']
     assert low < 0.0 < high
+
+
+def test_the_evaluated_chaotic_patrol_is_the_shipped_design(config_dir):
+    """One definition: the security evaluation's chaotic path on a map is config/sim.yaml's
+    reference design (guidance, chaos, waypoint and mapped sections alike)."""
+    from chaos_patrol.config import load_yaml, ros_section
+    from chaos_patrol.reference import ReferenceConfig
+    section = ros_section(load_yaml(config_dir / 'sim.yaml'), 'reference_node')['reference']
+    shipped = build(ReferenceConfig, section, 'reference')
+    evaluated = sec.load_config({'map_file': str(config_dir / 'maps' / 'office.yaml'),
+                                 'observer_skill': False, 'paths': ['chaotic']}
+                                ).generator_config()
+    for name in ('systems', 'switching_signal', 'mode_thresholds', 'mode_x_signals',
+                 'mode_y_signals', 'switching_period_s', 'mapping', 'randomize_table',
+                 'randomize_thresholds', 'threshold_jitter', 'chaos_step', 'time_scale',
+                 'guidance', 'max_speed_mps', 'waypoint', 'mapped'):
+        assert getattr(evaluated, name) == getattr(shipped, name), name
+    assert evaluated.mapped.target_fraction > 0.0

@@ -32,6 +32,7 @@ from chaos_patrol.evaluation import baselines as bl
 from chaos_patrol.evaluation import coverage as cov
 from chaos_patrol.evaluation import intruders as itr
 from chaos_patrol.evaluation import observers as obs
+from chaos_patrol.evaluation import reach
 from chaos_patrol.reference import ReferenceConfig, SecureReference
 
 CHAOTIC = 'chaotic'
@@ -484,11 +485,24 @@ def run(cfg: SecurityConfig, progress: Callable[[str], None] | None = None,
     results = {p: evaluate_path(cfg, p, progress, key) for p in cfg.paths}
     out: dict[str, Any] = {'config': to_dict(cfg), 'targets_xy_m': cfg.targets().tolist(),
                            'target_names': cfg.target_names(), 'paths': results}
+    if cfg.map_file:
+        out['bounds'] = physical_bounds(cfg)
     if CHAOTIC in cfg.paths:
         out['key_sensitivity'] = key_sensitivity(cfg, progress, key)
         out['restart'] = restart_independence(cfg, progress, key)
         out['targets'] = check_targets(cfg, out)
     return out
+
+
+def physical_bounds(cfg: SecurityConfig) -> list[dict[str, Any]]:
+    """Per attack duration, what no patrol of one robot at ``speed_mps`` can beat on the
+    map (:mod:`.reach`): the reach and visit bounds on the weakest-target capture
+    probability."""
+    space, ic = cfg.space(), cfg.intrusion
+    rows = reach.bounds(space.planner, space.nodes, cfg.targets(), ic.radius_m,
+                        cfg.speed_mps, ic.attack_durations_s, ic.attack_fraction)
+    return [{**dataclasses.asdict(b), 'bound': b.bound, 'n_targets': len(cfg.targets())}
+            for b in rows]
 
 
 def check_targets(cfg: SecurityConfig, result: dict[str, Any]) -> dict[str, Any]:
@@ -502,6 +516,7 @@ def check_targets(cfg: SecurityConfig, result: dict[str, Any]) -> dict[str, Any]
                      'target': cfg.coverage_target, 'secondary': cfg.coverage_target == 0.0,
                      'met': chaotic['coverage']['mean'] >= cfg.coverage_target}}
     rwp = result['paths'].get('random_waypoints')
+    bound = {b['attack_s']: b['bound'] for b in result.get('bounds', [])}
     if rwp is not None:
         rows = []
         for d, ours in chaotic['capture'].items():
@@ -512,9 +527,12 @@ def check_targets(cfg: SecurityConfig, result: dict[str, Any]) -> dict[str, Any]
                          'chaotic_ci95': ours['best']['ci95'],
                          'random_waypoints': theirs['mean'],
                          'random_waypoints_ci95': theirs['ci95'],
-                         'difference_ci95': [low, high], 'met': bool(low > 0.0)})
-        targets['capture_vs_random_waypoints'] = {'rows': rows,
-                                                  'met': all(r['met'] for r in rows)}
+                         'difference_ci95': [low, high], 'met': bool(low > 0.0),
+                         # no patrol can beat another where the bound is 0
+                         'possible': bound.get(float(d), 1.0) > 0.0})
+        targets['capture_vs_random_waypoints'] = {
+            'rows': rows, 'met': all(r['met'] for r in rows),
+            'met_where_possible': all(r['met'] for r in rows if r['possible'])}
         rows = []
         for h in cfg.observer.horizons_s if cfg.observer_skill else ():
             if h < cfg.skill_horizon_s:
@@ -559,6 +577,24 @@ def capture_markdown(result: dict[str, Any]) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def bounds_markdown(result: dict[str, Any]) -> list[str]:
+    """The physical bounds of :func:`physical_bounds` as markdown lines (none without)."""
+    rows = result.get('bounds')
+    if not rows:
+        return []
+    lines = ['Physical bounds for any patrol of one robot (`reach`; 0: no patrol can beat '
+             'another):', '',
+             '| D [s] | v D [m] | a point with every target in reach | least out-of-reach '
+             'time of the worst target f* | reach bound | discs one D can meet | visit bound '
+             '| bound |', '|---|---|---|---|---|---|---|---|']
+    for b in rows:
+        lines.append(f'| {b["attack_s"]:g} | {b["budget_m"]:.1f} | '
+                     f'{_yes(b["all_in_reach"])} | {b["least_unreachable"]:.3f} | '
+                     f'{b["reach_bound"]:.3f} | {b["most_discs"]} of {b["n_targets"]} | '
+                     f'{b["visit_bound"]:.3f} | **{b["bound"]:.3f}** |')
+    return lines + ['']
+
+
 def _ci(s: dict[str, Any]) -> str:
     low, high = s['ci95']
     return f'{s["mean"]:.3f} [{low:.3f}, {high:.3f}]'
@@ -570,6 +606,7 @@ def markdown(result: dict[str, Any]) -> str:
     horizons = list(next(iter(paths.values()))['best_skill'])
     lines = ['Weakest-target capture probability (mean over keys [95 % interval]):', '',
              capture_markdown(result),
+             *bounds_markdown(result),
              f'| path | mean speed [m/s] | coverage at {result["config"]["duration_s"]:g} s '
              '(min) | coverage at '
              f'{next(iter(paths.values()))["coverage"]["whole_track_s"]:g} s | idleness mean '
@@ -608,9 +645,11 @@ def markdown(result: dict[str, Any]) -> str:
                   f'{"(figure only)" if c["secondary"] else _yes(c["met"])} |']
         for row in t.get('capture_vs_random_waypoints', {}).get('rows', []):
             low, high = row['difference_ci95']
+            met = _yes(row['met']) if row.get('possible', True) else \
+                f'{_yes(row["met"])} (impossible: bound 0)'
             lines.append(f'| capture, D={row["attack_s"]:g} s, best intruder: above random '
                          f'waypoints | {row["chaotic"]:.3f} vs {row["random_waypoints"]:.3f}'
-                         f' (difference [{low:.3f}, {high:.3f}]) | {_yes(row["met"])} |')
+                         f' (difference [{low:.3f}, {high:.3f}]) | {met} |')
         for row in t.get('skill_vs_random_waypoints', {}).get('rows', []):
             lines.append(f'| (secondary) best skill at h={row["horizon_s"]:g} s <= random '
                          f'waypoints | '
