@@ -5,7 +5,8 @@ The adversarial-patrolling view (Agmon, Kaminka and Kraus, JAIR 2011; the intrud
 warehouse) the chaotic patrol (mapped guidance) and the obstacle-aware baselines (random
 waypoints, random walk, lawnmower through the same planner, same speed 0.2 m/s, same start)
 are watched at 2 Hz with 0.1 m noise by intruders who go for the map's targets (detection
-radius 1.5 m, attacks of 60, 120 and 300 s). 10 keys (baselines: 10 seeds), tracks at 10 Hz;
+radius 1.5 m, attacks of 60, 120 and 300 s), with the physical bounds no patrol of one robot
+can beat (:mod:`chaos_patrol.evaluation.reach`). 10 keys (baselines: 10 seeds), tracks at 10 Hz;
 the intruders learn on the first half of a 1 h (room) or 2 h (office, warehouse) track and
 attack in the second. Targets:
 
@@ -22,6 +23,8 @@ Prints the tables and the target checks, never fails on them::
 
     nice -n 19 scripts/dev.sh python benchmarks/bench_security.py             # the maps
     nice -n 19 scripts/dev.sh python benchmarks/bench_security.py --map room
+    nice -n 19 scripts/dev.sh python benchmarks/bench_security.py --map office \
+        --paths chaotic,random_waypoints
     nice -n 19 scripts/dev.sh python benchmarks/bench_security.py --rectangle
     scripts/dev.sh python benchmarks/bench_security.py --quick --map room      # indicative
 
@@ -76,6 +79,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', help='also write <name>/security.json and .md here')
     parser.add_argument('--map', choices=[*MAPS, 'all'], default='all',
                         help='shipped map to evaluate (default: all)')
+    parser.add_argument('--paths', help='comma-separated paths to evaluate (default: '
+                        f'{",".join(MAP_SCENARIO["paths"])}); the baselines do not depend on '
+                        'the chaotic design, so a design change needs only '
+                        'chaotic,random_waypoints')
     parser.add_argument('--rectangle', action='store_true',
                         help='the issue-5 rectangle scenario with observer skill instead')
     ns = parser.parse_args(argv)
@@ -84,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     else:
         names = list(MAPS) if ns.map == 'all' else [ns.map]
         runs = {n: map_scenario(n, ns.quick) for n in names}
+        if ns.paths:
+            for settings in runs.values():
+                settings['paths'] = ns.paths.split(',')
     for name, settings in runs.items():
         cfg = sec.load_config(settings)
         t0 = time.monotonic()

@@ -573,7 +573,7 @@ class MappedGuidance(Guidance):
             if centre is None:
                 done = (p_in, p_out, None, radius)
                 break
-            arc = planning.arc_points(p_in, centre, turn, radius, self.spacing)
+            arc = planning.arc_points(p_in, centre, turn, radius, self._arc_spacing(radius))
             if self._usable(arc):
                 done = (p_in, p_out, arc, radius)
                 break
@@ -597,6 +597,12 @@ class MappedGuidance(Guidance):
             self._append(arc[1:], min(self.speed, self.config.turn_rate_max_rps * radius))
         self.route = [np.asarray(p_out, dtype=float)] + self.route[2:]
         return True
+
+    def _arc_spacing(self, radius: float) -> float:
+        """Spacing of an arc's stored points: at most one sample's travel at the arc's speed
+        (a tight arc is driven slower), so the heading turns at every sample, not in steps."""
+        v = min(self.speed, self.config.turn_rate_max_rps * radius)
+        return max(1e-4, min(self.spacing, v * self.dt))
 
     def _pivot(self, a, v, b):
         """A turn that starts at the corner ``v`` itself and swings out (a U-turn at a dead
@@ -622,7 +628,8 @@ class MappedGuidance(Guidance):
                 if phi * side < 0:
                     phi += side * 2 * math.pi
             else:
-                arc = planning.arc_points(v, centre, phi, radius, self.spacing)
+                arc = planning.arc_points(v, centre, phi, radius,
+                                         self._arc_spacing(radius))
                 if self._usable(arc) and \
                         self.planner.segment_clearance(arc[-1], b) >= self.planner.inflation_m:
                     return arc, radius
