@@ -629,7 +629,7 @@ class MappedGuidance(Guidance):
                     phi += side * 2 * math.pi
             else:
                 arc = planning.arc_points(v, centre, phi, radius,
-                                         self._arc_spacing(radius))
+                                          self._arc_spacing(radius))
                 if self._usable(arc) and \
                         self.planner.segment_clearance(arc[-1], b) >= self.planner.inflation_m:
                     return arc, radius
