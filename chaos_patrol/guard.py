@@ -13,16 +13,33 @@ takes the nearest reading ``d`` among them:
 * otherwise unchanged (state ``clear``).
 
 A stopped direction resumes only when ``d > stop_distance_m + resume_margin_m`` (hysteresis,
-so noise at the threshold does not make the robot stutter). Readings follow REP 117:
+so noise at the threshold does not make the robot stutter).
+
+The two forward beams are parallel and narrow: an obstacle approached off-centre, or one beside
+the robot that a curve swings into, is not in them. With the sensors' mounting positions
+(``sensor_xy_m``) the guard therefore also sweeps the footprint (a disc of
+``footprint_radius_m + sweep_margin_m``) along the commanded arc (constant ``v`` and ``w``) for
+``slowdown_distance_m`` of travel, against the points every sensor sees (side sensors
+included). ``s`` is the travel until the disc first touches a point it is closing in on; it
+counts as a reading of ``s + stop_distance_m - sweep_stop_m``, so the footprint stops
+``sweep_stop_m`` short of the contact and slows down over the same span as for the beams.
+A point the robot moves away from never stops it, so a robot can always back or turn off.
+A reading too near to resolve counts as a point at the sensor itself, which stops a side
+sensor from being driven into an obstacle at its flank; a sensor latched in the blind zone
+(below) counts at the distance it last resolved.
+
+Readings follow REP 117:
 ``+inf`` = nothing in range, ``-inf`` = closer than the minimum range (treated as 0 m), NaN =
 no reading, treated as an obstacle at 0 m when ``unknown_is_obstacle`` (fail safe).
 
 The Sharp sensor's blind zone: below about 7 cm its output voltage falls again, so an object
 that comes closer than the minimum range reads as far away (or as nothing), not as near. A
 sensor whose reading jumps from near (at most ``blind_zone_m + blind_jump_m``) to more than
-``blind_jump_m`` farther in one reading is therefore *latched*: it counts as an obstacle at
-0 m until it sees the object again at a resolvable near distance, or until the robot has
-moved away from it (or turned on the spot) for ``blind_release_steps`` commands.
+``blind_jump_m`` farther in one reading, or that reads "too close" (``-inf``), is therefore
+*latched*: it counts as an obstacle at 0 m until the robot has moved away from it (or turned
+on the spot) for ``blind_release_steps`` commands. Nothing the sensor reads releases it: in the
+fold an object creeping from 4 cm to contact reads 13 cm, 16 cm, 20 cm, ... up to "nothing",
+exactly like one walking away from 13 cm, so only the robot's own motion tells them apart.
 Pure numpy; no ROS.
 """
 
@@ -34,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from chaos_patrol.config import ConfigError, param
+from chaos_patrol.ranging import hit_points
 
 STATES = ('disabled', 'clear', 'slowing', 'stopped')
 
@@ -64,6 +82,15 @@ class GuardConfig:
     blind_release_steps: int = param(20, 'commands moving away from (or turning in place '
                                      'before) a latched sensor that release it',
                                      low=1, high=10000)
+    sweep_enabled: bool = param(True, 'also sweep the footprint along the commanded arc '
+                                'against the points all sensors see (needs the sensor '
+                                'positions)')
+    footprint_radius_m: float = param(0.12, 'radius of the robot\'s footprint disc [m]',
+                                      low=0.0, high=10.0)
+    sweep_margin_m: float = param(0.02, 'margin added to the footprint for the sweep [m]',
+                                  low=0.0, high=1.0)
+    sweep_stop_m: float = param(0.08, 'stop when the swept footprint would touch a seen point '
+                                'within this travel [m]', low=0.0, high=10.0)
 
     def __post_init__(self):
         if self.stop_distance_m >= self.slowdown_distance_m:
@@ -81,6 +108,8 @@ class SafetyGuard:
     sensor_angles_rad : array_like, shape (n,)
         Mounting yaw of each sensor in base_link (0 = straight ahead, CCW positive), in the
         order of the ``ranges`` passed to :meth:`filter`.
+    sensor_xy_m : array_like, shape (n, 2), optional
+        Mounting position of each sensor in base_link [m]; without it, no footprint sweep.
 
     Attributes
     ----------
@@ -97,11 +126,19 @@ class SafetyGuard:
         How many times the guard went into ``stopped``.
     """
 
-    def __init__(self, config: GuardConfig, sensor_angles_rad) -> None:
+    def __init__(self, config: GuardConfig, sensor_angles_rad, sensor_xy_m=None) -> None:
         angles = np.asarray(sensor_angles_rad, dtype=float).reshape(-1)
         if angles.size == 0 or not np.all(np.isfinite(angles)):
             raise ConfigError('sensor_angles_rad: expected a non-empty list of finite angles')
         self.angles = angles
+        self.mounts = None
+        if sensor_xy_m is not None:
+            xy = np.asarray(sensor_xy_m, dtype=float)
+            if xy.shape != (angles.size, 2) or not np.all(np.isfinite(xy)):
+                raise ConfigError(f'sensor_xy_m: expected {angles.size} finite (x, y) '
+                                  f'positions, got shape {xy.shape}')
+            self.mounts = xy
+        self.swept_m = math.inf
         self.config = config
         self.state = 'clear' if config.enabled else 'disabled'
         self.nearest_m = math.inf
@@ -111,6 +148,7 @@ class SafetyGuard:
         self._blocked = {1: False, -1: False}
         self._last = np.full(angles.shape, np.inf)
         self.latched = np.zeros(angles.shape, dtype=bool)
+        self.latch_range_m = np.zeros(angles.shape)
         self._away = np.zeros(angles.shape, dtype=int)
         self._set_cones()
 
@@ -143,6 +181,39 @@ class SafetyGuard:
             return math.inf, -1
         return float(d[i]), i
 
+    def swept_travel(self, ranges, v: float, w: float) -> tuple[float, int]:
+        """Travel [m] along the arc of (v, w) before the footprint (plus margin) touches a
+        point a sensor sees and that it closes in on, and that sensor's index; (inf, -1) if
+        none within ``slowdown_distance_m``."""
+        cfg = self.config
+        if self.mounts is None or v == 0.0:
+            return math.inf, -1
+        # too near to resolve: somewhere between the sensor and its minimum range, and the
+        # sensor itself is the worst case
+        r = np.asarray(ranges, dtype=float)
+        pts, idx = hit_points(np.where(np.isneginf(r), 0.0, r), mounts_xy=self.mounts,
+                              yaws=self.angles)
+        if not len(pts):
+            return math.inf, -1
+        step = 0.01
+        s = np.arange(0.0, cfg.slowdown_distance_m + step, step)
+        kappa = w / abs(v)
+        sign = 1.0 if v > 0.0 else -1.0
+        if abs(kappa) < 1e-9:
+            cx, cy = sign * s, np.zeros_like(s)
+        else:
+            cx = sign * np.sin(kappa * s) / kappa
+            cy = sign * (1.0 - np.cos(kappa * s)) / kappa
+        d = np.hypot(pts[:, 0, None] - cx[None, :], pts[:, 1, None] - cy[None, :])
+        reach = cfg.footprint_radius_m + cfg.sweep_margin_m
+        touch = (d[:, 1:] < reach) & (d[:, 1:] < d[:, :-1])
+        hit = touch.any(axis=1)
+        if not hit.any():
+            return math.inf, -1
+        first = np.where(hit, np.argmax(touch, axis=1), len(s))
+        k = int(np.argmin(first))
+        return float(s[first[k]]), int(idx[k])
+
     def _blind_zone(self, ranges, v: float, w: float) -> np.ndarray:
         """Readings with latched (blind-zone) sensors at 0 m; updates the latches."""
         cfg = self.config
@@ -152,15 +223,18 @@ class SafetyGuard:
         near_limit = cfg.blind_zone_m + cfg.blind_jump_m
         far = np.where(np.isnan(r), np.inf, r)
         jumped = (self._last <= near_limit) & (far > self._last + cfg.blind_jump_m)
+        # where the sweep places a latched sensor's object: its last resolvable distance
+        # (0 = at the sensor, for a reading too near to resolve)
+        self.latch_range_m = np.where(jumped & ~self.latched, self._last, self.latch_range_m)
+        self.latch_range_m = np.where(np.isneginf(r), 0.0, self.latch_range_m)
         self.latched |= jumped | np.isneginf(r)
-        seen = np.isfinite(r) & (r >= cfg.blind_zone_m) & (r <= near_limit) & ~jumped
         # moving away from a sensor (it faces backwards of the motion), or turning: a stopped
         # robot's command turns it on the spot, which sweeps the sensor off the object
         away = np.full(self.angles.shape, w != 0.0)
         if v != 0.0:
             away |= self._cone[-1 if v > 0.0 else 1]
         self._away = np.where(self.latched & away, self._away + 1, 0)
-        release = seen | (self._away >= cfg.blind_release_steps)
+        release = self._away >= cfg.blind_release_steps
         self.latched &= ~release
         self._away[~self.latched] = 0
         self._last = np.where(np.isneginf(r), 0.0, far)
@@ -186,6 +260,15 @@ class SafetyGuard:
             return v, w
         direction = 1 if v > 0.0 else -1
         d, i = self.nearest(ranges, direction)
+        self.swept_m = math.inf
+        if cfg.sweep_enabled:
+            # a latched sensor's object stays where the sensor last resolved it
+            swept, j = self.swept_travel(np.where(self.latched, self.latch_range_m, ranges),
+                                         v, w)
+            self.swept_m = swept
+            equivalent = swept + cfg.stop_distance_m - cfg.sweep_stop_m
+            if equivalent < d:
+                d, i = equivalent, j
         self.nearest_m, self.nearest_index = d, i
         if self._blocked[direction]:
             if d > cfg.stop_distance_m + cfg.resume_margin_m:
@@ -210,4 +293,4 @@ class SafetyGuard:
         """Key/values for diagnostics."""
         return {'guard_state': self.state, 'guard_nearest_m': self.nearest_m,
                 'guard_nearest_sensor': self.nearest_index, 'guard_scale': self.scale,
-                'guard_stops': self.stops}
+                'guard_stops': self.stops, 'guard_swept_m': self.swept_m}

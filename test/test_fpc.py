@@ -102,6 +102,32 @@ def test_horizon_prediction_matches_loop_oracle(kind, delay, near_edge):
     np.testing.assert_allclose(fast, slow, rtol=1e-11, atol=1e-12)
 
 
+def test_horizon_prediction_does_not_depend_on_earlier_calls():
+    """The scratch arrays kept per population size carry nothing from one call to the next:
+    not a non-finite control, not another population size, not the previous inputs."""
+    rng = np.random.default_rng(5)
+    fls = IntervalType3FLS()
+    delay = 3
+    used, fresh = (HorizonPredictor(fls, 0.9, 10, delay) for _ in range(2))
+    hist = 0.2 * rng.normal(size=(2, 3 * delay + 1))
+    theta = rng.uniform(-1, 1, (2, fls.n_params))
+    nu = rng.uniform(-1, 1, (2, 5))
+    for model in (used, fresh):
+        model.set_inputs(np.zeros(2), 2.0)
+        model.prepare(theta, model.memberships(hist))
+    bad = nu.copy()
+    bad[0, 1] = np.nan
+    bad[1, 3] = np.inf
+    used.predict(hist[:, 0] + 0.1, np.array([0.3, np.nan]), bad, f_bound=1.0)
+    used.predict(hist[:, 0], np.zeros(2), rng.uniform(-1, 1, (2, 9)))
+    expected = fresh.predict(hist[:, 0], np.array([0.1, -0.2]), nu, f_bound=1.0)
+    got = used.predict(hist[:, 0], np.array([0.1, -0.2]), nu, f_bound=1.0)
+    np.testing.assert_array_equal(got, expected)
+    got[:] = 0.0                               # the result is the caller's own array
+    np.testing.assert_array_equal(
+        used.predict(hist[:, 0], np.array([0.1, -0.2]), nu, f_bound=1.0), expected)
+
+
 def test_bbo_step_matches_loop_oracle():
     rng = np.random.default_rng(41)
     C, N, P = 2, 10, 32
@@ -129,7 +155,7 @@ def test_bbo_step_matches_loop_oracle():
 def test_controller_step_matches_oracle_for_the_predictive_part():
     """A real controller step: the tuned population equals the loop oracle's."""
     cfg = FPCConfig(population=4, generations=1, horizon_steps=6, delay_samples=2,
-                    fractional_order=0.9, corner_lookahead_s=0.0)
+                    fractional_order=0.9, corner_lookahead_s=0.0, loop_delay_s=0.0)
     ctrl = FuzzyPredictiveController(cfg, Limits(), 't2')
     twin = BBO(cfg.population, -1.0, 1.0, cfg.migration_eta, cfg.mutation_rate,
                cfg.mutation_scale, seed=cfg.seed)
@@ -163,7 +189,9 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
     xi_g = ctrl.fls.regressor(z)
     centre = ctrl.position_center_m / ell
     scale = ctrl.position_halfspan_m / ell
-    target = lead[1:] / ell
+    x_h = DT * np.arange(1, cfg.horizon_steps + 1)
+    excess = x_h ** q / math.gamma(q + 1.0) - x_h      # the model's motion under nu_ff
+    target = lead[1:] / ell + excess[:, None] * nu_ff
 
     def cost_of_value(c, g):
         nu = min(max(g + nu_c[c] + nu_ff[c], -1.0), 1.0)
@@ -177,6 +205,23 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
                                cfg.mutation_rate, twin.mutation_sigma, -1.0, 1.0)
     np.testing.assert_allclose(ctrl.population, slow_pop, rtol=1e-12, atol=1e-14)
     assert not np.allclose(ctrl.population, pop0)            # the step did tune something
+
+
+def test_the_feed_forward_excess_is_what_the_horizon_model_adds_to_the_kinematics():
+    """With f = 0 the horizon model moves a held nu by (x h)^q / Gamma(q + 1) (the ABM
+    predictor-corrector is exact on constants); the controller's excess is that minus x h."""
+    cfg = FPCConfig()
+    ctrl = FuzzyPredictiveController(cfg, Limits(), 't3')
+    ctrl.step([5.0, 5.0, 0.0], circle(DT * np.arange(31)), DT)
+    model = ctrl.horizon
+    model.prepare(np.zeros((2, ctrl.fls.n_params)), ctrl.estimator.hist_memb)
+    nu = np.array([[0.6, -0.2], [0.3, 0.9]])
+    y0 = np.array([16.0, 17.0])
+    Y = model.predict(y0, np.zeros(2), nu)
+    x_h = DT * np.arange(1, cfg.horizon_steps + 1)
+    np.testing.assert_allclose(Y[1:] - y0[None, :, None],
+                               (ctrl._ff_model_excess + x_h)[:, None, None] * nu[None],
+                               rtol=1e-9)
 
 
 # --------------------------------------------------------------------------- estimator
@@ -341,3 +386,56 @@ def test_the_position_inputs_span_the_patrol_area():
     np.testing.assert_allclose(fixed.position_center_m, [1.0, 2.0])
     with pytest.raises(ConfigError, match='patrol_area_m'):
         FuzzyPredictiveController(FPCConfig(), Limits(), 't3', area=(0, 0, -1, 3))
+
+
+# --------------------------------------------------------------------------- loop delay
+def figure_eight(t, centre=(5.0, 5.0)):
+    t = np.asarray(t, dtype=float)
+    return np.stack([centre[0] + 1.0 * np.sin(0.15 * t + math.pi / 2),
+                     centre[1] + 0.6 * np.sin(0.3 * t)], axis=-1)
+
+
+def _delayed_rmse(cfg, delay_steps, steps=1500):
+    """Steady RMSE of the axle on a unicycle that executes each command delay_steps late."""
+    ctrl = FuzzyPredictiveController(cfg, Limits(), 't3')
+    limits = Limits()
+    H = 30
+    pose = np.array([*figure_eight(0.0), math.pi / 2])
+    queue = [np.zeros(2)] * delay_steps
+    prev = np.zeros(2)
+    errors = []
+    for n in range(steps):
+        t = n * DT
+        cmd = limit_command(ctrl.step(pose, figure_eight(t + DT * np.arange(H + 1)), DT),
+                            prev, limits, DT)
+        prev = cmd
+        queue.append(cmd)
+        v, w = queue.pop(0)
+        pose = pose + DT * np.array([v * math.cos(pose[2]), v * math.sin(pose[2]), w])
+        errors.append(np.hypot(*(pose[:2] - figure_eight(t + DT))))
+    return float(np.sqrt(np.mean(np.square(errors[500:])))), ctrl
+
+
+def test_the_delay_prediction_and_its_online_estimate_undo_a_dead_time():
+    """With a 0.2 s dead time the prediction at the true delay tracks better than none,
+    and the online estimate, started at the 0.05 s default, finds the delay."""
+    off = dataclasses.replace(FPCConfig(), loop_delay_s=0.0, loop_delay_estimate=False)
+    exact = dataclasses.replace(off, loop_delay_s=0.2)
+    rmse_off, _ = _delayed_rmse(off, 10)
+    rmse_exact, _ = _delayed_rmse(exact, 10)
+    rmse_online, ctrl = _delayed_rmse(FPCConfig(), 10)
+    assert rmse_exact < 0.8 * rmse_off
+    assert rmse_online < 0.8 * rmse_off
+    assert abs(ctrl.delay.delay_s - 0.2) < 0.01
+
+
+def test_the_centred_lead_shrinks_its_chord_symmetrically_at_the_end_of_the_preview():
+    """On a circle the lead stays on the tangent even where the preview ends early."""
+    m, n, d = 20, 11, 0.2
+    t = DT * np.arange(-m, n + m)
+    path = circle(t, radius=1.5, omega=0.1)
+    tangent = np.stack([-np.sin(0.1 * t[m:m + n]), np.cos(0.1 * t[m:m + n])], axis=1)
+    for last in (m + n + 5, m + n - 1, m + 3):
+        lead = lead_reference_centred(path, m, n, d, 0.0, last_row=last)
+        good = m + np.arange(n) < last          # rows with a chord of at least one row
+        np.testing.assert_allclose(lead[good], (path[m:m + n] + d * tangent)[good], atol=1e-12)

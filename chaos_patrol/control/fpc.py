@@ -45,6 +45,7 @@ import numpy as np
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.control.base import Limits, PreviewSanitizer, limit_command
 from chaos_patrol.control.bbo import BBO
+from chaos_patrol.control.delay import LoopDelayEstimator, LoopDelayPredictor
 from chaos_patrol.control.estimator import FractionalEstimator
 from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import N_INPUTS, make_fls
@@ -121,6 +122,16 @@ class FPCConfig:
     predictive_part: str = param('bbo', 'u_p: bbo (tuned over the horizon), fixed (the '
                                  'initial population, never tuned) or off (u_p = 0)',
                                  choices=('bbo', 'fixed', 'off'))
+    loop_delay_s: float = param(0.05, 'loop delay D, transport delay plus motor lag: the '
+                                'pose is predicted D ahead with the commands already sent '
+                                'and steered to the reference of t + D (a Smith predictor, '
+                                'chaos_patrol.control.delay); 0 = off [s]',
+                                low=0.0, high=1.0)
+    loop_delay_estimate: bool = param(True, 'estimate the loop delay online from the '
+                                      'commands and the measured heading, starting at '
+                                      'loop_delay_s (chaos_patrol.control.delay)')
+    loop_delay_max_s: float = param(0.25, 'largest loop delay the online estimate may '
+                                    'find [s]', low=0.0, high=1.0)
     offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
@@ -220,6 +231,10 @@ class FuzzyPredictiveController:
             self.fls, self.horizon.memberships, 2, q, cfg.memory_window, cfg.delay_samples,
             cfg.adaptation_rate, cfg.observer_gain, cfg.theta_f_bound)
         self._preview_rows = cfg.horizon_steps + 1
+        self._max_delay_s = (max(cfg.loop_delay_max_s, cfg.loop_delay_s)
+                             if cfg.loop_delay_estimate else cfg.loop_delay_s)
+        self.delay = LoopDelayPredictor(cfg.loop_delay_s, self._max_delay_s)
+        self.delay_estimator = None
         self.output_spread = output_spread(self.fls, cfg.t2_alpha, cfg.mf_half_width)
         self.reset()
 
@@ -235,6 +250,11 @@ class FuzzyPredictiveController:
         spread = min(1.0, cfg.init_spread * k) * cfg.theta_g_bound
         self.population = rng.uniform(-spread, spread, (2, cfg.population, P))
         self.estimator.reset()
+        self.delay.reset()
+        self.delay.delay_s = cfg.loop_delay_s
+        if self.delay_estimator is not None:
+            self.delay_estimator.reset()
+        self._lead_shift = np.zeros(2)
         self._de_op = GLOperator(q, cfg.memory_window, (2,))
         self._ie_op = GLOperator(-q, cfg.memory_window, (2,))
         self._dt = cfg.nominal_period_s
@@ -254,13 +274,33 @@ class FuzzyPredictiveController:
         """Rebuild what depends on the control period: ABM tables and the look-ahead rows."""
         self._dt = h
         self.horizon.set_step(h)
-        rows = int(round(self.config.corner_lookahead_s / h))
-        if self._preview is None or rows != self._lookahead_rows:
+        cfg = self.config
+        rows = int(round(cfg.corner_lookahead_s / h))
+        if cfg.loop_delay_estimate and (self.delay_estimator is None
+                                        or self.delay_estimator.period_s != h):
+            self.delay_estimator = LoopDelayEstimator(cfg.loop_delay_s, cfg.loop_delay_max_s, h)
+            self.delay.delay_s = cfg.loop_delay_s
+        # the horizon model moves a held nu by (x h)^q / Gamma(q + 1) in x steps, the
+        # kinematics of P (dP/dt = u) by x h: the feed-forward's excess in the model
+        q = self.config.fractional_order
+        x_h = h * np.arange(1, self.config.horizon_steps + 1)
+        self._ff_model_excess = x_h ** q / math.gamma(q + 1.0) - x_h
+        n = self._preview_rows + rows + math.ceil(self._max_delay_s / h - 1e-9) + 1
+        if self._preview is None or n != self._preview.n:
             self._lookahead_rows = rows
-            self._preview = PreviewSanitizer(self._preview_rows + rows)
+            self._preview = PreviewSanitizer(n)
             self._past = None
 
     def step(self, pose, ref, dt: float) -> np.ndarray:
+        """Return the limited command [v, w] (see :meth:`_step`); records it for the delay."""
+        cmd = self._step(pose, ref, dt)
+        self.delay.push(cmd, self._dt)
+        if self.delay_estimator is not None:
+            heading = self._heading if self._pose_ok else None
+            self.delay.delay_s = self.delay_estimator.push(cmd, heading)
+        return cmd
+
+    def _step(self, pose, ref, dt: float) -> np.ndarray:
         """Return the limited command [v, w] for the measured pose and the reference preview.
 
         Parameters
@@ -272,7 +312,8 @@ class FuzzyPredictiveController:
             Reference points of the axle at t + k dt [m]; non-finite rows are held from the
             last finite one. P tracks them led by ``offset_m`` along the path
             (:func:`lead_reference_centred`), so the axle follows the path. Rows beyond
-            ``horizon_steps`` feed the corner look-ahead.
+            ``horizon_steps`` feed the corner look-ahead; the preview is read from
+            t + ``loop_delay_s`` on (the last row held where it is too short).
         dt : float
             Time since the previous step [s]; an invalid dt reuses the previous one.
         """
@@ -287,23 +328,30 @@ class FuzzyPredictiveController:
         h = self._dt
         values = np.asarray(pose, dtype=float).reshape(-1).tolist()
         pose_ok = len(values) == 3 and all(map(math.isfinite, values))
+        self._pose_ok = pose_ok
         if pose_ok:
-            px, py, phi = values
+            self._heading = values[2]
+        if pose_ok:
+            d = cfg.offset_m
+            measured = np.array([values[0] + d * math.cos(values[2]),
+                                 values[1] + d * math.sin(values[2])])
+            px, py, phi = self.delay.predict(values)
             self._phi = phi
-            point = np.array([px + cfg.offset_m * math.cos(phi),
-                              py + cfg.offset_m * math.sin(phi)])
+            point = np.array([px + d * math.cos(phi), py + d * math.sin(phi)])
+            self._lead_shift = point - measured
             xi = point / ell
             if not est.started:
                 est.start(xi)
-            self.measured = point
+            self.measured = measured
         else:
             self.measured = np.full(2, np.nan)
             if not est.started:
                 return self._command(np.zeros(2), h)
             xi = None
         xi_hat = est.xi_hat
-        self.estimate = xi_hat * ell
-        preview = self._preview(ref, self.estimate)
+        self.estimate = xi_hat * ell - self._lead_shift
+        preview = shift_preview(self._preview(ref, xi_hat * ell), self.delay.delay_s / h,
+                                self._preview_rows + self._lookahead_rows)
         m = self._lookahead_rows
         if self._past is None:
             self._past = np.repeat(preview[:1], m, axis=0)
@@ -311,7 +359,12 @@ class FuzzyPredictiveController:
         if m:
             self._past[:-1] = self._past[1:]
             self._past[-1] = preview[0]
-        lead = lead_reference_centred(path, m, self._preview_rows, cfg.offset_m, self._phi)
+        # the last row of path that is the given preview (not held by the sanitizer)
+        given = (len(ref) if np.ndim(ref) == 2 else 1) - 1
+        last = m + max(0, math.floor(min(given, self._preview.n - 1) - self.delay.delay_s / h
+                                     + 1e-9))
+        lead = lead_reference_centred(path, m, self._preview_rows, cfg.offset_m, self._phi,
+                                      last_row=last)
         ref_n = lead / ell                                          # (pi + 1, 2)
         nu_ff = ((lead[1] - lead[0]) / (h * self.u_bound) if cfg.feed_forward
                  else np.zeros(2))                                 # u_ff / U
@@ -340,7 +393,10 @@ class FuzzyPredictiveController:
         # predictive tuning of g by BBO over the horizon
         if cfg.predictive_part == 'bbo':
             self.horizon.prepare(est.theta, est.hist_memb)
-            target = ref_n[1:]                                    # (pi, 2)
+            # the feed-forward moves P by the exact kinematics, the fractional model
+            # predicts the rest: compare the model with the reference plus the model's own
+            # excess motion under the feed-forward, so u_p does not undo the feed-forward
+            target = ref_n[1:] + self._ff_model_excess[:, None] * nu_ff   # (pi, 2)
             f_bound = cfg.theta_f_bound
 
             def cost(g_values: np.ndarray) -> np.ndarray:
@@ -385,6 +441,20 @@ class FuzzyPredictiveController:
         return cmd
 
 
+def shift_preview(preview: np.ndarray, shift_rows: float, n_rows: int) -> np.ndarray:
+    """The first ``n_rows`` rows of the preview read ``shift_rows`` (fractional) rows later.
+
+    Linear interpolation between rows; rows past the end hold the last row.
+    """
+    if shift_rows == 0.0:
+        return preview[:n_rows]
+    pos = np.minimum(np.arange(n_rows) + shift_rows, len(preview) - 1)
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, len(preview) - 1)
+    a = (pos - lo)[:, None]
+    return preview[lo] * (1.0 - a) + preview[hi] * a
+
+
 def output_spread(fls, t2_alpha: float, mf_half_width: float) -> float:
     """Factor of the BBO's consequent spreads that gives g outputs the type-2 spread.
 
@@ -420,15 +490,17 @@ def position_inputs(config: FPCConfig, area=None) -> tuple[np.ndarray, float]:
 
 
 def lead_reference_centred(path: np.ndarray, past_rows: int, n_rows: int, offset_m: float,
-                           heading: float, min_chord_m: float = 1e-4) -> np.ndarray:
+                           heading: float, min_chord_m: float = 1e-4,
+                           last_row: int | None = None) -> np.ndarray:
     """Reference of the point ``offset_m`` ahead of the axle, led along a centred chord.
 
     Row k of the result is ``path[past_rows + k] + offset_m u_k``, u_k the unit chord from
-    ``path[past_rows + k - past_rows]`` to ``path[past_rows + k + past_rows]`` (clipped to
-    the rows given). On a line and on a circle at constant speed the chord is the tangent;
-    at a corner it turns over the window. Where the chord is shorter than ``min_chord_m``
-    (the path stands still) the direction of the row before is kept, and before any the
-    robot's ``heading``. ``past_rows = 0`` is the forward difference.
+    ``path[past_rows + k - past_rows]`` to ``path[past_rows + k + past_rows]``; where that
+    passes ``last_row`` (the end of the given preview; default the last row) both ends move
+    in by the same number of rows. On a line and on a circle at constant speed the chord is
+    the tangent; at a corner it turns over the window. Where the chord is shorter than
+    ``min_chord_m`` (the path stands still) the direction of the row before is kept, and
+    before any the robot's ``heading``. ``past_rows = 0`` is the forward difference.
 
     Parameters
     ----------
@@ -442,10 +514,15 @@ def lead_reference_centred(path: np.ndarray, past_rows: int, n_rows: int, offset
     ndarray, shape (n_rows, 2)
     """
     m = past_rows
-    last = len(path) - 1
+    last = len(path) - 1 if last_row is None else min(int(last_row), len(path) - 1)
     k = m + np.arange(n_rows)
-    back = k - m
-    ahead = np.minimum(k + max(m, 1), last)
+    if m:
+        # near the end of the preview the chord shrinks symmetrically (still the tangent
+        # of a circle) rather than lean back
+        half = np.clip(np.minimum(m, last - k), 0, None)
+        back, ahead = k - half, k + half
+    else:
+        back, ahead = k, np.minimum(k + 1, last)
     chord = path[ahead] - path[back]
     length = np.hypot(chord[:, 0], chord[:, 1])
     good = length > min_chord_m
@@ -463,4 +540,4 @@ def lead_reference_centred(path: np.ndarray, past_rows: int, n_rows: int, offset
 
 
 __all__ = ['DEFAULT_AREA_M', 'FPCConfig', 'FuzzyPredictiveController',
-           'lead_reference_centred', 'position_inputs']
+           'lead_reference_centred', 'position_inputs', 'shift_preview']

@@ -1,0 +1,121 @@
+"""Loop-delay prediction (control/delay.py) against a finely integrated delayed unicycle."""
+
+import math
+
+import numpy as np
+import pytest
+
+from chaos_patrol.control.delay import LoopDelayEstimator, LoopDelayPredictor, unicycle_arc
+from chaos_patrol.control.fpc import shift_preview
+
+DT = 0.02
+
+
+def euler(pose, v, w, t, n=2000):
+    """The unicycle integrated with n small Euler steps (the independent answer)."""
+    x, y, phi = pose
+    h = t / n
+    for _ in range(n):
+        x += h * v * math.cos(phi)
+        y += h * v * math.sin(phi)
+        phi += h * w
+    return np.array([x, y, phi])
+
+
+@pytest.mark.parametrize('v, w', [(0.2, 0.0), (0.15, 1.3), (-0.1, -0.7), (0.0, 2.0)])
+def test_the_arc_is_the_unicycle_motion(v, w):
+    start = (1.0, -2.0, 0.4)
+    np.testing.assert_allclose(unicycle_arc(*start, v, w, 0.37), euler(start, v, w, 0.37),
+                               atol=1e-5)
+
+
+@pytest.mark.parametrize('delay_s', [0.0, 0.04, 0.05, 0.13])
+def test_the_prediction_is_the_pose_of_a_robot_behind_a_dead_time(delay_s):
+    """A unicycle whose wheels see each command delay_s late: predicted == true pose later."""
+    rng = np.random.default_rng(7)
+    steps = 60
+    cmds = np.column_stack([rng.uniform(-0.3, 0.3, steps), rng.uniform(-2.0, 2.0, steps)])
+    fine = 100                                  # sub-steps per control period
+    h = DT / fine
+
+    def command_at(s):                          # what the wheels do at time s
+        k = math.floor((s - delay_s) / DT + 1e-9)
+        return cmds[k] if 0 <= k < steps else np.zeros(2)
+
+    n_total = (steps + 10) * fine
+    truth = np.empty((n_total + 1, 3))
+    truth[0] = (0.5, 0.5, 0.2)
+    for i in range(n_total):
+        v, w = command_at((i + 0.5) * h)
+        truth[i + 1] = unicycle_arc(*truth[i], v, w, h)
+    predictor = LoopDelayPredictor(delay_s)
+    lag = round(delay_s / h)
+    for k in range(steps):
+        got = predictor.predict(truth[k * fine])
+        np.testing.assert_allclose(got, truth[k * fine + lag], atol=1e-9)
+        predictor.push(cmds[k], DT)
+
+
+def test_reset_forgets_the_commands_and_bad_values_are_refused():
+    predictor = LoopDelayPredictor(0.1)
+    for _ in range(10):
+        predictor.push([0.2, 0.5], DT)
+    assert not np.allclose(predictor.predict([0.0, 0.0, 0.0]), 0.0)
+    predictor.reset()
+    np.testing.assert_array_equal(predictor.predict([1.0, 2.0, 3.0]), [1.0, 2.0, 3.0])
+    predictor.push([math.nan, 1.0], DT)          # a non-finite command counts as a stop
+    np.testing.assert_array_equal(predictor.predict([1.0, 2.0, 3.0]), [1.0, 2.0, 3.0])
+    for bad in (-0.1, math.nan, math.inf):
+        with pytest.raises(ValueError, match='delay_s'):
+            LoopDelayPredictor(bad)
+
+
+def test_the_shifted_preview_interpolates_and_holds_the_last_row():
+    ramp = np.column_stack([np.arange(10.0), 2.0 * np.arange(10.0)])
+    out = shift_preview(ramp, 2.5, 9)
+    np.testing.assert_allclose(out[:7, 0], np.arange(7) + 2.5)
+    np.testing.assert_allclose(out[:7, 1], 2.0 * (np.arange(7) + 2.5))
+    np.testing.assert_array_equal(out[7:], ramp[[9, 9]])
+    np.testing.assert_array_equal(shift_preview(ramp, 0.0, 4), ramp[:4])
+
+
+def _heading_run(estimator, delay_s, lag_s=0.0, gain=1.0, noise=0.0, steps=1500,
+                 constant=False, seed=3):
+    """A unicycle's heading behind a dead time and a first-order lag; returns the estimates."""
+    rng = np.random.default_rng(seed)
+    t = DT * np.arange(steps)
+    w = np.full(steps, 0.4) if constant else 0.8 * np.sin(0.7 * t) + 0.5 * np.sin(1.9 * t + 1)
+    v = np.full(steps, 0.15) if constant else 0.15 + 0.05 * np.sin(0.5 * t)
+    d = round(delay_s / DT)
+    w_true = phi = 0.0
+    out = []
+    for k in range(steps):
+        out.append(estimator.push([v[k], w[k]], phi + noise * rng.standard_normal()))
+        w_cmd = gain * (w[k - d] if k >= d else 0.0)
+        for _ in range(10):
+            w_true += (w_cmd - w_true) * (DT / 10) / lag_s if lag_s > 0 else w_cmd - w_true
+            phi += w_true * DT / 10
+    return np.array(out)
+
+
+@pytest.mark.parametrize('delay_s, lag_s, gain, noise, expected', [
+    (0.1, 0.0, 1.0, 0.0, 0.1),          # a dead time, exactly
+    (0.12, 0.03, 1.3, 0.01, 0.15),      # dead time + motor lag, a mismatched track, noise
+    (0.0, 0.0, 1.0, 0.0, 0.0),          # no delay at all (below the 0.05 s prior)
+])
+def test_the_online_estimate_finds_the_delay_of_the_heading(delay_s, lag_s, gain, noise,
+                                                            expected):
+    estimates = _heading_run(LoopDelayEstimator(0.05, 0.25, DT), delay_s, lag_s, gain, noise)
+    assert estimates[0] == 0.05
+    assert abs(estimates[-1] - expected) <= 0.012
+    assert np.all(np.abs(estimates[750:] - expected) <= 0.02)   # and stays there
+
+
+def test_without_excitation_the_estimate_keeps_its_prior():
+    estimates = _heading_run(LoopDelayEstimator(0.05, 0.25, DT), 0.15, noise=0.01,
+                             constant=True)
+    np.testing.assert_array_equal(estimates, 0.05)
+    with pytest.raises(ValueError, match='period_s'):
+        LoopDelayEstimator(0.05, 0.25, 0.0)
+    with pytest.raises(ValueError, match='max_s'):
+        LoopDelayEstimator(0.05, math.nan, DT)
