@@ -26,6 +26,7 @@ Prints the tables and the target checks, never fails on them::
     nice -n 19 scripts/dev.sh python benchmarks/bench_security.py --map office \
         --paths chaotic,random_waypoints
     nice -n 19 scripts/dev.sh python benchmarks/bench_security.py --rectangle
+    scripts/dev.sh python benchmarks/bench_security.py --bounds           # the bounds only
     scripts/dev.sh python benchmarks/bench_security.py --quick --map room      # indicative
 
 The same evaluation for other maps, speeds or generator settings is the command
@@ -83,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
                         f'{",".join(MAP_SCENARIO["paths"])}); the baselines do not depend on '
                         'the chaotic design, so a design change needs only '
                         'chaotic,random_waypoints')
+    parser.add_argument('--bounds', action='store_true',
+                        help='print only the physical bounds of the maps (seconds)')
     parser.add_argument('--rectangle', action='store_true',
                         help='the issue-5 rectangle scenario with observer skill instead')
     ns = parser.parse_args(argv)
@@ -96,6 +99,10 @@ def main(argv: list[str] | None = None) -> int:
                 settings['paths'] = ns.paths.split(',')
     for name, settings in runs.items():
         cfg = sec.load_config(settings)
+        if ns.bounds:
+            print(f'## {name}\n')
+            print('\n'.join(sec.bounds_markdown({'bounds': sec.physical_bounds(cfg)})))
+            continue
         t0 = time.monotonic()
         result = sec.run(cfg, sec.stderr_progress())
         sys.stderr.write('\n')
