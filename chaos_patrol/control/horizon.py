@@ -170,8 +170,8 @@ class HorizonPredictor:
         self._scale = float(scale)
         self.gain = np.broadcast_to(fls._d_gain / scale, (self.n_channels, 2)).copy()
         self.offset = fls._d_offset - fls._d_gain * centre[:, None] / scale
-        self._ylo = centre - scale
-        self._yhi = centre + scale
+        self._ylo = (centre - scale).tolist()
+        self._yhi = (centre + scale).tolist()
         self._build_rows()
 
     def memberships(self, y: np.ndarray) -> np.ndarray:
@@ -281,9 +281,12 @@ class HorizonPredictor:
         ext[:, S] = nu
         ext[:, S + 2] = y0[:, None]
         R[0, 2 * C:] = y0[:, None]
-        reach = (f_bound + float(np.max(np.abs(nu)))) * self._reach
-        clip = not (self.fls.mf_half_width >= 2.0 and np.all(y0 - reach > self._ylo)
-                    and np.all(y0 + reach < self._yhi))
+        # no clipping needed when no predicted value can leave the inputs' range (a NaN
+        # reach fails every comparison, so it clips)
+        reach = (f_bound + float(np.abs(nu).max())) * self._reach
+        clip = not (self.fls.mf_half_width >= 2.0
+                    and all(lo < y - reach and y + reach < hi
+                            for y, lo, hi in zip(y0.tolist(), self._ylo, self._yhi)))
         # Hot loop, per step and pass (predictor, corrector): the distances (one product
         # with the state), their logs, times the exponents (one product), exp, 1 - d^e, the
         # product with the memberships of the other varying inputs, the level numerators and
@@ -336,15 +339,16 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
         return sort_population(population, _finite(cost(values)))
     C, N = values.shape
     channel = _row_index(C)
+    quantum = -(-N // 8)
     pop, pcost = population, None
     for _ in range(generations):
         cand, changed = bbo.candidates(pop, bbo.draws(pop.shape))
         # each channel's changed rows first; k of them, the largest count rounded up to a
         # multiple of N/8 (so that the batches come in at most nine sizes)
-        quantum = -(-N // 8)
-        k = min(N, -(-int(changed.sum(axis=1).max()) // quantum) * quantum)
-        rows = np.argsort(~changed, axis=1, kind='stable')[:, :k]     # (C, k)
-        cand_values = (cand[channel, rows] @ xi)[..., 0]            # (C, k)
+        unchanged = ~changed
+        k = min(N, -(-int(N - unchanged.sum(axis=1).min()) // quantum) * quantum)
+        rows = np.argsort(unchanged, axis=1, kind='stable')[:, :k]   # (C, k)
+        cand_values = (cand @ xi)[channel, rows, 0]                  # (C, k)
         if pcost is None:
             c = _finite(cost(np.concatenate([values, cand_values], axis=1)))
             pcost, scored = c[:, :N], c[:, N:]
@@ -352,7 +356,7 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
             scored = _finite(cost(cand_values)) if k else cand_values
         cand_cost = pcost.copy()
         cand_cost[channel, rows] = scored
-        np.copyto(cand_cost, pcost, where=~changed)
+        np.copyto(cand_cost, pcost, where=unchanged)
         pop, pcost = bbo.select(pop, pcost, cand, cand_cost)
     return pop, pcost
 
