@@ -36,8 +36,10 @@ The Sharp sensor's blind zone: below about 7 cm its output voltage falls again, 
 that comes closer than the minimum range reads as far away (or as nothing), not as near. A
 sensor whose reading jumps from near (at most ``blind_zone_m + blind_jump_m``) to more than
 ``blind_jump_m`` farther in one reading, or that reads "too close" (``-inf``), is therefore
-*latched*: it counts as an obstacle at 0 m until the robot has moved away from it (or turned
-on the spot) for ``blind_release_steps`` commands. Nothing the sensor reads releases it: in the
+*latched*: it counts as an obstacle at 0 m until the robot has moved away from it, or turned
+on the spot at ``blind_release_turn_rps`` or more, for ``blind_release_steps`` of the commands
+the guard let through (what was asked for does not count: a controller asks to go on with a
+small turn rate, which is neither). Nothing the sensor reads releases it: in the
 fold an object creeping from 4 cm to contact reads 13 cm, 16 cm, 20 cm, ... up to "nothing",
 exactly like one walking away from 13 cm, so only the robot's own motion tells them apart.
 Pure numpy; no ROS.
@@ -79,9 +81,12 @@ class GuardConfig:
     blind_jump_m: float = param(0.10, 'a near reading that jumps farther than this in one '
                                 'reading latches the sensor as blind-zone obstacle [m]',
                                 low=0.01, high=1.0)
-    blind_release_steps: int = param(20, 'commands moving away from (or turning in place '
-                                     'before) a latched sensor that release it',
+    blind_release_steps: int = param(20, 'commands let through that move away from (or '
+                                     'turn on the spot before) a latched sensor and release it',
                                      low=1, high=10000)
+    blind_release_turn_rps: float = param(0.3, 'the least turn rate on the spot that counts '
+                                          'towards releasing a latched sensor [rad/s]',
+                                          low=0.0, high=100.0)
     sweep_enabled: bool = param(True, 'also sweep the footprint along the commanded arc '
                                 'against the points all sensors see (needs the sensor '
                                 'positions)')
@@ -214,8 +219,8 @@ class SafetyGuard:
         k = int(np.argmin(first))
         return float(s[first[k]]), int(idx[k])
 
-    def _blind_zone(self, ranges, v: float, w: float) -> np.ndarray:
-        """Readings with latched (blind-zone) sensors at 0 m; updates the latches."""
+    def _blind_zone(self, ranges) -> np.ndarray:
+        """Readings with latched (blind-zone) sensors at 0 m; latches what it must."""
         cfg = self.config
         r = np.asarray(ranges, dtype=float).reshape(-1)
         if r.shape != self.angles.shape:
@@ -228,17 +233,22 @@ class SafetyGuard:
         self.latch_range_m = np.where(jumped & ~self.latched, self._last, self.latch_range_m)
         self.latch_range_m = np.where(np.isneginf(r), 0.0, self.latch_range_m)
         self.latched |= jumped | np.isneginf(r)
-        # moving away from a sensor (it faces backwards of the motion), or turning: a stopped
-        # robot's command turns it on the spot, which sweeps the sensor off the object
-        away = np.full(self.angles.shape, w != 0.0)
-        if v != 0.0:
-            away |= self._cone[-1 if v > 0.0 else 1]
-        self._away = np.where(self.latched & away, self._away + 1, 0)
-        release = self._away >= cfg.blind_release_steps
-        self.latched &= ~release
-        self._away[~self.latched] = 0
         self._last = np.where(np.isneginf(r), 0.0, far)
         return np.where(self.latched, -np.inf, r)
+
+    def _release(self, v: float, w: float) -> tuple[float, float]:
+        """Count the command (v, w) the guard lets through towards releasing the latches:
+        driving with the sensor outside the cone of travel (the motion leaves its object), or
+        turning on the spot fast enough to sweep it off the object. Returns (v, w)."""
+        cfg = self.config
+        if v != 0.0:    # every sensor outside the cone of travel: the motion leaves it
+            away = ~self._cone[1 if v > 0.0 else -1]
+        else:
+            away = np.full(self.angles.shape, abs(w) >= max(cfg.blind_release_turn_rps, 1e-9))
+        self._away = np.where(self.latched & away, self._away + 1, 0)
+        self.latched &= ~(self._away >= cfg.blind_release_steps)
+        self._away[~self.latched] = 0
+        return v, w
 
     def filter(self, v: float, w: float, ranges) -> tuple[float, float]:
         """Return the command (v [m/s], w [rad/s]) made safe for the readings ``ranges`` (n,).
@@ -249,7 +259,7 @@ class SafetyGuard:
         w = float(w) if math.isfinite(w) else 0.0
         cfg = self.config
         if cfg.enabled:
-            ranges = self._blind_zone(ranges, v, w)
+            ranges = self._blind_zone(ranges)
         if not cfg.enabled:
             self.state, self.scale = 'disabled', 1.0
             self.nearest_m, self.nearest_index = math.inf, -1
@@ -257,7 +267,7 @@ class SafetyGuard:
         if v == 0.0:
             self.state, self.scale = 'clear', 1.0
             self.nearest_m, self.nearest_index = math.inf, -1
-            return v, w
+            return self._release(v, w)
         direction = 1 if v > 0.0 else -1
         d, i = self.nearest(ranges, direction)
         self.swept_m = math.inf
@@ -278,16 +288,16 @@ class SafetyGuard:
             self.stops += 1
         if self._blocked[direction]:
             self.state, self.scale = 'stopped', 0.0
-            return 0.0, w
+            return self._release(0.0, w)
         if d < cfg.slowdown_distance_m:
             span = cfg.slowdown_distance_m - cfg.stop_distance_m
             scale = max(0.0, min(1.0, (d - cfg.stop_distance_m) / span))
             speed = max(abs(v) * scale, min(abs(v), cfg.creep_speed_mps))
             self.state = 'slowing'
             self.scale = speed / abs(v)
-            return direction * speed, w
+            return self._release(direction * speed, w)
         self.state, self.scale = 'clear', 1.0
-        return v, w
+        return self._release(v, w)
 
     def status(self) -> dict[str, object]:
         """Key/values for diagnostics."""

@@ -6,8 +6,9 @@ and robot_state_publisher with the robot's URDF (base_link -> ir_* and imu_link)
 
 The parameter file carries the robot's settings; ``port``, ``key_file``, ``link_key_file`` and
 ``frame_prefix`` given here override it, and left empty (the default) they keep the file's
-value. config/robot.yaml refuses the public demo keys (``allow_demo_keys: false``): make the
-robot's keys first (README "Keys and the secure path").
+value. The robot refuses the public demo keys whatever the parameter file says
+(``allow_demo_keys:=true`` for a bench test only): make the robot's keys first (README "Keys
+and the secure path").
 
 The patrol area is in ``map``: run a localisation that publishes the robot's pose in map on
 ``pose`` (remap AMCL's ``amcl_pose``), or set ``frame_id: odom`` for reference_node in the
@@ -36,7 +37,10 @@ def nodes(context):
         urdf = f.read()
 
     def given(node):
-        return {k: args[k] for k, who in OVERRIDES.items() if node in who and args.get(k)}
+        out = {k: args[k] for k, who in OVERRIDES.items() if node in who and args.get(k)}
+        if node in ('reference_node', 'serial_bridge_node'):   # always: not the file's say
+            out['allow_demo_keys'] = args['allow_demo_keys'].strip().lower() == 'true'
+        return out
 
     out = [Node(package='chaos_patrol', executable=name, name=name,
                 namespace=args['namespace'], parameters=[args['params'], given(name)],
@@ -68,5 +72,8 @@ def generate_launch_description():
         DeclareLaunchArgument('frame_prefix', default_value='',
                               description='prefix of this robot\'s frames, e.g. robot1/ '
                                           '(empty: the file\'s)'),
+        DeclareLaunchArgument('allow_demo_keys', default_value='false',
+                              description='true: accept the PUBLIC demo keys (a bench test '
+                                          'without keys; never on a patrol)'),
         OpaqueFunction(function=nodes),
     ])

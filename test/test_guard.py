@@ -250,3 +250,58 @@ def test_the_swept_travel_on_an_arc_is_where_the_disc_first_touches():
 def test_sensor_positions_of_the_wrong_shape_are_refused_by_name():
     with pytest.raises(ConfigError, match='sensor_xy_m'):
         SafetyGuard(GuardConfig(), SENSOR_YAWS, np.zeros((3, 2)))
+
+
+def test_a_latched_sensor_is_released_by_what_the_robot_does_not_by_what_is_asked():
+    """Found by review: the latch counted every command with w != 0 as turning away, so a
+    controller asking to drive on with w = 0.001 rad/s released a front sensor at contact
+    after 20 commands and drove into the object."""
+    from chaos_patrol.ranging import SENSOR_YAWS
+    cfg = GuardConfig()
+    front = np.abs(SENSOR_YAWS) < 1e-9
+
+    def touching():          # the front sensors: too close, then the fold's "nothing"
+        g = SafetyGuard(cfg, SENSOR_YAWS)
+        r = np.full(8, np.inf)
+        r[front] = -np.inf
+        g.filter(0.1, 0.0, r)
+        return g
+    far = np.full(8, np.inf)
+    g = touching()
+    for _ in range(5 * cfg.blind_release_steps):      # asks to go on, turning a hair
+        assert g.filter(0.2, 0.001, far)[0] == 0.0
+    assert g.latched[front].all()
+    g = touching()
+    for _ in range(5 * cfg.blind_release_steps):      # a slow turn on the spot is not enough
+        g.filter(0.0, 0.5 * cfg.blind_release_turn_rps, far)
+    assert g.latched[front].all()
+    for releaser in ((0.0, 2.0 * cfg.blind_release_turn_rps), (-0.05, 0.0)):
+        g = touching()
+        for _ in range(cfg.blind_release_steps):      # turning on the spot, or backing off
+            g.filter(*releaser, far)
+        assert not g.latched.any(), releaser
+        assert g.filter(0.1, 0.0, far) == (0.1, 0.0)
+
+
+def test_the_real_robots_guard_sweeps_its_footprint_as_the_simulated_ones_do():
+    """Found by review: BridgeCore built its guard without the sensor positions, so the
+    footprint sweep (side obstacles, wall ends) ran in simulation only; on the robot
+    ``swept_travel`` was always inf."""
+    import types
+
+    from chaos_patrol.keys import DEMO_LINK_KEY
+    from chaos_patrol.link.host import BridgeConfig, BridgeCore
+    from chaos_patrol.ranging import SENSOR_XY, SENSOR_YAWS
+    wire = types.SimpleNamespace(send=lambda data: None, drain=lambda: b'', connected=False,
+                                 generation=0, decoder=None)
+    bridge = BridgeCore(BridgeConfig(), wire, DEMO_LINK_KEY).guard
+    sim = SafetyGuard(GuardConfig(), SENSOR_YAWS, SENSOR_XY)     # as sim_base_node builds it
+    seen = 0
+    for i in range(8):
+        r = np.full(8, np.inf)
+        r[i] = 0.15
+        for w in (-1.0, 1.0):
+            got = bridge.swept_travel(r, 0.1, w)
+            assert got == sim.swept_travel(r, 0.1, w), (i, w)
+            seen += math.isfinite(got[0])
+    assert seen >= 4          # the sweep does see obstacles the straight cone would not judge

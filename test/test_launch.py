@@ -204,3 +204,15 @@ def test_a_launch_argument_overrides_the_file_only_when_given(colcon_install, la
 
     assert argument not in overrides({}), 'an empty launch argument must keep the file value'
     assert overrides({argument: value})[argument] == value
+
+
+def test_the_robot_launch_refuses_demo_keys_whatever_the_parameter_file_says(colcon_install):
+    """Found by review: allow_demo_keys: false lived only in config/robot.yaml, so a robot
+    launched with its own older parameter file (params:=...) ran on the public demo keys."""
+    share = colcon_install / 'share' / 'chaos_patrol'
+    for given, allowed in (({}, False), ({'allow_demo_keys': 'true'}, True)):
+        _, actions = launch(share / 'launch' / 'robot.launch.py', share, given)
+        for node in actions:
+            if node.kwargs['executable'] in ('reference_node', 'serial_bridge_node'):
+                [last] = [p for p in node.kwargs['parameters'][-1:] if isinstance(p, dict)]
+                assert last['allow_demo_keys'] is allowed, node.kwargs['executable']

@@ -33,7 +33,7 @@ from chaos_patrol.config import ConfigError, param
 from chaos_patrol.guard import GuardConfig, SafetyGuard
 from chaos_patrol.link import protocol as p
 from chaos_patrol.link.hostlink import HostLink, SessionRequest
-from chaos_patrol.ranging import SENSOR_YAWS, sharp_voltage
+from chaos_patrol.ranging import SENSOR_XY, SENSOR_YAWS, sharp_voltage
 
 _DEFAULT_CAL_DISTANCES = (0.10, 0.12, 0.15, 0.20, 0.25, 0.30, 0.40, 0.50, 0.60, 0.70, 0.80)
 _DEFAULT_CAL_VOLTAGES = tuple(round(float(sharp_voltage(d)), 4) for d in _DEFAULT_CAL_DISTANCES)
@@ -528,8 +528,9 @@ class BridgeCore:
         ``decoder``).
     link_key
         The robot's 32-byte link key.
-    sensor_angles_rad
-        Mounting yaw of the IR sensors, for the safety guard.
+    sensor_angles_rad, sensor_xy_m
+        Mounting yaw and position of the IR sensors, for the safety guard (the positions for
+        its footprint sweep).
     clock
         Monotonic time source [s].
     demo_key
@@ -540,14 +541,14 @@ class BridgeCore:
 
     def __init__(self, config: BridgeConfig, link, link_key: bytes,
                  sensor_angles_rad=SENSOR_YAWS, clock=time.monotonic, demo_key: bool = False,
-                 random_bytes=os.urandom) -> None:
+                 random_bytes=os.urandom, sensor_xy_m=SENSOR_XY) -> None:
         self.link = link
         self.clock = clock
         self.demo_key = demo_key
         self.counters = SessionCounters()
         self.hostlink = HostLink(link_key, session_request(config), random_bytes)
         self.sent: deque[tuple[float, int, p.Command]] = deque(maxlen=100000)
-        self.guard = SafetyGuard(config.guard, sensor_angles_rad)
+        self.guard = SafetyGuard(config.guard, sensor_angles_rad, sensor_xy_m)
         self.last_fault: p.FaultReport | None = None
         self.last_status = 0
         self.mcu_counters: p.HeartbeatAck | None = None
