@@ -148,10 +148,11 @@ class LoopDelayEstimator:
         self._turn = np.zeros(n)      # cumulative sum of w h of the commands, newest last
         self._dist = np.zeros(n)
         self._heading = []            # the last window + 1 measured headings (unwrapped)
-        self._sxx = np.zeros((self.n_candidates, 2, 2))
-        self._sxy = np.zeros((self.n_candidates, 2))
+        self._sxx = np.zeros((3, self.n_candidates))    # sums of x0 x0, x0 x1, x1 x1
+        self._sxy = np.zeros((2, self.n_candidates))    # sums of x0 y, x1 y
         self._syy = 0.0
         self._pushed = 0
+        self._end = len(self._turn) - 1 - np.arange(self.n_candidates)
         self.estimate_s = self.prior_s
         self.costs = np.zeros(self.n_candidates)
 
@@ -185,18 +186,26 @@ class LoopDelayEstimator:
     def _update(self, measured: float) -> None:
         # the heading now minus window periods ago, against the commands sent over the
         # window periods ending d periods ago (index -1: the last command, sent one period ago)
-        W, n = self.window, self.n_candidates
-        end = len(self._turn) - 1 - np.arange(n)
-        x = np.stack([self._turn[end] - self._turn[end - W],
-                      self._dist[end] - self._dist[end - W]], axis=1)        # (n, 2)
+        W, end = self.window, self._end
+        turn = self._turn[end] - self._turn[end - W]
+        dist = self._dist[end] - self._dist[end - W]
         lam = self.forget
-        self._sxx = lam * self._sxx + x[:, :, None] * x[:, None, :]
-        self._sxy = lam * self._sxy + x * measured
+        sxx, sxy = self._sxx, self._sxy
+        sxx *= lam
+        sxx[0] += turn * turn
+        sxx[1] += turn * dist
+        sxx[2] += dist * dist
+        sxy *= lam
+        sxy[0] += turn * measured
+        sxy[1] += dist * measured
         self._syy = lam * self._syy + measured * measured
-        reg = 1e-9 + 1e-6 * np.trace(self._sxx, axis1=1, axis2=2)
-        a = self._sxx + reg[:, None, None] * np.eye(2)
-        beta = np.linalg.solve(a, self._sxy[:, :, None])[:, :, 0]
-        self.costs = self._syy - np.einsum('ni,ni->n', beta, self._sxy)
+        # least squares per candidate, the 2 x 2 normal equations solved in closed form
+        reg = 1e-9 + 1e-6 * (sxx[0] + sxx[2])
+        a00, a01, a11 = sxx[0] + reg, sxx[1], sxx[2] + reg
+        det = a00 * a11 - a01 * a01
+        beta0 = (a11 * sxy[0] - a01 * sxy[1]) / det
+        beta1 = (a00 * sxy[1] - a01 * sxy[0]) / det
+        self.costs = self._syy - (beta0 * sxy[0] + beta1 * sxy[1])
         self._choose()
 
     def _choose(self) -> None:
