@@ -866,7 +866,9 @@ class MappedGuidance(Guidance):
                 slot = old.slot[ij[0] * old.n[1] + ij[1]]
                 if slot >= 0:
                     self.memory.last_visit[i] = old.last_visit[slot]
-        self.layer = planning.ObstacleLayer(grid)
+        layer = planning.ObstacleLayer(grid)
+        layer.carry_over(self.layer, self.t)
+        self.layer = layer
         self._layer_seen = self.layer.version
         self._map_changed = True
 

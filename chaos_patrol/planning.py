@@ -362,6 +362,18 @@ class ObstacleLayer:
         """How many cells are blocked at ``t``."""
         return int((self.until > t).sum())
 
+    def carry_over(self, old: 'ObstacleLayer', t: float) -> None:
+        """Keep the blocks of ``old`` (the layer of the map this one replaces) that are still
+        on at ``t``: each such cell's centre blocks the cell of this map it falls in, until
+        the same time (a map update must not forget the obstacles the IR and the guard found)."""
+        rows, cols = np.nonzero(old.until > t)
+        if not len(rows):
+            return
+        xy = old.grid.grid_to_world(np.stack([cols + 0.5, rows + 0.5], axis=1))
+        r, c, inside = self.grid.cell_of(xy)
+        np.maximum.at(self.until, (r[inside], c[inside]), old.until[rows, cols][inside])
+        self.version += 1
+
     def clear(self) -> None:
         """Forget every block."""
         self.until[:] = -np.inf

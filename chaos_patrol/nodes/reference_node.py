@@ -53,6 +53,8 @@ from it (initial conditions, table, chaotic states) is logged, published or decl
 
 from __future__ import annotations
 
+import array
+import hashlib
 import time
 from dataclasses import dataclass, field
 
@@ -155,6 +157,7 @@ class ReferenceNode(LifecycleNode):
         self.last_mode = -1
         self.last_state: str | None = None
         self.grid: OccupancyMap | None = None
+        self._map_digest: bytes | None = None      # of the last map taken from the topic
         self.prepared: PlanningGrid | None = None
         r = c.reference
         if r.guidance == 'mapped' and r.map.use_map_topic:
@@ -302,6 +305,15 @@ class ReferenceNode(LifecycleNode):
                                     'ignored', throttle_duration_sec=5.0)
             return
         info, o = msg.info, msg.info.origin
+        # SLAM nodes republish an unchanged map every few seconds: preparing it again costs
+        # up to a second of this executor, and it would re-plan for nothing
+        digest = hashlib.blake2b(repr((info.width, info.height, info.resolution,
+                                       o.position.x, o.position.y, o.orientation.z,
+                                       o.orientation.w)).encode(), digest_size=16)
+        digest.update(memoryview(msg.data).cast('B') if isinstance(msg.data, array.array)
+                      else bytes(bytearray(int(v) & 0xFF for v in msg.data)))
+        if digest.digest() == self._map_digest:
+            return
         try:
             grid = OccupancyMap.from_grid(info.width, info.height, info.resolution,
                                           (o.position.x, o.position.y,
@@ -319,6 +331,7 @@ class ReferenceNode(LifecycleNode):
                 self.get_logger().warning(f'{exc}: a new path starts from the robot')
                 self.buffer = None
         self.set_map(grid, prepared)
+        self._map_digest = digest.digest()
         if self.buffer is None and self.patrol.state == 'patrolling':
             if self.params.config.start_at_robot_pose:
                 self.on_robot_pose()

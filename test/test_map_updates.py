@@ -1,0 +1,82 @@
+"""A map that is republished or updated must not make the patrol forget its obstacles.
+
+Found by review: every message on ``map`` replaced the obstacle layer by an empty one (the
+IR hits and the guard's blocks were lost, so a robot stopped by an unmapped obstacle planned
+back through it after the next map), and a SLAM node republishing an unchanged map every few
+seconds made reference_node prepare it again each time.
+"""
+
+import numpy as np
+from rclpy.parameter import Parameter
+
+from chaos_patrol.maps import OccupancyMap
+from chaos_patrol.nodes.common import occupancy_grid_msg
+from chaos_patrol.planning import ObstacleLayer
+
+
+def _room(res: float, origin=(0.0, 0.0, 0.0)) -> OccupancyMap:
+    n = int(round(6.0 / res))
+    occ = np.zeros((n, n), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    return OccupancyMap(occ, res, origin, name=f'room {res}')
+
+
+def test_blocks_carry_over_to_a_new_map_by_position_until_they_expire():
+    old = ObstacleLayer(_room(0.05))
+    old.mark([[2.0, 3.0]], 0.3, until_s=50.0, t=0.0)      # still on at t = 10
+    old.mark([[4.0, 1.0]], 0.3, until_s=5.0, t=0.0)       # expired by t = 10
+    new = ObstacleLayer(_room(0.1, origin=(-0.35, 0.25, 0.0)))   # coarser, shifted
+    version = new.version
+    new.carry_over(old, t=10.0)
+    # brute force: a new cell is blocked iff it holds the centre of an old cell still on
+    rows, cols = np.nonzero(old.until > 10.0)
+    centres = old.grid.grid_to_world(np.stack([cols + 0.5, rows + 0.5], axis=1))
+    want = np.zeros(new.grid.shape, dtype=bool)
+    for xy in centres:
+        r, c, inside = new.grid.cell_of(xy)
+        if inside:
+            want[r, c] = True
+    np.testing.assert_array_equal(new.until > 10.0, want)
+    assert want.any() and new.version > version
+    assert new.blocked_at(np.array([2.0, 3.0]), 10.0)
+    assert not new.blocked_at(np.array([4.0, 1.0]), 10.0)
+    assert np.all(new.until[want] == 50.0)
+
+
+def test_reference_node_skips_an_unchanged_map(rclpy_context, monkeypatch):
+    from chaos_patrol.nodes import reference_node as rn
+    calls = []
+    real = rn.prepare
+    monkeypatch.setattr(rn, 'prepare', lambda *a, **k: calls.append(1) or real(*a, **k))
+    ref = rn.ReferenceNode(context=rclpy_context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in {
+            'frame_id': 'odom', 'autostart': False, 'reference.guidance': 'mapped',
+            'reference.map.use_map_topic': True}.items()])
+    try:
+        grid = _room(0.05)
+        msg = occupancy_grid_msg(ref.get_clock().now().to_msg(), 'odom', grid)
+        ref.on_map(msg)
+        ref.on_map(msg)                                   # republished, unchanged
+        assert len(calls) == 1 and ref.grid is not None
+        changed = _room(0.05)
+        changed.occupied[60, 60] = True
+        ref.on_map(occupancy_grid_msg(ref.get_clock().now().to_msg(), 'odom', changed))
+        assert len(calls) == 2 and ref.grid.occupied[60, 60]
+    finally:
+        ref.destroy_node()
+
+
+def test_the_path_keeps_its_blocks_when_the_map_is_replaced():
+    from test_guidance import KEY, shipped_design
+
+    from chaos_patrol.reference import SecureReference
+    gen = SecureReference(shipped_design(), KEY, start=(1.0, 1.0, 0.0))
+    for k in range(50):
+        gen.advance(k * 0.02)
+    guidance = gen.guidance
+    spot = np.array([5.0, 7.0])
+    guidance.layer.mark(spot[None, :], 0.4, until_s=guidance.t + 30.0, t=guidance.t)
+    before = guidance.layer.count(guidance.t)
+    guidance.set_map(guidance.layer.grid)                 # the same map again, as SLAM does
+    assert guidance.layer.blocked_at(spot, guidance.t)
+    assert guidance.layer.count(guidance.t) == before
