@@ -19,8 +19,9 @@ delay d (a whole number of periods up to a bound) the heading change measured ov
 turn, they do not shift it in time); the estimate is the d of least residual with forgetting,
 refined between periods by a parabola through the three costs around it. While the commands
 do not change (a circle) every candidate explains the heading alike and the estimate stays at
-the configured prior; it moves only when one candidate is clearly better (its residual half
-that of the prior's or less). In closed loop with noisy headings the residuals are flat and
+the configured prior; it moves only when one candidate is clearly better (the prior's
+residual exceeds it by more than ``contrast`` = 0.5 of its own: below two thirds of the
+prior's). In closed loop with noisy headings the residuals are flat and
 their minimum biased (the commands react to the noise): there a weaker threshold (0.1) made
 the estimate settle 0.13-0.16 s against a true 0.09 s and cost 30 % of tracking error, so
 the estimate keeps the prior unless the evidence is strong.
