@@ -19,8 +19,9 @@ delay d (a whole number of periods up to a bound) the heading change measured ov
 turn, they do not shift it in time); the estimate is the d of least residual with forgetting,
 refined between periods by a parabola through the three costs around it. While the commands
 do not change (a circle) every candidate explains the heading alike and the estimate stays at
-the configured prior; it moves only when one candidate is clearly better (its residual half
-that of the prior's or less). In closed loop with noisy headings the residuals are flat and
+the configured prior; it moves only when one candidate is clearly better (the prior's
+residual exceeds it by more than ``contrast`` = 0.5 of its own: below two thirds of the
+prior's). In closed loop with noisy headings the residuals are flat and
 their minimum biased (the commands react to the noise): there a weaker threshold (0.1) made
 the estimate settle 0.13-0.16 s against a true 0.09 s and cost 30 % of tracking error, so
 the estimate keeps the prior unless the evidence is strong.
@@ -148,10 +149,11 @@ class LoopDelayEstimator:
         self._turn = np.zeros(n)      # cumulative sum of w h of the commands, newest last
         self._dist = np.zeros(n)
         self._heading = []            # the last window + 1 measured headings (unwrapped)
-        self._sxx = np.zeros((self.n_candidates, 2, 2))
-        self._sxy = np.zeros((self.n_candidates, 2))
+        self._sxx = np.zeros((3, self.n_candidates))    # sums of x0 x0, x0 x1, x1 x1
+        self._sxy = np.zeros((2, self.n_candidates))    # sums of x0 y, x1 y
         self._syy = 0.0
         self._pushed = 0
+        self._end = len(self._turn) - 1 - np.arange(self.n_candidates)
         self.estimate_s = self.prior_s
         self.costs = np.zeros(self.n_candidates)
 
@@ -185,18 +187,26 @@ class LoopDelayEstimator:
     def _update(self, measured: float) -> None:
         # the heading now minus window periods ago, against the commands sent over the
         # window periods ending d periods ago (index -1: the last command, sent one period ago)
-        W, n = self.window, self.n_candidates
-        end = len(self._turn) - 1 - np.arange(n)
-        x = np.stack([self._turn[end] - self._turn[end - W],
-                      self._dist[end] - self._dist[end - W]], axis=1)        # (n, 2)
+        W, end = self.window, self._end
+        turn = self._turn[end] - self._turn[end - W]
+        dist = self._dist[end] - self._dist[end - W]
         lam = self.forget
-        self._sxx = lam * self._sxx + x[:, :, None] * x[:, None, :]
-        self._sxy = lam * self._sxy + x * measured
+        sxx, sxy = self._sxx, self._sxy
+        sxx *= lam
+        sxx[0] += turn * turn
+        sxx[1] += turn * dist
+        sxx[2] += dist * dist
+        sxy *= lam
+        sxy[0] += turn * measured
+        sxy[1] += dist * measured
         self._syy = lam * self._syy + measured * measured
-        reg = 1e-9 + 1e-6 * np.trace(self._sxx, axis1=1, axis2=2)
-        a = self._sxx + reg[:, None, None] * np.eye(2)
-        beta = np.linalg.solve(a, self._sxy[:, :, None])[:, :, 0]
-        self.costs = self._syy - np.einsum('ni,ni->n', beta, self._sxy)
+        # least squares per candidate, the 2 x 2 normal equations solved in closed form
+        reg = 1e-9 + 1e-6 * (sxx[0] + sxx[2])
+        a00, a01, a11 = sxx[0] + reg, sxx[1], sxx[2] + reg
+        det = a00 * a11 - a01 * a01
+        beta0 = (a11 * sxy[0] - a01 * sxy[1]) / det
+        beta1 = (a00 * sxy[1] - a01 * sxy[0]) / det
+        self.costs = self._syy - (beta0 * sxy[0] + beta1 * sxy[1])
         self._choose()
 
     def _choose(self) -> None:
