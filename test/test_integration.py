@@ -91,9 +91,16 @@ def test_killing_the_controller_lets_the_base_stop_the_wheels(graph):
     rec.spin_for(2.0)
     procs.kill('controller_node')
     t_kill = rec.now()
-    rec.spin_for(2.0)
+    stop_by = t_kill + 0.3 + 0.4     # cmd_timeout_s + wheel ramp-down and lag
+
+    def seen_after():                # ground truth of at least 1 s after the stop
+        t = [m[0] for m in rec.data['truth']]
+        return len(t) > 1 and t[-1] > stop_by + 1.0 and sum(x > stop_by for x in t) > 10
+    # the wait, not a fixed 2 s: once (CI on a fresh clone, quiet machine) no ground truth
+    # arrived in the 2 s after the kill, and the test failed on an empty array
+    assert rec.spin_until(seen_after, 15.0), 'no ground truth after the controller was killed'
     truth_t, truth = rec.series()['truth']
-    late = truth_t > t_kill + 0.3 + 0.4  # cmd_timeout_s + wheel ramp-down and lag
+    late = truth_t > stop_by
     speed = np.hypot(*np.diff(truth[late, :2], axis=0).T) / np.diff(truth_t[late])
     assert speed.max() < 0.01
     assert rec.diagnostics['robot1/sim_base_node'][0] == 1  # WARN: no fresh cmd_vel
