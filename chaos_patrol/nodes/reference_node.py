@@ -53,7 +53,6 @@ from it (initial conditions, table, chaotic states) is logged, published or decl
 
 from __future__ import annotations
 
-import array
 import hashlib
 import time
 from dataclasses import dataclass, field
@@ -310,8 +309,7 @@ class ReferenceNode(LifecycleNode):
         digest = hashlib.blake2b(repr((info.width, info.height, info.resolution,
                                        o.position.x, o.position.y, o.orientation.z,
                                        o.orientation.w)).encode(), digest_size=16)
-        digest.update(memoryview(msg.data).cast('B') if isinstance(msg.data, array.array)
-                      else bytes(bytearray(int(v) & 0xFF for v in msg.data)))
+        digest.update(np.asarray(msg.data, dtype=np.int8).tobytes())
         if digest.digest() == self._map_digest:
             return
         try:
