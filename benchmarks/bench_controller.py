@@ -153,7 +153,7 @@ def predictive_inputs(ctrl: FuzzyPredictiveController, loop: Loop):
     xi_hat = est.xi_hat
     e = preview[0] - xi_hat
     rng = np.random.default_rng(3)
-    xi_g = rng.dirichlet(np.ones(ctrl.fls.n_params), size=2)   # a valid regressor
+    xi_g = rng.dirichlet(np.ones(ctrl.population.shape[-1]), size=2)   # a valid regressor
     ae = np.abs(e) + ctrl._eps
     nu_c = ctrl._comp_gain * e / ae
     return dict(theta=est.theta.copy(), hist=est.hist.copy(), memb=est.hist_memb.copy(),
@@ -172,9 +172,15 @@ def bench_ratio(fuzzy_type: str, ref_steps: int, fast_steps: int) -> None:
     horizon = ctrl.horizon
     nu_c, target, xi_hat, f0 = inp['nu_c'], inp['target'], inp['xi_hat'], inp['f0']
 
+    def make_bbo(seed):
+        # the controller's optimiser (per-variable mutation steps for type-3) on a new seed
+        bound = cfg.theta_g_bound
+        return BBO(cfg.population, -bound, bound, cfg.migration_eta, cfg.mutation_rate,
+                   np.asarray(ctrl.bbo.mutation_sigma) / bound, seed,
+                   primary_dims=ctrl.bbo.primary_dims, extra_seed=seed + 1)
+
     def fast_once(seed):
-        bbo = BBO(cfg.population, -cfg.theta_g_bound, cfg.theta_g_bound, cfg.migration_eta,
-                  cfg.mutation_rate, cfg.mutation_scale, seed)
+        bbo = make_bbo(seed)
         t0 = time.perf_counter()
         horizon.prepare(inp['theta'], inp['memb'])
 
@@ -188,8 +194,7 @@ def bench_ratio(fuzzy_type: str, ref_steps: int, fast_steps: int) -> None:
         return time.perf_counter() - t0, pop
 
     def slow_once(seed):
-        twin = BBO(cfg.population, -cfg.theta_g_bound, cfg.theta_g_bound, cfg.migration_eta,
-                   cfg.mutation_rate, cfg.mutation_scale, seed)
+        twin = make_bbo(seed)
         draws = [twin.draws(inp['pop'].shape) for _ in range(cfg.generations)]
         fls = ctrl.fls
         t0 = time.perf_counter()

@@ -77,6 +77,37 @@ def test_vectorised_generation_matches_loop_oracle():
         pop, cost = fast_pop, fast_cost
 
 
+def test_the_primary_variables_see_the_draws_of_an_optimiser_of_their_dimension():
+    """With ``primary_dims`` the first variables evolve exactly as in a BBO of that size with
+    the same seed (their noise comes first, the rest from a second generator), and variables
+    that start at 0 with a zero mutation step stay at 0 (migration is a convex step)."""
+    rng = np.random.default_rng(4)
+    C, N, D, extra = 2, 10, 5, 7
+    small = rng.uniform(-1, 1, (C, N, D))
+    big = np.concatenate([small, np.zeros((C, N, extra))], axis=-1)
+
+    def objective(p):
+        return np.sum((p[..., :D] - 0.3) ** 2, axis=-1)
+
+    ref_bbo = BBO(N, -1.0, 1.0, 0.5, 0.4, 0.2, seed=9)
+    scale = np.concatenate([np.full(D, 0.2), np.zeros(extra)])
+    bbo = BBO(N, -1.0, 1.0, 0.5, 0.4, scale, seed=9, primary_dims=D, extra_seed=2)
+    a = sort_population(small, objective(small))
+    b = sort_population(big, objective(big))
+    for _ in range(20):
+        a = ref_bbo.generation(*a, objective)
+        b = bbo.generation(*b, objective)
+    np.testing.assert_array_equal(b[0][..., :D], a[0])
+    np.testing.assert_array_equal(b[1], a[1])
+    assert np.all(b[0][..., D:] == 0.0)
+    # with a step for the extra variables they move, from their own generator
+    bbo = BBO(N, -1.0, 1.0, 0.5, 0.4, np.full(D + extra, 0.2), seed=9, primary_dims=D)
+    draws = bbo.draws(big.shape)
+    twin = BBO(N, -1.0, 1.0, 0.5, 0.4, 0.2, seed=9).draws(small.shape)
+    np.testing.assert_array_equal(draws.noise[:, :D], twin.noise)
+    assert draws.noise.shape[0] == 0 or np.all(draws.noise[:, D:] != 0.0)
+
+
 def test_bad_arguments_are_rejected():
     with pytest.raises(ValueError, match='eta'):
         BBO(10, -1, 1, eta=0.0)
@@ -84,3 +115,7 @@ def test_bad_arguments_are_rejected():
         BBO(1, -1, 1)
     with pytest.raises(ValueError, match='high > low'):
         BBO(5, 1, 1)
+    with pytest.raises(ValueError, match='mutation_scale'):
+        BBO(5, -1, 1, mutation_scale=[0.1, -0.1])
+    with pytest.raises(ValueError, match='primary_dims'):
+        BBO(5, -1, 1, primary_dims=0)

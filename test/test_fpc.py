@@ -73,8 +73,56 @@ def test_t2_variant_differs_only_in_the_fuzzy_system():
     t2 = FuzzyPredictiveController(FPCConfig(), Limits(), 't2')
     assert (t3.name, t2.name) == ('t3fpc', 't2fpc')
     assert isinstance(t3.fls, IntervalType3FLS) and isinstance(t2.fls, IntervalType2FLS)
-    assert t3.population.shape == (2, 20, 128) and t2.population.shape == (2, 20, 32)
+    # type-3: the 32 consequents of the type-2 system it contains, then 128 offsets at 0
+    assert t3.population.shape == (2, 20, 160) and t2.population.shape == (2, 20, 32)
+    np.testing.assert_array_equal(t3.population[..., :32], t2.population)
+    assert np.all(t3.population[..., 32:] == 0.0)
     assert t3.config == t2.config
+
+
+def test_the_type3_g_is_the_type2_g_plus_offsets():
+    """g = theta_2 . xi_2 + theta_3 . xi_3: the first block of the regressor is the type-2
+    system's (at t2_alpha), the second the type-3 system's, rule by rule (loop oracle)."""
+    cfg = FPCConfig()
+    t3 = FuzzyPredictiveController(cfg, Limits(), 't3')
+    rng = np.random.default_rng(8)
+    z = rng.uniform(-1.2, 1.2, (3, 4))
+    xi = t3.g_regressor(z)
+    theta = rng.uniform(-1, 1, xi.shape[-1])
+    t2_fls, t3_fls = IntervalType2FLS(cfg.t2_alpha), IntervalType3FLS(cfg.alpha_slices)
+    for row, x in zip(xi, z):
+        expected = (ref.fls_output(t2_fls.levels, t2_fls.weights, 2.0, theta[:32], x)
+                    + ref.fls_output(t3_fls.levels, t3_fls.weights, 2.0, theta[32:], x))
+        assert abs(theta @ row - expected) < 1e-12
+
+
+def test_type3_with_its_offsets_held_at_zero_is_the_type2_controller():
+    """With the estimator's f the same for both (no adaptation: f = 0) and the type-3
+    offsets of g held at 0, the type-3 controller runs exactly as the type-2 one, step by
+    step (same draws, same g, same commands); with the offsets searched it differs."""
+    pose = np.array([6.3, 4.8, math.pi / 2])
+    runs = {}
+    for kind, offsets in (('t2', 1.0), ('t3', 0.0), ('t3', 1.0)):
+        cfg = FPCConfig(adaptation_rate=0.0, type3_offset_scale=offsets)
+        ctrl = FuzzyPredictiveController(cfg, Limits(), kind)
+        runs[kind, offsets] = simulate(ctrl, circle, pose, 150)[0], ctrl.population
+    np.testing.assert_allclose(runs['t3', 0.0][0], runs['t2', 1.0][0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(runs['t3', 0.0][1][..., :32], runs['t2', 1.0][1],
+                               rtol=1e-9, atol=1e-12)
+    assert np.all(runs['t3', 0.0][1][..., 32:] == 0.0)
+    assert np.any(runs['t3', 1.0][1][..., 32:] != 0.0)
+    assert not np.allclose(runs['t3', 1.0][0], runs['t2', 1.0][0], rtol=0.0, atol=1e-9)
+
+
+def test_the_type3_g_never_leaves_the_consequent_bound():
+    """Two blocks of consequents in [-1, 1] could give |g| up to 2: u_p is clipped to the
+    bound that the compensator's gain assumes."""
+    cfg = FPCConfig(generations=0)
+    ctrl = FuzzyPredictiveController(cfg, Limits(), 't3')
+    ctrl.population[:] = 1.0
+    ctrl.step(np.array([6.3, 4.8, 1.5]), circle(DT * np.arange(11)), DT)
+    assert np.all(np.abs(ctrl.u_predictive) <= cfg.theta_g_bound * ctrl.u_bound + 1e-12)
+    assert np.all(np.abs(ctrl.u_predictive) == cfg.theta_g_bound * ctrl.u_bound)
 
 
 # --------------------------------------------------------------------------- fast paths

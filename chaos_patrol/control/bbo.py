@@ -8,6 +8,12 @@ step, clipped to the box), so that a warm-started population keeps its diversity
 candidate is evaluated once and kept only if it is strictly better (the best row never gets
 worse). Leading batch axes (e.g. one population per control channel) are supported.
 
+The mutation step may differ per decision variable, and the noise of the variables past the
+first ``primary_dims`` may come from a second generator: then the first ``primary_dims``
+variables see exactly the draws of an optimiser of that dimension with the same seed (the
+type-3 controller's consequents that form the type-2 system it contains, see
+:mod:`chaos_patrol.control.fpc`).
+
 All random numbers of one generation are drawn up front, in a fixed order, so that the loop
 oracle in :mod:`chaos_patrol.control.reference_impl` reproduces a generation exactly.
 Pure numpy.
@@ -63,15 +69,22 @@ class BBO:
         Migration step, 0 < eta <= 1.
     mutation_rate : float
         Probability that a row is mutated in a generation (0 disables mutation).
-    mutation_scale : float
-        Standard deviation of the mutation step, as a fraction of (high - low) / 2.
+    mutation_scale : float or array_like of shape (D,)
+        Standard deviation of the mutation step, as a fraction of (high - low) / 2 (one per
+        decision variable, or one for all).
     seed : int or numpy Generator
         Seeds the generator (``np.random.default_rng(seed)``).
+    primary_dims : int, optional
+        Only the mutation noise of the first ``primary_dims`` variables comes from ``seed``'s
+        generator; that of the others from ``extra_seed``'s (default: all from ``seed``).
+    extra_seed : int or numpy Generator
+        Seeds the second generator.
     """
 
     def __init__(self, n_population: int, low: float, high: float, eta: float = 0.5,
-                 mutation_rate: float = 0.0, mutation_scale: float = 0.1,
-                 seed: int | np.random.Generator = 0):
+                 mutation_rate: float = 0.0, mutation_scale=0.1,
+                 seed: int | np.random.Generator = 0, primary_dims: int | None = None,
+                 extra_seed: int | np.random.Generator = 1):
         if n_population < 2:
             raise ValueError(f'n_population must be >= 2, got {n_population}')
         if not (0.0 < eta <= 1.0):
@@ -85,22 +98,38 @@ class BBO:
         self.high = float(high)
         self.eta = float(eta)
         self.mutation_rate = float(mutation_rate)
-        self.mutation_sigma = float(mutation_scale) * (self.high - self.low) / 2.0
+        scale = np.asarray(mutation_scale, dtype=float)
+        if not (np.all(np.isfinite(scale)) and np.all(scale >= 0.0)):
+            raise ValueError(f'mutation_scale must be finite and >= 0, got {mutation_scale!r}')
+        if primary_dims is not None and primary_dims < 1:
+            raise ValueError(f'primary_dims must be >= 1, got {primary_dims!r}')
+        sigma = scale * (self.high - self.low) / 2.0
+        self.mutation_sigma = float(sigma) if sigma.ndim == 0 else sigma
+        self.primary_dims = primary_dims
         self.immigration, self.emigration = bbo_rates(self.n)
         self.cdf = partner_cdf(self.n)
-        self.rng = (seed if isinstance(seed, np.random.Generator)
-                    else np.random.default_rng(seed))
+        self.rng = _generator(seed)
+        self.extra_rng = _generator(extra_seed) if primary_dims is not None else None
 
     def draws(self, shape: tuple) -> Draws:
         """Draw the random numbers of one generation for a population of ``shape`` (..., N, D).
 
         Order: one uniform array of shape (3, ..., N) (migration, partner, mutation), then
-        one standard-normal row of length D per mutated row, in C order of the rows.
+        one standard-normal row of length D per mutated row, in C order of the rows (with
+        ``primary_dims``: rows of that length, the rest of each row from the second
+        generator).
         """
         lead = shape[:-1]
         migrate, partner, mutate = self.rng.random((3,) + tuple(lead))
         n_mut = int(np.count_nonzero(mutate < self.mutation_rate))
-        return Draws(migrate, partner, mutate, self.rng.standard_normal((n_mut, shape[-1])))
+        D = shape[-1]
+        if self.primary_dims is None or self.primary_dims >= D:
+            return Draws(migrate, partner, mutate, self.rng.standard_normal((n_mut, D)))
+        noise = np.empty((n_mut, D))
+        noise[:, :self.primary_dims] = self.rng.standard_normal((n_mut, self.primary_dims))
+        noise[:, self.primary_dims:] = self.extra_rng.standard_normal(
+            (n_mut, D - self.primary_dims))
+        return Draws(migrate, partner, mutate, noise)
 
     def candidates(self, pop: np.ndarray, draws: Draws) -> tuple[np.ndarray, np.ndarray]:
         """Migrated/mutated candidates of a sorted population.
@@ -189,6 +218,10 @@ def _row_index(n: int) -> np.ndarray:
     index = np.arange(n)[:, None]
     index.setflags(write=False)
     return index
+
+
+def _generator(seed) -> np.random.Generator:
+    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
 
 
 def _finite_cost(cost) -> np.ndarray:

@@ -26,6 +26,17 @@ the BBO tuning are :mod:`chaos_patrol.control.horizon` (section 5).
   of the reference rate not fed forward;
 * predictive part: u_p = g[X_g, theta_g], X_g = [xi, e, D^q e, D^-q e], tuned by BBO over
   the horizon (:func:`~chaos_patrol.control.horizon.tune_population`);
+* type-3 contains type-2 (a deviation from METHOD.md section 3 in the parameterisation of
+  g, not in its form): the type-3 g is ``g = theta_2 . xi_2(X_g) + theta_3 . xi_3(X_g)``,
+  the type-2 system at ``t2_alpha`` plus a type-3 system of per-slice offsets, clipped to
+  the consequent bound. The offsets start at 0 and only the mutation moves them
+  (``type3_offset_scale``); theta_2 is drawn, migrated and mutated with exactly the
+  random numbers of the type-2 controller of the same seed. So with the offsets held at 0
+  the type-3 controller *is* the type-2 one, and with them it searches a superset of the
+  type-2 controller's functions at the same budget: type-3 can only add. (With per-slice
+  consequents alone, METHOD's layout, the type-2 system is not reachable: the slices weigh
+  the memberships at other levels, and BBO spread the same budget over 128 consequents
+  instead of 32.);
 * input scaling: the position inputs span the patrol area (``patrol_area_m`` of the
   controller suite, passed as ``area``) unless ``position_center_m`` /
   ``position_halfspan_m`` are set, and the D^q e input scales with U;
@@ -74,6 +85,11 @@ class FPCConfig:
                                  low=0.0, high=1.0)
     mutation_scale: float = param(0.3, 'BBO mutation step, fraction of the consequent bound',
                                   low=0.0, high=2.0)
+    type3_offset_scale: float = param(1.0, 'mutation step of the type-3 offsets of g '
+                                      'relative to that of the type-2 consequents, at equal '
+                                      'output spread; 0 = offsets held at 0 (g is then the '
+                                      'type-2 system the type-3 one contains)',
+                                      low=0.0, high=10.0)
     init_spread: float = param(0.2, 'initial population: uniform within this fraction of '
                                'the consequent bound', low=0.0, high=1.0)
     adaptation_rate: float = param(2.5, 'adaptation rate mu of D^q theta_f = mu e_hat xi_f '
@@ -189,8 +205,9 @@ class FuzzyPredictiveController:
         offset point [m] (NaN before the first valid pose).
     measured : ndarray, shape (2,)
         The measured offset point used at the last step [m] (NaN when missing).
-    population : ndarray, shape (2, N, n_params)
-        The BBO population of theta_g per channel, best first.
+    population : ndarray, shape (2, N, P_g)
+        The BBO population of theta_g per channel, best first: type-2 P_g = 32; type-3
+        P_g = 32 + 128, the contained type-2 consequents then the type-3 offsets.
     u_feed_forward, u_predictive, u_compensator : ndarray, shape (2,)
         u_ff, u_p and u_c of the last step per channel [m/s] (before the saturation at U).
     """
@@ -205,6 +222,9 @@ class FuzzyPredictiveController:
         self.fuzzy_type = fuzzy_type
         self.name = fuzzy_type + 'fpc'
         self.fls = make_fls(fuzzy_type, cfg.alpha_slices, cfg.t2_alpha, cfg.mf_half_width)
+        # the type-2 system that the type-3 g contains (None for type-2 itself)
+        self.g_type2 = (make_fls('t2', (), cfg.t2_alpha, cfg.mf_half_width)
+                        if fuzzy_type == 't3' else None)
         self.u_bound = cfg.u_bound_mps if cfg.u_bound_mps > 0.0 else self.limits.v_max_mps
         if not self.u_bound > 0.0:
             raise ConfigError('u_bound_mps: the channel bound U must be > 0 (set it or a '
@@ -242,13 +262,26 @@ class FuzzyPredictiveController:
         """Forget all internal state (start of a run); reseeds the optimiser."""
         cfg = self.config
         q = cfg.fractional_order
-        P = self.fls.n_params
         rng = np.random.default_rng(cfg.seed)
-        k = self.output_spread
-        self.bbo = BBO(cfg.population, -cfg.theta_g_bound, cfg.theta_g_bound,
-                       cfg.migration_eta, cfg.mutation_rate, cfg.mutation_scale * k, rng)
-        spread = min(1.0, cfg.init_spread * k) * cfg.theta_g_bound
-        self.population = rng.uniform(-spread, spread, (2, cfg.population, P))
+        spread = min(1.0, cfg.init_spread) * cfg.theta_g_bound
+        if self.g_type2 is None:
+            self.bbo = BBO(cfg.population, -cfg.theta_g_bound, cfg.theta_g_bound,
+                           cfg.migration_eta, cfg.mutation_rate, cfg.mutation_scale, rng)
+            self.population = rng.uniform(-spread, spread, (2, cfg.population,
+                                                            self.fls.n_params))
+        else:
+            # the type-2 consequents exactly as the type-2 controller draws them, the
+            # offsets at 0 and mutated from a generator of their own
+            P2, P3 = self.g_type2.n_params, self.fls.n_params
+            scale = np.full(P2 + P3, cfg.mutation_scale)
+            scale[P2:] *= cfg.type3_offset_scale * self.output_spread
+            self.bbo = BBO(cfg.population, -cfg.theta_g_bound, cfg.theta_g_bound,
+                           cfg.migration_eta, cfg.mutation_rate, scale, rng,
+                           primary_dims=P2,
+                           extra_seed=np.random.default_rng((cfg.seed, 3)))
+            self.population = np.zeros((2, cfg.population, P2 + P3))
+            self.population[..., :P2] = rng.uniform(-spread, spread,
+                                                    (2, cfg.population, P2))
         self.estimator.reset()
         self.delay.reset()
         self.delay.delay_s = cfg.loop_delay_s
@@ -383,7 +416,8 @@ class FuzzyPredictiveController:
         z_g[:, 3] = ie
         z_g -= self._g_center
         z_g *= self._g_inv_scale
-        xi_g = self.fls.regressor(z_g)                            # (2, P)
+        xi_g = self.g_regressor(z_g)                              # (2, P_g)
+        g_bound = cfg.theta_g_bound
 
         # compensator, sign(e) smoothed by e / (|e| + eps)
         ae = np.abs(e) + self._eps
@@ -400,7 +434,8 @@ class FuzzyPredictiveController:
             f_bound = cfg.theta_f_bound
 
             def cost(g_values: np.ndarray) -> np.ndarray:
-                nu = g_values + nu_fixed[:, None]
+                nu = np.clip(g_values, -g_bound, g_bound)
+                nu += nu_fixed[:, None]
                 np.minimum(nu, 1.0, out=nu)
                 np.maximum(nu, -1.0, out=nu)
                 Y = self.horizon.predict(xi_hat, f0, nu, f_bound)
@@ -414,7 +449,8 @@ class FuzzyPredictiveController:
         if cfg.predictive_part == 'off':
             u_p = np.zeros(2)
         else:
-            u_p = np.einsum('cp,cp->c', self.population[:, 0], xi_g)
+            u_p = np.clip(np.einsum('cp,cp->c', self.population[:, 0], xi_g),
+                          -g_bound, g_bound)
         nu = np.clip(u_p + nu_fixed, -1.0, 1.0)
         self.u_feed_forward = nu_ff * self.u_bound
         self.u_predictive = u_p * self.u_bound
@@ -427,6 +463,13 @@ class FuzzyPredictiveController:
         applied = np.array([c * cmd[0] - d * s * cmd[1], s * cmd[0] + d * c * cmd[1]])
         est.advance(applied / self.u_bound, e_hat, h)
         return cmd
+
+    def g_regressor(self, z: np.ndarray) -> np.ndarray:
+        """Regressor of g at normalised inputs z (..., 4): type-2 xi_2(z); type-3 [xi_2(z),
+        xi_3(z)] (the contained type-2 system, then the offsets')."""
+        if self.g_type2 is None:
+            return self.fls.regressor(z)
+        return np.concatenate([self.g_type2.regressor(z), self.fls.regressor(z)], axis=-1)
 
     def _command(self, u: np.ndarray, h: float) -> np.ndarray:
         """Map channel velocities u (2,) [m/s] to [v, w] with M(phi)^-1 and limit."""
@@ -457,6 +500,8 @@ def shift_preview(preview: np.ndarray, shift_rows: float, n_rows: int) -> np.nda
 
 def output_spread(fls, t2_alpha: float, mf_half_width: float) -> float:
     """Factor of the BBO's consequent spreads that gives g outputs the type-2 spread.
+
+    (Used for the mutation step of the type-3 offsets.)
 
     Independent consequents of spread sigma give outputs g = theta . xi of spread sigma |xi|.
     The type-3 regressor spreads over more levels than the type-2 one (mean |xi|^2 0.034

@@ -156,6 +156,8 @@ def bbo_generation(pop, cost, objective: Callable[[int, np.ndarray], float], dra
     objective : callable ``objective(c, row) -> float``
     draws : Draws
         ``migrate, partner, mutate`` (C, N) and ``noise`` (n_mutated, D).
+    mutation_sigma : float or sequence of D floats
+        The mutation step, one for all variables or one per variable.
 
     Returns
     -------
@@ -164,6 +166,7 @@ def bbo_generation(pop, cost, objective: Callable[[int, np.ndarray], float], dra
     pop = np.array(pop, dtype=float)
     cost = np.array(cost, dtype=float)
     C, N, D = pop.shape
+    sigma = [float(s) for s in np.broadcast_to(np.asarray(mutation_sigma, dtype=float), (D,))]
     new_pop = pop.copy()
     new_cost = cost.copy()
     k_noise = 0
@@ -190,7 +193,7 @@ def bbo_generation(pop, cost, objective: Callable[[int, np.ndarray], float], dra
             if draws.mutate[c, j] < mutation_rate:
                 noise = draws.noise[k_noise]
                 k_noise += 1
-                cand = np.array([min(max(cand[d] + mutation_sigma * noise[d], low), high)
+                cand = np.array([min(max(cand[d] + sigma[d] * noise[d], low), high)
                                  for d in range(D)])
                 changed = True
             value = objective(c, cand) if changed else cost[c, j]
