@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from chaos_patrol.control.delay import LoopDelayEstimator, LoopDelayPredictor, unicycle_arc
+from chaos_patrol.control.delay import (DeliveredMotionFit, LoopDelayEstimator,
+                                        LoopDelayPredictor, unicycle_arc)
 from chaos_patrol.control.fpc import shift_preview
 
 DT = 0.02
@@ -119,3 +120,63 @@ def test_without_excitation_the_estimate_keeps_its_prior():
         LoopDelayEstimator(0.05, 0.25, 0.0)
     with pytest.raises(ValueError, match='max_s'):
         LoopDelayEstimator(0.05, math.nan, DT)
+
+
+def _weak_wheel_gain(k, half_track, radius_factor=1.0):
+    """[v_d, w_d] = A [v, w] of a right wheel at efficiency k (closed form)."""
+    return radius_factor * np.array([[(1 + k) / 2, half_track * (k - 1) / 2],
+                                     [(k - 1) / (2 * half_track), (1 + k) / 2]])
+
+
+@pytest.mark.parametrize('sigma', [0.0, 0.02])
+def test_the_delivered_motion_fit_finds_a_weak_wheel_and_the_prediction_follows_it(sigma):
+    """A unicycle whose velocities are A_true times the commands of 3 periods earlier: the fit
+    recovers A_true (closed form of a weak wheel and a wrong radius), and the predictor with
+    the fitted gain predicts the true pose 3 periods ahead, where the commanded velocities
+    miss by the bias."""
+    delay = 3
+    a_true = _weak_wheel_gain(0.7, 0.08, 1.1)
+    steps = 1500
+    t = DT * np.arange(steps)
+    cmds = np.column_stack([0.15 + 0.08 * np.sin(0.7 * t),
+                            0.6 * np.sin(0.45 * t) + 0.3 * np.cos(1.3 * t)])
+    rng = np.random.default_rng(3)
+    fit = DeliveredMotionFit(DT, 0.25)
+    predictor = LoopDelayPredictor(delay * DT, 0.25)
+    pose = np.array([0.0, 0.0, 0.3])
+    truth, predicted, commanded = [], [], []
+    for n in range(steps):
+        truth.append(pose.copy())
+        predicted.append(predictor.predict(pose))
+        gain, predictor.gain = predictor.gain, np.eye(2)
+        commanded.append(predictor.predict(pose))
+        predictor.gain = gain
+        measured = pose + sigma * rng.normal(size=3) * [1.0, 1.0, 0.5]
+        predictor.gain = fit.push(cmds[n], measured, delay * DT)
+        predictor.push(cmds[n], DT)
+        c = cmds[n - delay] if n >= delay else np.zeros(2)
+        pose = np.array(unicycle_arc(*pose, *(a_true @ c), DT))
+    np.testing.assert_allclose(fit.gain, a_true, rtol=0.015 + 3 * sigma, atol=0.002 + sigma)
+    truth, predicted, commanded = map(np.array, (truth, predicted, commanded))
+    late = slice(steps // 2, steps - delay)
+    miss = np.abs(predicted[late] - truth[delay:][late]).max(axis=0)
+    miss_cmd = np.abs(commanded[late] - truth[delay:][late]).max(axis=0)
+    assert np.all(miss < 0.1 * miss_cmd + (1e-6 if sigma == 0.0 else 0.3 * miss_cmd)), \
+        (miss, miss_cmd)
+
+
+def test_the_delivered_motion_fit_stays_at_the_identity_on_a_nominal_robot():
+    """Commands delivered as sent (a circle: one direction excited only): A stays I."""
+    fit = DeliveredMotionFit(DT, 0.25)
+    pose = np.array([1.0, 1.0, 0.0])
+    for n in range(600):
+        fit.push([0.18, 0.12], pose, 0.0)
+        pose = np.array(unicycle_arc(*pose, 0.18, 0.12, DT))
+    np.testing.assert_allclose(fit.gain, np.eye(2), atol=1e-6)
+    fit.push([0.18, 0.12], [math.nan, 0.0, 0.0], 0.0)       # a gap restarts the window
+    np.testing.assert_allclose(fit.gain, np.eye(2), atol=1e-6)
+    fit.reset()
+    np.testing.assert_array_equal(fit.gain, np.eye(2))
+    for bad in (dict(period_s=0.0, max_delay_s=0.1), dict(period_s=DT, max_delay_s=-1.0)):
+        with pytest.raises(ValueError, match=next(iter(k for k in bad if bad[k] <= 0.0))):
+            DeliveredMotionFit(**bad)

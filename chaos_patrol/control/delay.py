@@ -26,6 +26,14 @@ their minimum biased (the commands react to the noise): there a weaker threshold
 the estimate settle 0.13-0.16 s against a true 0.09 s and cost 30 % of tracking error, so
 the estimate keeps the prior unless the evidence is strong.
 
+A weak wheel or a mismatched wheel radius or track makes the robot drive other velocities
+than the commanded ones, and a prediction along the commands is then off by that bias over D
+(the controller steers a pose the robot will not reach). :class:`DeliveredMotionFit` fits
+the map from the commands to the delivered velocities, ``[v_d, w_d] = A [v, w]``, online
+from the measured poses (the distance along the heading and the heading change over a
+window, against the commands one delay earlier), shrunk towards A = I, and the predictor
+integrates ``A [v, w]``: what the robot delivers.
+
 Pure numpy; no ROS.
 """
 
@@ -56,6 +64,9 @@ class LoopDelayPredictor:
         self.delay_s = delay_s
         self._sent: deque = deque()           # (held for [s], v [m/s], w [rad/s]), oldest first
         self._held = 0.0
+        #: The delivered velocities per commanded ones, [v_d, w_d] = gain @ [v, w]
+        #: (:class:`DeliveredMotionFit`); the identity predicts along the commands.
+        self.gain = np.eye(2)
 
     @staticmethod
     def _check(name: str, value: float) -> float:
@@ -94,9 +105,12 @@ class LoopDelayPredictor:
     def predict(self, pose) -> np.ndarray:
         """The pose [x, y, phi] at t + D from the measured pose at t (3,)."""
         x, y, phi = (float(p) for p in pose)
+        (a, b), (c, d) = self.gain.tolist()
         # only the newest D seconds of commands are still in flight
         skip = self._held - self.delay_s
-        for held, v, w in self._sent:
+        for held, v_cmd, w_cmd in self._sent:
+            v = a * v_cmd + b * w_cmd
+            w = c * v_cmd + d * w_cmd
             if skip > 0.0:
                 cut = min(skip, held)
                 held -= cut
@@ -224,6 +238,126 @@ class LoopDelayEstimator:
         self.estimate_s = max(0.0, (k + offset) * self.period_s)
 
 
+class DeliveredMotionFit:
+    """Online fit of the velocities the commands deliver: ``[v_d, w_d] = A [v, w]``.
+
+    Over the last ``window`` periods the measured distance along the heading (the chord of
+    the positions, divided by sinc(dphi / 2) to give the arc) and the measured heading change
+    dphi are regressed on the distance and the turn the commands of one delay earlier ask
+    for, [sum v h, sum w h]: ``arc - sum v h = dv . x`` and ``dphi - sum w h = dw . x``, with
+    exponential forgetting and a ridge of ``shrink`` times each regressor's excitation, so A
+    stays at the identity until the data say otherwise, and where the commands excite only
+    one direction (a circle: w / v constant) A is fitted along it only. ``A = I + [dv; dw]``.
+    A weak right wheel of efficiency k on a track 2 l gives ``A = [[(1 + k)/2, l (k - 1)/2],
+    [(k - 1)/(2 l), (1 + k)/2]]``; a wheel radius off by a factor r, ``A = r I``.
+
+    Parameters
+    ----------
+    period_s : float
+        The control period [s].
+    max_delay_s : float
+        The largest delay the commands are kept for [s].
+    window : int
+        Periods per measured increment.
+    memory_s : float
+        Time constant of the forgetting [s].
+    shrink : float
+        Ridge towards A = I, as a fraction of each regressor's excitation.
+    """
+
+    def __init__(self, period_s: float, max_delay_s: float, window: int = 25,
+                 memory_s: float = 4.0, shrink: float = 0.01):
+        for name, value in (('period_s', period_s), ('max_delay_s', max_delay_s),
+                            ('memory_s', memory_s), ('shrink', shrink)):
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name}: expected a finite value >= 0, got {value!r}')
+        if not period_s > 0.0:
+            raise ValueError(f'period_s: expected > 0, got {period_s!r}')
+        if int(window) < 1:
+            raise ValueError(f'window: expected >= 1 period, got {window!r}')
+        self.period_s = float(period_s)
+        self.window = int(window)
+        self.n_delays = int(math.floor(max_delay_s / period_s + 1e-9)) + 1
+        self.forget = math.exp(-period_s / memory_s) if memory_s > 0.0 else 0.0
+        self.shrink = float(shrink)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything; A = I."""
+        n = self.window + self.n_delays + 1
+        self._dist = np.zeros(n)      # cumulative sums of v h and w h of the commands
+        self._turn = np.zeros(n)
+        self._poses: deque = deque(maxlen=self.window + 1)
+        # forgotten sums of x0 x0, x0 x1, x1 x1, x0 r_v, x1 r_v, x0 r_w, x1 r_w
+        self._sums = [0.0] * 7
+        self._pushed = 0
+        self.gain = np.eye(2)
+
+    def push(self, cmd, pose, delay_s: float) -> np.ndarray:
+        """Take the pose measured now (None or non-finite: missing), the delay estimate
+        [s] and the command sent now [v, w]; returns A (2, 2)."""
+        ok = pose is not None and len(pose) == 3 and all(map(math.isfinite, pose))
+        if ok:
+            x, y, phi = (float(p) for p in pose)
+            if self._poses:
+                last = self._poses[-1][2]
+                phi = last + math.remainder(phi - last, 2.0 * math.pi)
+            self._poses.append((x, y, phi))
+        else:
+            self._poses.clear()        # a gap: the window restarts
+        if len(self._poses) == self.window + 1 and self._pushed >= len(self._turn):
+            d = min(max(int(round(delay_s / self.period_s)), 0), self.n_delays - 1)
+            self._update(d)
+        v, w = float(cmd[0]), float(cmd[1])
+        if not (math.isfinite(v) and math.isfinite(w)):
+            v = w = 0.0
+        h = self.period_s
+        self._dist[:-1] = self._dist[1:]
+        self._dist[-1] = self._dist[-2] + v * h
+        self._turn[:-1] = self._turn[1:]
+        self._turn[-1] = self._turn[-2] + w * h
+        self._pushed += 1
+        return self.gain
+
+    def _update(self, d: int) -> None:
+        # the commands of the window periods ending d periods ago (index -1: the last one)
+        end = len(self._turn) - 1 - d
+        start = end - self.window
+        x0d = float(self._dist[end] - self._dist[start])
+        x1d = float(self._turn[end] - self._turn[start])
+        x0, y0, phi0 = self._poses[0]
+        x1, y1, phi1 = self._poses[-1]
+        dphi = phi1 - phi0
+        mid = 0.5 * (phi0 + phi1)
+        chord = (x1 - x0) * math.cos(mid) + (y1 - y0) * math.sin(mid)
+        half = 0.5 * dphi
+        arc = chord * half / math.sin(half) if abs(half) > 1e-6 else chord
+        rv, rw = arc - x0d, dphi - x1d          # what the commands did not explain
+        # exponentially forgotten normal equations, solved in closed form (2 x 2)
+        lam = self.forget
+        s = self._sums
+        s[0] = lam * s[0] + x0d * x0d
+        s[1] = lam * s[1] + x0d * x1d
+        s[2] = lam * s[2] + x1d * x1d
+        s[3] = lam * s[3] + x0d * rv
+        s[4] = lam * s[4] + x1d * rv
+        s[5] = lam * s[5] + x0d * rw
+        s[6] = lam * s[6] + x1d * rw
+        a00 = s[0] * (1.0 + self.shrink) + 1e-12
+        a11 = s[2] * (1.0 + self.shrink) + 1e-12
+        a01 = s[1]
+        det = a00 * a11 - a01 * a01
+        if not (det > 0.0 and math.isfinite(det)):
+            return
+        dv0 = (a11 * s[3] - a01 * s[4]) / det
+        dv1 = (a00 * s[4] - a01 * s[3]) / det
+        dw0 = (a11 * s[5] - a01 * s[6]) / det
+        dw1 = (a00 * s[6] - a01 * s[5]) / det
+        gain = [[1.0 + dv0, dv1], [dw0, 1.0 + dw1]]
+        if all(map(math.isfinite, (dv0, dv1, dw0, dw1))):
+            self.gain = np.array(gain)
+
+
 def unicycle_arc(x: float, y: float, phi: float, v: float, w: float, t: float
                  ) -> tuple[float, float, float]:
     """Exact unicycle motion over t [s] at constant v [m/s] and w [rad/s]."""
@@ -237,4 +371,4 @@ def unicycle_arc(x: float, y: float, phi: float, v: float, w: float, t: float
             y - r * (math.cos(phi + dphi) - math.cos(phi)), phi + dphi)
 
 
-__all__ = ['LoopDelayEstimator', 'LoopDelayPredictor', 'unicycle_arc']
+__all__ = ['DeliveredMotionFit', 'LoopDelayEstimator', 'LoopDelayPredictor', 'unicycle_arc']

@@ -40,6 +40,9 @@ the BBO tuning are :mod:`chaos_patrol.control.horizon` (section 5).
 * input scaling: the position inputs span the patrol area (``patrol_area_m`` of the
   controller suite, passed as ``area``) unless ``position_center_m`` /
   ``position_halfspan_m`` are set, and the D^q e input scales with U;
+* loop delay: the measured pose is predicted D ahead along the velocities the robot
+  delivers for the commands already sent (:mod:`chaos_patrol.control.delay`: a Smith
+  predictor with an online fit of delivered per commanded velocities);
 * mapping (section 6): [v, w] = M(phi)^-1 [u_x, u_y], then :func:`limit_command`.
 
 Pure numpy; no ROS.
@@ -56,7 +59,8 @@ import numpy as np
 from chaos_patrol.config import ConfigError, param
 from chaos_patrol.control.base import Limits, PreviewSanitizer, limit_command
 from chaos_patrol.control.bbo import BBO
-from chaos_patrol.control.delay import LoopDelayEstimator, LoopDelayPredictor
+from chaos_patrol.control.delay import (DeliveredMotionFit, LoopDelayEstimator,
+                                        LoopDelayPredictor)
 from chaos_patrol.control.estimator import FractionalEstimator
 from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import N_INPUTS, make_fls
@@ -148,6 +152,10 @@ class FPCConfig:
                                       'loop_delay_s (chaos_patrol.control.delay)')
     loop_delay_max_s: float = param(0.25, 'largest loop delay the online estimate may '
                                     'find [s]', low=0.0, high=1.0)
+    loop_delay_delivered: bool = param(True, 'predict over the loop delay with the '
+                                       'velocities the robot delivers, fitted online '
+                                       '(chaos_patrol.control.delay.DeliveredMotionFit); '
+                                       'false: with the commanded ones')
     offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
@@ -255,6 +263,7 @@ class FuzzyPredictiveController:
                              if cfg.loop_delay_estimate else cfg.loop_delay_s)
         self.delay = LoopDelayPredictor(cfg.loop_delay_s, self._max_delay_s)
         self.delay_estimator = None
+        self.motion_fit = None
         self.output_spread = output_spread(self.fls, cfg.t2_alpha, cfg.mf_half_width)
         self.reset()
 
@@ -287,6 +296,10 @@ class FuzzyPredictiveController:
         self.delay.delay_s = cfg.loop_delay_s
         if self.delay_estimator is not None:
             self.delay_estimator.reset()
+        if self.motion_fit is not None:
+            self.motion_fit.reset()
+        self.delay.gain = np.eye(2)
+        self._pose_values = None
         self._lead_shift = np.zeros(2)
         self._de_op = GLOperator(q, cfg.memory_window, (2,))
         self._ie_op = GLOperator(-q, cfg.memory_window, (2,))
@@ -313,6 +326,10 @@ class FuzzyPredictiveController:
                                         or self.delay_estimator.period_s != h):
             self.delay_estimator = LoopDelayEstimator(cfg.loop_delay_s, cfg.loop_delay_max_s, h)
             self.delay.delay_s = cfg.loop_delay_s
+        if (cfg.loop_delay_delivered and self._max_delay_s > 0.0
+                and (self.motion_fit is None or self.motion_fit.period_s != h)):
+            self.motion_fit = DeliveredMotionFit(h, self._max_delay_s)
+            self.delay.gain = np.eye(2)
         # the horizon model moves a held nu by (x h)^q / Gamma(q + 1) in x steps, the
         # kinematics of P (dP/dt = u) by x h: the feed-forward's excess in the model
         q = self.config.fractional_order
@@ -331,6 +348,9 @@ class FuzzyPredictiveController:
         if self.delay_estimator is not None:
             heading = self._heading if self._pose_ok else None
             self.delay.delay_s = self.delay_estimator.push(cmd, heading)
+        if self.motion_fit is not None:
+            self.delay.gain = self.motion_fit.push(
+                cmd, self._pose_values if self._pose_ok else None, self.delay.delay_s)
         return cmd
 
     def _step(self, pose, ref, dt: float) -> np.ndarray:
@@ -364,6 +384,7 @@ class FuzzyPredictiveController:
         self._pose_ok = pose_ok
         if pose_ok:
             self._heading = values[2]
+            self._pose_values = values
         if pose_ok:
             d = cfg.offset_m
             measured = np.array([values[0] + d * math.cos(values[2]),
