@@ -118,15 +118,20 @@ class BBO:
         migrate = draws.migrate < self.immigration
         partner = (self.cdf < draws.partner[..., None]).sum(axis=-1)
         np.minimum(partner, self.n - 1, out=partner)
-        source = _gather_rows(pop, partner)
-        source -= pop
-        source *= (self.eta * migrate)[..., None]
-        cand = source
+        cand = _gather_rows(pop, partner)
+        cand -= pop
+        cand *= (self.eta * migrate)[..., None]
         cand += pop
         mutate = draws.mutate < self.mutation_rate
         if draws.noise.shape[0]:
-            moved = cand[mutate] + self.mutation_sigma * draws.noise
-            cand[mutate] = np.minimum(np.maximum(moved, self.low), self.high)
+            # the mutated rows in C order, by flat row index (cand is a fresh array)
+            rows = cand.reshape(-1, cand.shape[-1])
+            index = np.flatnonzero(mutate)
+            moved = self.mutation_sigma * draws.noise
+            moved += rows[index]
+            np.maximum(moved, self.low, out=moved)
+            np.minimum(moved, self.high, out=moved)
+            rows[index] = moved
         return cand, migrate | mutate
 
     def select(self, pop, cost, cand, cand_cost) -> tuple[np.ndarray, np.ndarray]:

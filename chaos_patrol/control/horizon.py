@@ -345,19 +345,24 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
         cand, changed = bbo.candidates(pop, bbo.draws(pop.shape))
         # each channel's changed rows first; k of them, the largest count rounded up to a
         # multiple of N/8 (so that the batches come in at most nine sizes)
-        unchanged = ~changed
-        k = min(N, -(-int(N - unchanged.sum(axis=1).min()) // quantum) * quantum)
-        rows = np.argsort(unchanged, axis=1, kind='stable')[:, :k]   # (C, k)
+        k = min(N, -(-int(changed.sum(axis=1).max()) // quantum) * quantum)
+        rows = np.argsort(~changed, axis=1, kind='stable')[:, :k]    # (C, k)
         cand_values = (cand @ xi)[channel, rows, 0]                  # (C, k)
         if pcost is None:
             c = _finite(cost(np.concatenate([values, cand_values], axis=1)))
             pcost, scored = c[:, :N], c[:, N:]
         else:
             scored = _finite(cost(cand_values)) if k else cand_values
+        # keep a changed candidate only if strictly better (BBO.select), then sort: the
+        # kept rows are written over the candidates in place (cand is this loop's own)
         cand_cost = pcost.copy()
         cand_cost[channel, rows] = scored
-        np.copyto(cand_cost, pcost, where=unchanged)
-        pop, pcost = bbo.select(pop, pcost, cand, cand_cost)
+        keep = cand_cost >= pcost                                    # not better
+        keep |= ~changed
+        np.copyto(cand_cost, pcost, where=keep)
+        np.copyto(cand, pop, where=keep[..., None])
+        order = np.argsort(cand_cost, axis=1, kind='stable')
+        pop, pcost = cand[channel, order], cand_cost[channel, order]
     return pop, pcost
 
 
