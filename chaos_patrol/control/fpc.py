@@ -37,6 +37,7 @@ Pure numpy; no ROS.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -515,6 +516,32 @@ def lead_reference_centred(path: np.ndarray, past_rows: int, n_rows: int, offset
     """
     m = past_rows
     last = len(path) - 1 if last_row is None else min(int(last_row), len(path) - 1)
+    back, ahead = _chord_rows(m, n_rows, last)
+    chord = path[ahead]
+    chord -= path[back]
+    length = np.hypot(chord[:, 0], chord[:, 1])
+    good = length > min_chord_m
+    if good.all():
+        direction = chord / length[:, None]
+    else:
+        direction = np.empty_like(chord)
+        direction[good] = chord[good] / length[good, None]
+        prev = np.array([math.cos(heading), math.sin(heading)]) if heading is not None \
+            else np.array([1.0, 0.0])
+        for j in range(n_rows):
+            if good[j]:
+                prev = direction[j]
+            else:
+                direction[j] = prev
+    direction *= offset_m
+    direction += path[m:m + n_rows]
+    return direction
+
+
+@functools.lru_cache(maxsize=64)
+def _chord_rows(past_rows: int, n_rows: int, last: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of the chord ends of :func:`lead_reference_centred` (cached, read-only)."""
+    m = past_rows
     k = m + np.arange(n_rows)
     if m:
         # near the end of the preview the chord shrinks symmetrically (still the tangent
@@ -523,20 +550,9 @@ def lead_reference_centred(path: np.ndarray, past_rows: int, n_rows: int, offset
         back, ahead = k - half, k + half
     else:
         back, ahead = k, np.minimum(k + 1, last)
-    chord = path[ahead] - path[back]
-    length = np.hypot(chord[:, 0], chord[:, 1])
-    good = length > min_chord_m
-    direction = np.empty_like(chord)
-    direction[good] = chord[good] / length[good, None]
-    if not good.all():
-        prev = np.array([math.cos(heading), math.sin(heading)]) if heading is not None \
-            else np.array([1.0, 0.0])
-        for j in range(n_rows):
-            if good[j]:
-                prev = direction[j]
-            else:
-                direction[j] = prev
-    return path[k] + offset_m * direction
+    for rows in (back, ahead):
+        rows.setflags(write=False)
+    return back, ahead
 
 
 __all__ = ['DEFAULT_AREA_M', 'FPCConfig', 'FuzzyPredictiveController',
