@@ -138,7 +138,8 @@ def test_the_shipped_tracking_scenarios():
     abl = load_scenario(SCENARIOS / 'tracking_ablations.yaml')
     assert {v.name for v in abl.variants} == {'t3fpc_no_adaptation', 't3fpc_no_bbo',
                                               't3fpc_no_predictive', 't3fpc_no_observer',
-                                              't3fpc_no_delay_prediction'}
+                                              't3fpc_no_delay_prediction',
+                                              't3fpc_commanded_prediction'}
     assert load_scenario(SCENARIOS / 'tracking_npc.yaml').controllers == ('t3fpc', 'npc')
 
 
