@@ -401,19 +401,9 @@ class MappedGuidance(Guidance):
         self.reachable = reachable
         x0, y0, x1, y1 = grid.bounds()
         self.memory = VisitMemory((x0, y0), (x1, y1), waypoint, pg.node_xy[reachable])
-        # the map's targets a leg can end at: the reachable nodes near each (targets with
-        # none are left out of the draw)
-        nodes = pg.node_xy[reachable]
         self.target_xy = np.zeros((0, 2))
-        self.target_points: list[np.ndarray] = []
-        for g in grid.targets if config.target_fraction > 0.0 else ():
-            xy = np.array([g.x, g.y])
-            close = nodes[np.hypot(*(nodes - xy).T) <= config.target_radius_m]
-            if len(close):
-                self.target_xy = np.vstack([self.target_xy, xy])
-                self.target_points.append(close)
-        self.target_visit = np.full(len(self.target_xy), -np.inf)
-        self.target_slots = [self.memory.slot[self._cell_indices(p)] for p in self.target_points]
+        self.target_visit = np.zeros(0)
+        self._set_targets(grid)
         self.target_legs = 0
         self._to_target = False
         self.speed = speed_mps
@@ -457,6 +447,27 @@ class MappedGuidance(Guidance):
         self.history: deque = deque()
         self.hold = False
         self._replan_from: tuple | None = None
+
+    def _set_targets(self, grid: OccupancyMap) -> None:
+        """The map's targets a leg can end at: the reachable nodes near each (targets with
+        none are left out of the draw). A target at the place of one before keeps its last
+        visit."""
+        nodes = self.planner.node_xy[self.reachable]
+        old_xy, old_visit = self.target_xy, self.target_visit
+        self.target_xy = np.zeros((0, 2))
+        self.target_points: list[np.ndarray] = []
+        for g in grid.targets if self.config.target_fraction > 0.0 else ():
+            xy = np.array([g.x, g.y])
+            close = nodes[np.hypot(*(nodes - xy).T) <= self.config.target_radius_m]
+            if len(close):
+                self.target_xy = np.vstack([self.target_xy, xy])
+                self.target_points.append(close)
+        self.target_visit = np.full(len(self.target_xy), -np.inf)
+        for i, xy in enumerate(self.target_xy):
+            same = np.flatnonzero(np.hypot(*(old_xy - xy).T) < 1e-6) if len(old_xy) else []
+            if len(same):
+                self.target_visit[i] = old_visit[same[0]]
+        self.target_slots = [self.memory.slot[self._cell_indices(p)] for p in self.target_points]
 
     # ------------------------------------------------------------------ planning
     def blocked_nodes(self) -> np.ndarray:
@@ -778,6 +789,11 @@ class MappedGuidance(Guidance):
         if d is not None and float(np.hypot(*d)) > 1e-9:
             heading = math.atan2(d[1], d[0])
         goal = self.goal if len(self.route) > 1 else None   # the waypoint still ahead
+        if goal is not None and (not self._usable(goal[None, :]) or self.planner.nearest_node(
+                goal, self.component, max_m=0.5 * self.planner.lattice_m) < 0):
+            # drawn on the old map (now in an obstacle, or cut off from here), or blocked
+            # now: the leg draws another
+            goal = None
         self.route = [origin]
         if heading is not None:
             u = np.array([math.cos(heading), math.sin(heading)])
@@ -866,6 +882,7 @@ class MappedGuidance(Guidance):
                 slot = old.slot[ij[0] * old.n[1] + ij[1]]
                 if slot >= 0:
                     self.memory.last_visit[i] = old.last_visit[slot]
+        self._set_targets(grid)
         layer = planning.ObstacleLayer(grid)
         layer.carry_over(self.layer, self.t)
         self.layer = layer

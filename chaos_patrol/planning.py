@@ -160,8 +160,9 @@ class PlanningGrid:
         """Cheapest lattice path from ``start`` to ``goal`` (map-frame points).
 
         Both ends snap to the nearest usable node within ``max_snap_m``; the returned (n, 2)
-        points are ``start``, the lattice nodes, ``goal``. ``blocked_nodes`` (bool per node)
-        are avoided. Returns None when no path exists.
+        points are ``start``, the lattice nodes, ``goal`` (the last node instead, when the
+        straight line from it to ``goal`` does not keep the inflation). ``blocked_nodes``
+        (bool per node) are avoided. Returns None when no path exists.
         """
         s = self.nearest_node(start, max_m=max_snap_m)
         if s < 0:
@@ -193,7 +194,12 @@ class PlanningGrid:
             nodes.append(int(pred[nodes[-1]]))
         nodes.reverse()
         pts = self.node_xy[nodes]
-        return np.vstack([np.asarray(start, dtype=float), pts, np.asarray(goal, dtype=float)])
+        end = np.asarray(goal, dtype=float)
+        if self.segment_clearance(pts[-1], end) < self.inflation_m - 1e-9:
+            # the goal snapped across a wall (its own part of the map is cut off from the
+            # start's): the path ends at the node it snapped to
+            end = pts[-1]
+        return np.vstack([np.asarray(start, dtype=float), pts, end])
 
     def nodes_near(self, xy, radius_m: float) -> np.ndarray:
         """Bool mask of the nodes within ``radius_m`` of ``xy``."""

@@ -312,10 +312,15 @@ def test_telemetry_rate_ir_distances_and_gyro(rig):
     robot.sim.set_distances(distances)
     robot.sim.set_yaw_rate(0.8)
     wait_for(lambda: False, 0.5)
-    n0, s0 = h.node.core.counters.telemetry, robot.sim.time()
-    wait_for(lambda: False, 2.0)
-    n1, s1 = h.node.core.counters.telemetry, robot.sim.time()
-    assert (n1 - n0) / (s1 - s0) == pytest.approx(1000.0 / info.telemetry_period_ms, abs=1.0)
+    # the rate on the MCU's own clock, from the time stamps of the frames the bridge accepted:
+    # frames the MCU dropped or the link lost count as missing, while the host's lag behind
+    # the simulation (a loaded machine) does not
+    core = h.node.core
+    n0, m0 = core.counters.telemetry, core.odometry._last[2]
+    wait_for(lambda: False, 3.0)
+    n1, m1 = core.counters.telemetry, core.odometry._last[2]
+    rate = (n1 - n0) / (((m1 - m0) % (1 << 24)) * 1e-3)
+    assert rate == pytest.approx(1000.0 / info.telemetry_period_ms, abs=0.7)
     # the Sharp curve's error here is the ADC's: 1 LSB of 5 V / 1024 through the curve's slope
     lsb_v = 5.0 / 1024
     slope = SHARP_K_VM / (distances + SHARP_D0_M) ** 2            # |dV/dd| [V/m]

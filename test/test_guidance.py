@@ -230,3 +230,61 @@ def test_a_map_without_targets_keeps_the_coverage_waypoints(room_targets):
 def test_bad_target_settings_are_refused_by_name(key, value):
     with pytest.raises(ConfigError, match=key):
         shipped_design(mapped={key: value})
+
+
+@pytest.mark.parametrize('nonce', [1, 21, 28])
+def test_a_new_map_that_cuts_off_the_goal_gives_a_leg_in_its_free_space(nonce):
+    # found on the map topic: a box dropped on the route 1.5 m ahead sealed the leg's goal off
+    # (or covered it); the leg was re-planned to the goal anyway, and the path snapped across
+    # the box to it. These start nonces all did so before the fix.
+    from random_maps import INFLATION, RES, along, random_rooms
+
+    from chaos_patrol.maps import OccupancyMap
+    from chaos_patrol.reference import load_patrol_map
+    design = {'guidance': 'mapped', 'map': {'robot_radius_m': 0.15, 'clearance_m': 0.1}}
+    cfg = build(ReferenceConfig, design, 'reference')
+    first, dock = random_rooms(np.random.default_rng(2026))
+    gen = SecureReference(cfg, KEY, bytes([nonce]) * 16, (dock[0], dock[1], 0.0),
+                          grid=load_patrol_map(cfg, first))
+    gen.advance(2.0)
+    guidance = gen.guidance
+    spot = along(np.array(guidance.route), 1.5)
+    occ = first.occupied.copy()
+    r, c, _ = first.cell_of(spot)
+    occ[max(r - 8, 0):r + 8, max(c - 8, 0):c + 8] = True
+    second = PlanningGrid(OccupancyMap(occ, RES, first.origin), INFLATION, 0.1)
+    guidance.set_map(load_patrol_map(cfg, OccupancyMap(occ, RES, first.origin)))
+    gen.advance(2.1)
+    assert guidance.diversions == 1
+    route = guidance.route
+    assert min(second.segment_clearance(a, b) for a, b in zip(route[:-1], route[1:])) >= \
+        INFLATION - 1e-6
+    samples = np.array([(s.x, s.y) for s in gen.advance(40.0)])
+    assert second.clearance_at(samples).min() >= INFLATION - 1e-6
+
+
+def test_the_targets_follow_a_new_map_and_keep_their_visits():
+    # the targets' candidate points and visit-memory slots were those of the first map: a
+    # new map that covers part of a target area must take them out of the draw
+    from chaos_patrol.maps import OccupancyMap
+    cfg = shipped_design(mapped={'target_fraction': 0.5})
+    grid = load_map('office.yaml')
+    assert grid.targets
+    gen = SecureReference(cfg, KEY, start=(2.0, 2.0, 0.0), grid=grid)
+    gen.advance(120.0)
+    guidance = gen.guidance
+    visits = guidance.target_visit.copy()
+    assert np.isfinite(visits).any()
+    k = int(np.argmax(visits))             # the target visited last: away from the robot now
+    target = guidance.target_xy[k]
+    occ = grid.occupied.copy()
+    r, c, _ = grid.cell_of(target)
+    occ[r - 4:r + 30, c - 4:c + 30] = True             # a box over part of its area
+    second = OccupancyMap(occ, grid.resolution, grid.origin, grid.targets, 'office, boxed')
+    guidance.set_map(second)
+    np.testing.assert_array_equal(guidance.target_visit, visits)
+    for points, slots in zip(guidance.target_points, guidance.target_slots):
+        assert guidance.planner.is_free(points).all()
+        np.testing.assert_array_equal(slots, guidance.memory.slot[guidance._cell_indices(points)])
+    samples = np.array([(s.x, s.y) for s in gen.advance(400.0)])
+    assert guidance.planner.clearance_at(samples).min() >= cfg.map.inflation_m - 1e-6

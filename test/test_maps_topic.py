@@ -17,34 +17,9 @@ from sensor_msgs.msg import Range
 from chaos_patrol.maps import OccupancyMap
 from chaos_patrol.nodes.common import occupancy_grid_msg, odometry_msg
 from chaos_patrol.planning import PlanningGrid
+from random_maps import INFLATION, RES, along, random_rooms
 
 pytestmark = pytest.mark.filterwarnings('ignore::DeprecationWarning')
-
-INFLATION = 0.25
-RES = 0.05
-
-
-def random_rooms(rng: np.random.Generator, width_m=12.0, height_m=8.0):
-    """A walled floor: a dividing wall with a 1 m door at a random place, and random boxes;
-    the corner (1, 1) from the origin stays free (the dock). Returns the map and the dock."""
-    rows, cols = int(round(height_m / RES)), int(round(width_m / RES))
-    occ = np.zeros((rows, cols), dtype=bool)
-    occ[:2, :] = occ[-2:, :] = occ[:, :2] = occ[:, -2:] = True
-    wall = int(rng.uniform(4.0, 8.0) / RES)
-    door = rng.uniform(1.5, height_m - 1.5)
-    occ[:, wall:wall + 2] = True
-    occ[int((door - 0.5) / RES):int((door + 0.5) / RES), wall:wall + 2] = False
-    placed = 0
-    while placed < 5:
-        w, h = rng.uniform(0.3, 0.9, size=2)
-        x, y = rng.uniform(0.5, width_m - 1.5), rng.uniform(0.5, height_m - 1.5)
-        if np.hypot(x - 1.0, y - 1.0) < 2.0 or np.hypot(x - wall * RES, y - door) < 2.0:
-            continue
-        occ[int(y / RES):int((y + h) / RES), int(x / RES):int((x + w) / RES)] = True
-        placed += 1
-    origin = (float(rng.uniform(-5.0, 5.0)), float(rng.uniform(-5.0, 5.0)), 0.0)
-    grid = OccupancyMap(occ, RES, origin, name='random rooms')
-    return grid, np.array(origin[:2]) + 1.0
 
 
 def spin_until(executor, predicate, timeout, tick=None):
@@ -54,16 +29,6 @@ def spin_until(executor, predicate, timeout, tick=None):
             tick()
         executor.spin_once(timeout_sec=0.01)
     return predicate()
-
-
-def along(route: np.ndarray, s_m: float) -> np.ndarray:
-    """The point ``s_m`` along a polyline (its end if shorter)."""
-    seg = np.hypot(*np.diff(route, axis=0).T)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    s_m = min(s_m, cum[-1])
-    k = min(int(np.searchsorted(cum, s_m, side='right')), len(route) - 1)
-    f = (s_m - cum[k - 1]) / max(seg[k - 1], 1e-12)
-    return route[k - 1] + f * (route[k] - route[k - 1])
 
 
 def test_reference_node_patrols_a_map_it_did_not_draw_and_replans_at_once_on_a_new_one(
@@ -112,12 +77,21 @@ def test_reference_node_patrols_a_map_it_did_not_draw_and_replans_at_once_on_a_n
         pg2 = PlanningGrid(second, INFLATION, 0.1)
         crossing = np.vstack([np.linspace(a, b, 50) for a, b in zip(route[:-1], route[1:])])
         assert pg2.clearance_at(crossing).min() < INFLATION      # the old route ran into it
-        handed_out = ref.buffer._t[-1]
+        # the points the buffer handed out before the map came stay as they were (up to its
+        # 2 s preview): the guarantee starts where the generator stood when the map was set
+        handed_out = []
+        set_map = guidance.set_map
+
+        def recording_set_map(*args, **kwargs):
+            handed_out.append(ref.buffer._t[-1])
+            return set_map(*args, **kwargs)
+        guidance.set_map = recording_set_map
         pub_map.publish(occupancy_grid_msg(peer.get_clock().now().to_msg(), 'odom', second))
         assert spin_until(ex, lambda: np.array_equal(ref.grid.occupied, second.occupied),
                           20.0, robot), 'the second map was not taken'
         assert ref.buffer.generator.guidance is guidance        # the same path goes on
-        _, after = ref.buffer.window(handed_out, 60.0, 0.05)
+        assert len(handed_out) == 1
+        _, after = ref.buffer.window(handed_out[0], 60.0, 0.05)
         assert pg2.clearance_at(after).min() >= INFLATION - 1e-6
         assert guidance.status()['diversions'] >= 1
 

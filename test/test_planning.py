@@ -143,3 +143,21 @@ def test_the_obstacle_layer_blocks_the_cells_within_each_disc_until_it_expires()
     assert np.array_equal(nodes, layer.until[r, cc] > 30.0) and nodes.any()
     layer.clear()
     assert layer.count(0.0) == 0
+
+
+def test_a_goal_across_a_wall_ends_the_path_at_the_node_it_snapped_to():
+    # two rooms and no door: the goal, 0.3 m beyond the wall, snaps to a node on the start's
+    # side; the path must not run through the wall to reach the goal itself
+    res = 0.05
+    occ = np.zeros((120, 160), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[:, 80:82] = True                               # the wall at x = 4.0-4.1 m
+    pg = PlanningGrid(OccupancyMap(occ, res, (0.0, 0.0, 0.0)), 0.25, 0.1)
+    start, goal = np.array([1.5, 3.0]), np.array([4.4, 3.0])
+    path = pg.plan(start, goal)
+    assert path is not None
+    assert path[-1][0] < 4.0 - 0.25 + 1e-9            # on the start's side of the wall
+    for a, b in zip(path[:-1], path[1:]):
+        assert pg.segment_clearance(a, b) >= 0.25 - 1e-9
+    # a goal it can reach directly is still the path's end
+    np.testing.assert_array_equal(pg.plan(start, np.array([3.0, 2.0]))[-1], [3.0, 2.0])
