@@ -56,11 +56,14 @@ def test_reference_node_skips_an_unchanged_map(rclpy_context, monkeypatch):
         grid = _room(0.05)
         msg = occupancy_grid_msg(ref.get_clock().now().to_msg(), 'odom', grid)
         ref.on_map(msg)
+        assert ref.wait_for_map(20.0)
         ref.on_map(msg)                                   # republished, unchanged
+        assert ref.wait_for_map(20.0)
         assert len(calls) == 1 and ref.grid is not None
         changed = _room(0.05)
         changed.occupied[60, 60] = True
         ref.on_map(occupancy_grid_msg(ref.get_clock().now().to_msg(), 'odom', changed))
+        assert ref.wait_for_map(20.0)
         assert len(calls) == 2 and ref.grid.occupied[60, 60]
     finally:
         ref.destroy_node()
@@ -80,3 +83,54 @@ def test_the_path_keeps_its_blocks_when_the_map_is_replaced():
     guidance.set_map(guidance.layer.grid)                 # the same map again, as SLAM does
     assert guidance.layer.blocked_at(spot, guidance.t)
     assert guidance.layer.count(guidance.t) == before
+
+
+def test_a_map_is_prepared_off_the_executor_and_the_newest_one_wins(rclpy_context,
+                                                                    monkeypatch):
+    # preparing a big SLAM map takes up to a second: the path must go on being published
+    # meanwhile, and of maps that come faster than that only the newest is applied
+    import threading
+
+    from chaos_patrol.nodes import reference_node as rn
+    gate = threading.Event()
+    prepared = []
+    real = rn.prepare
+
+    def slow_prepare(grid, *a, **k):
+        if prepared:                   # the first map goes through; later ones wait
+            assert gate.wait(20.0)
+        prepared.append(grid.occupied.sum())
+        return real(grid, *a, **k)
+    monkeypatch.setattr(rn, 'prepare', slow_prepare)
+    applied = []
+    real_apply = rn.ReferenceNode.apply_map
+    monkeypatch.setattr(rn.ReferenceNode, 'apply_map',
+                        lambda self, *a: applied.append(1) or real_apply(self, *a))
+    ref = rn.ReferenceNode(context=rclpy_context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in {
+            'frame_id': 'odom', 'reference.guidance': 'mapped',
+            'reference.map.use_map_topic': True, 'start_at_robot_pose': False,
+            'reference.start_x_m': 1.0, 'reference.start_y_m': 1.0}.items()])
+    try:
+        stamp = ref.get_clock().now().to_msg()
+        ref.on_map(occupancy_grid_msg(stamp, 'odom', _room(0.05)))
+        assert ref.wait_for_map(20.0) and ref.buffer is not None
+        maps = []
+        for k in range(3):
+            grid = _room(0.05)
+            grid.occupied[70 + 10 * k:75 + 10 * k, 60:65] = True
+            maps.append(grid)
+            ref.on_map(occupancy_grid_msg(stamp, 'odom', grid))
+        published = ref.published
+        for _ in range(5):
+            ref.on_timer()             # while the worker is held up
+        assert ref.published == published + 5
+        assert not ref.grid.occupied[70:100, 60:65].any()
+        gate.set()
+        assert ref.wait_for_map(20.0)
+        np.testing.assert_array_equal(ref.grid.occupied, maps[-1].occupied)
+        assert len(applied) == 2         # the first map and the newest (the one between skipped)
+        assert ref.buffer is not None and ref.buffer.generator.guidance.layer.grid is ref.grid
+    finally:
+        gate.set()
+        ref.destroy_node()

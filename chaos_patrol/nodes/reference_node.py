@@ -33,8 +33,9 @@ The patrol map of mapped guidance is ``reference.map.yaml_file`` or, with
 ``reference.map.use_map_topic``, the ``map`` topic (nav_msgs/OccupancyGrid, transient local,
 reliable, as map_server and SLAM nodes publish it); the path starts once map and pose are known.
 A map in another frame than the path's, or with bad fields, is refused with an error naming
-them. A new map takes effect at once: the rest of the current leg is re-planned on it (the
-samples already handed out, at most the preview ahead, stay).
+them. A new map is prepared on a worker thread (the path goes on meanwhile) and then takes
+effect: the rest of the current leg is re-planned on it (the samples already handed out, at
+most the preview ahead, stay).
 
 With mapped guidance it also subscribes the eight ``ir/<sensor>`` ranges (sensor_msgs/Range):
 placed from the localised pose, hits that the map does not explain block cells for a while,
@@ -55,6 +56,9 @@ from __future__ import annotations
 
 import hashlib
 import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FuturesTimeout
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -157,6 +161,9 @@ class ReferenceNode(LifecycleNode):
         self.last_state: str | None = None
         self.grid: OccupancyMap | None = None
         self._map_digest: bytes | None = None      # of the last map taken from the topic
+        self._map_wanted: bytes | None = None      # of the newest one being prepared
+        self._map_jobs: deque = deque()            # (digest, future) in arrival order
+        self._map_worker = ThreadPoolExecutor(1, thread_name_prefix='map')
         self.prepared: PlanningGrid | None = None
         r = c.reference
         if r.guidance == 'mapped' and r.map.use_map_topic:
@@ -181,6 +188,10 @@ class ReferenceNode(LifecycleNode):
         self.diag_timer = self.create_timer(1.0, self.on_diagnostics)
         self.marker_timer = self.create_timer(0.5, self.on_markers)
         autostart(self)
+
+    def destroy_node(self) -> None:
+        self._map_worker.shutdown(wait=False, cancel_futures=True)
+        super().destroy_node()
 
     # ------------------------------------------------------------------ lifecycle
     def on_configure(self, state) -> TransitionCallbackReturn:
@@ -296,7 +307,12 @@ class ReferenceNode(LifecycleNode):
 
     def on_map(self, msg: OccupancyGrid) -> None:
         """A map from the ``map`` topic (map_server, SLAM): the patrol area from now on; the
-        rest of the current leg is re-planned on it at once."""
+        rest of the current leg is re-planned on it as soon as it is prepared.
+
+        Preparing a large map (the inflation and the planning lattice) takes up to a second:
+        it runs on a worker thread, and the timer applies the result, so the path goes on
+        being published meanwhile. Of maps that come faster than that, the newest wins.
+        """
         r = self.params.config.reference
         if msg.header.frame_id != self.frame_id:
             self.get_logger().error(f'map topic: header.frame_id {msg.header.frame_id!r} is not '
@@ -304,24 +320,52 @@ class ReferenceNode(LifecycleNode):
                                     'ignored', throttle_duration_sec=5.0)
             return
         info, o = msg.info, msg.info.origin
-        # SLAM nodes republish an unchanged map every few seconds: preparing it again costs
-        # up to a second of this executor, and it would re-plan for nothing
+        # SLAM nodes republish an unchanged map every few seconds: preparing it again would
+        # cost the worker a second and re-plan for nothing
+        data = np.asarray(msg.data, dtype=np.int8)
         digest = hashlib.blake2b(repr((info.width, info.height, info.resolution,
                                        o.position.x, o.position.y, o.orientation.z,
                                        o.orientation.w)).encode(), digest_size=16)
-        digest.update(np.asarray(msg.data, dtype=np.int8).tobytes())
-        if digest.digest() == self._map_digest:
+        digest.update(data.tobytes())
+        digest = digest.digest()
+        if digest in (self._map_digest, self._map_wanted):
             return
         try:
             grid = OccupancyMap.from_grid(info.width, info.height, info.resolution,
                                           (o.position.x, o.position.y,
-                                           quaternion_to_yaw(o.orientation)), msg.data,
+                                           quaternion_to_yaw(o.orientation)), data,
                                           name='map topic')
-            grid = load_patrol_map(r, grid)
-            prepared = prepare(grid, r.map.inflation_m, r.mapped.lattice_m)
         except ConfigError as exc:
             self.get_logger().error(f'map topic: {exc}; map ignored', throttle_duration_sec=5.0)
             return
+        self._map_wanted = digest
+        self._map_jobs.append((digest, self._map_worker.submit(self._prepare_map, r, grid)))
+
+    @staticmethod
+    def _prepare_map(r: ReferenceConfig, grid: OccupancyMap):
+        """Worker thread: the patrol map (zones and keep-out applied) and its planning grid."""
+        grid = load_patrol_map(r, grid)
+        return grid, prepare(grid, r.map.inflation_m, r.mapped.lattice_m)
+
+    def take_prepared_maps(self) -> None:
+        """Apply the newest map the worker has finished (the timer calls this)."""
+        while self._map_jobs and self._map_jobs[0][1].done():
+            digest, job = self._map_jobs.popleft()
+            try:
+                grid, prepared = job.result()
+            except ConfigError as exc:
+                self.get_logger().error(f'map topic: {exc}; map ignored',
+                                        throttle_duration_sec=5.0)
+                if digest == self._map_wanted:
+                    self._map_wanted = None
+                continue
+            if digest != self._map_wanted:
+                continue                      # a newer map is on its way
+            self._map_wanted = None
+            self.apply_map(grid, prepared, digest)
+
+    def apply_map(self, grid: OccupancyMap, prepared: PlanningGrid, digest: bytes) -> None:
+        """Patrol ``grid`` from now on: the current path re-plans on it, or one starts."""
         if self.buffer is not None:
             try:
                 self.buffer.generator.guidance.set_map(grid, prepared)
@@ -329,13 +373,25 @@ class ReferenceNode(LifecycleNode):
                 self.get_logger().warning(f'{exc}: a new path starts from the robot')
                 self.buffer = None
         self.set_map(grid, prepared)
-        self._map_digest = digest.digest()
+        self._map_digest = digest
         if self.buffer is None and self.patrol.state == 'patrolling':
             if self.params.config.start_at_robot_pose:
                 self.on_robot_pose()
             else:
                 r = self.params.config.reference
                 self.begin((r.start_x_m, r.start_y_m))
+
+    def wait_for_map(self, timeout_s: float) -> bool:
+        """Block until every map received so far is prepared and applied (for tests and
+        tools that drive the node without spinning it); False on timeout."""
+        end = time.monotonic() + timeout_s
+        for _, job in list(self._map_jobs):
+            try:
+                job.exception(timeout=max(0.0, end - time.monotonic()))
+            except FuturesTimeout:
+                return False
+        self.take_prepared_maps()
+        return not self._map_jobs
 
     def begin(self, pose) -> None:
         """Start a new path at ``pose`` (x, y[, yaw]) now, from a fresh start nonce."""
@@ -391,6 +447,8 @@ class ReferenceNode(LifecycleNode):
 
     def on_timer(self) -> None:
         """Publish the preview, the current point and the mode."""
+        if self._map_jobs:
+            self.take_prepared_maps()
         if self.buffer is None or self.patrol.state not in ('patrolling', 'paused'):
             return
         c = self.params.config
