@@ -12,7 +12,7 @@ from chaos_patrol.control.base import Limits, lead_reference, limit_command
 from chaos_patrol.control.bbo import BBO, sort_population
 from chaos_patrol.control.estimator import FractionalEstimator, regressor_from_memberships
 from chaos_patrol.control.fpc import (FPCConfig, FuzzyPredictiveController,
-                                      lead_reference_centred)
+                                      lead_reference_centred, saturate_in_heading_frame)
 from chaos_patrol.control.horizon import HorizonPredictor, tune_population
 from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import IntervalType2FLS, IntervalType3FLS
@@ -253,6 +253,12 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
                                cfg.mutation_rate, twin.mutation_sigma, -1.0, 1.0)
     np.testing.assert_allclose(ctrl.population, slow_pop, rtol=1e-12, atol=1e-14)
     assert not np.allclose(ctrl.population, pop0)            # the step did tune something
+    # the oracle saturates each channel alone (METHOD); the controller scales both in the
+    # robot frame (saturate_in_heading_frame). They agree because nothing saturates here:
+    nu = (ctrl.u_feed_forward + ctrl.u_predictive + ctrl.u_compensator) / ctrl.u_bound
+    assert np.all(np.abs(nu) < 1.0), nu
+    np.testing.assert_array_equal(saturate_in_heading_frame(nu, poses[-1][2],
+                                                            ctrl._across_bound), nu)
 
 
 def test_the_feed_forward_excess_is_what_the_horizon_model_adds_to_the_kinematics():
@@ -487,3 +493,29 @@ def test_the_centred_lead_shrinks_its_chord_symmetrically_at_the_end_of_the_prev
         lead = lead_reference_centred(path, m, n, d, 0.0, last_row=last)
         good = m + np.arange(n) < last          # rows with a chord of at least one row
         np.testing.assert_allclose(lead[good], (path[m:m + n] + d * tangent)[good], atol=1e-12)
+
+
+def test_the_saturation_in_the_heading_frame_lets_v_reach_its_bound():
+    """Inside the box |along| <= 1, |across| <= b nothing changes; outside, the demand is
+    scaled as a whole onto the box's edge (direction kept), column by column. So v = U for
+    a large forward demand whatever the heading, where the world-axis box can cut v."""
+    rng = np.random.default_rng(12)
+    phi = rng.uniform(-math.pi, math.pi)
+    c, s = math.cos(phi), math.sin(phi)
+    along, across = rng.uniform(-3, 3, (2, 500))
+    nu = np.stack([c * along - s * across, s * along + c * across])
+    out = saturate_in_heading_frame(nu, phi, 1.5)
+    a, b = c * out[0] + s * out[1], -s * out[0] + c * out[1]
+    size = np.maximum(np.abs(along), np.abs(across) / 1.5)
+    inside = size <= 1.0
+    np.testing.assert_allclose(out[:, inside], nu[:, inside], atol=1e-12)
+    np.testing.assert_allclose(np.maximum(np.abs(a), np.abs(b) / 1.5)[~inside], 1.0)
+    np.testing.assert_allclose(a * across, b * along, atol=1e-12)        # direction kept
+    np.testing.assert_allclose(saturate_in_heading_frame(nu[:, 7], phi, 1.5), out[:, 7])
+    # P's velocity along the world x axis (the path), the heading 25 degrees off it (the
+    # robot turns, P moves d_p w sideways): the world box gives v = cos(25 deg) U
+    phi = math.radians(-25)
+    heading = np.array([math.cos(phi), math.sin(phi)])
+    demand = np.array([2.0, 0.0])
+    assert heading @ saturate_in_heading_frame(demand, phi, 1.5) == pytest.approx(1.0)
+    assert heading @ np.clip(demand, -1, 1) == pytest.approx(math.cos(phi))

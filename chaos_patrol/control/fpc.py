@@ -43,6 +43,10 @@ the BBO tuning are :mod:`chaos_patrol.control.horizon` (section 5).
 * loop delay: the measured pose is predicted D ahead along the velocities the robot
   delivers for the commands already sent (:mod:`chaos_patrol.control.delay`: a Smith
   predictor with an online fit of delivered per commanded velocities);
+* saturation: u is scaled, direction kept, into |v| <= U along the heading and d_p |w| <=
+  d_p w_max across it (:func:`saturate_in_heading_frame`), in the applied control and in
+  BBO's candidates alike; METHOD's per-channel "saturate u at U" (``saturate_in_robot_frame:
+  false``) cut v whenever the robot turned;
 * mapping (section 6): [v, w] = M(phi)^-1 [u_x, u_y], then :func:`limit_command`.
 
 Pure numpy; no ROS.
@@ -157,6 +161,10 @@ class FPCConfig:
                                        'velocities the robot delivers, fitted online '
                                        '(chaos_patrol.control.delay.DeliveredMotionFit); '
                                        'false: with the commanded ones')
+    saturate_in_robot_frame: bool = param(True, 'saturate u in the robot frame: |v| <= U '
+                                          'along the heading, d_p |w| <= d_p w_max across '
+                                          'it, direction kept (false: at U per world axis, '
+                                          'x and y)')
     offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
@@ -239,6 +247,8 @@ class FuzzyPredictiveController:
             raise ConfigError('u_bound_mps: the channel bound U must be > 0 (set it or a '
                               'positive v_max_mps)')
         self.length_unit = self.u_bound * 1.0
+        # across the heading P moves d_p w: the turn-rate limit bounds it (robot frame)
+        self._across_bound = max(1.0, cfg.offset_m * self.limits.w_max_rps / self.u_bound)
         ell = self.length_unit
         q = cfg.fractional_order
         centre_m, halfspan_m = position_inputs(cfg, area)
@@ -455,11 +465,16 @@ class FuzzyPredictiveController:
             target = ref_n[1:] + self._ff_model_excess[:, None] * nu_ff   # (pi, 2)
             f_bound = cfg.theta_f_bound
 
+            robot_frame = cfg.saturate_in_robot_frame
+
             def cost(g_values: np.ndarray) -> np.ndarray:
                 nu = np.clip(g_values, -g_bound, g_bound)
                 nu += nu_fixed[:, None]
-                np.minimum(nu, 1.0, out=nu)
-                np.maximum(nu, -1.0, out=nu)
+                if robot_frame:
+                    nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
+                else:
+                    np.minimum(nu, 1.0, out=nu)
+                    np.maximum(nu, -1.0, out=nu)
                 Y = self.horizon.predict(xi_hat, f0, nu, f_bound)
                 err = Y[1:]
                 err -= target[:, :, None]
@@ -473,7 +488,11 @@ class FuzzyPredictiveController:
         else:
             u_p = np.clip(np.einsum('cp,cp->c', self.population[:, 0], xi_g),
                           -g_bound, g_bound)
-        nu = np.clip(u_p + nu_fixed, -1.0, 1.0)
+        nu = u_p + nu_fixed
+        if cfg.saturate_in_robot_frame:
+            nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
+        else:
+            nu = np.clip(nu, -1.0, 1.0)
         self.u_feed_forward = nu_ff * self.u_bound
         self.u_predictive = u_p * self.u_bound
         self.u_compensator = nu_c * self.u_bound
@@ -504,6 +523,24 @@ class FuzzyPredictiveController:
         cmd = limit_command(raw, self._prev_cmd, self.limits, h)
         self._prev_cmd = cmd
         return cmd
+
+
+def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.0
+                              ) -> np.ndarray:
+    """Scale the channel control nu (2, ...) (u / U, world x and y; columns are candidates)
+    into |along the heading| <= 1 and |across it| <= ``across``, keeping its direction.
+
+    The along part of P's velocity is v itself (section 6: v = cos(phi) u_x + sin(phi)
+    u_y) and the across part d_p w, so this box is the limits' own shape (``across`` = d_p
+    w_max / U). A box on the world axes, METHOD's "saturate u at U" per channel, cut v by the
+    cosine of the angle between the heading and P's velocity, which a turning robot has (P
+    moves d_p w sideways): with a weak wheel the robot turns against its bias all the time
+    and never reached v_max.
+    """
+    c, s = math.cos(heading), math.sin(heading)
+    # along and across / across in one product, then the larger of the two per column
+    size = np.abs(np.array([[c, s], [-s / across, c / across]]) @ nu).max(axis=0)
+    return nu / np.maximum(size, 1.0)
 
 
 def shift_preview(preview: np.ndarray, shift_rows: float, n_rows: int) -> np.ndarray:
@@ -622,4 +659,5 @@ def _chord_rows(past_rows: int, n_rows: int, last: int) -> tuple[np.ndarray, np.
 
 
 __all__ = ['DEFAULT_AREA_M', 'FPCConfig', 'FuzzyPredictiveController',
-           'lead_reference_centred', 'position_inputs', 'shift_preview']
+           'lead_reference_centred', 'position_inputs', 'saturate_in_heading_frame',
+           'shift_preview']
