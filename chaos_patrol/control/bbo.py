@@ -108,6 +108,7 @@ class BBO:
         self.primary_dims = primary_dims
         self.immigration, self.emigration = bbo_rates(self.n)
         self.cdf = partner_cdf(self.n)
+        self._own_row = np.arange(self.n)
         self.rng = _generator(seed)
         self.extra_rng = _generator(extra_seed) if primary_dims is not None else None
 
@@ -147,15 +148,17 @@ class BBO:
         migrate = draws.migrate < self.immigration
         partner = (self.cdf < draws.partner[..., None]).sum(axis=-1)
         np.minimum(partner, self.n - 1, out=partner)
+        # a row that does not migrate is its own partner: P_j + eta (P_j - P_j) = P_j
+        np.copyto(partner, self._own_row, where=~migrate)
         cand = _gather_rows(pop, partner)
         cand -= pop
-        cand *= (self.eta * migrate)[..., None]
+        cand *= self.eta
         cand += pop
         mutate = draws.mutate < self.mutation_rate
         if draws.noise.shape[0]:
             # the mutated rows in C order, by flat row index (cand is a fresh array)
             rows = cand.reshape(-1, cand.shape[-1])
-            index = np.flatnonzero(mutate)
+            index = mutate.ravel().nonzero()[0]
             moved = self.mutation_sigma * draws.noise
             moved += rows[index]
             np.maximum(moved, self.low, out=moved)

@@ -435,7 +435,8 @@ class FuzzyPredictiveController:
             f_bound = cfg.theta_f_bound
 
             def cost(g_values: np.ndarray) -> np.ndarray:
-                nu = np.clip(g_values, -g_bound, g_bound)
+                nu = np.maximum(g_values, -g_bound)    # np.clip without its overhead
+                np.minimum(nu, g_bound, out=nu)
                 nu += nu_fixed[:, None]
                 np.minimum(nu, 1.0, out=nu)
                 np.maximum(nu, -1.0, out=nu)
@@ -450,9 +451,9 @@ class FuzzyPredictiveController:
         if cfg.predictive_part == 'off':
             u_p = np.zeros(2)
         else:
-            u_p = np.clip(np.einsum('cp,cp->c', self.population[:, 0], xi_g),
-                          -g_bound, g_bound)
-        nu = np.clip(u_p + nu_fixed, -1.0, 1.0)
+            u_p = np.minimum(np.maximum(np.einsum('cp,cp->c', self.population[:, 0], xi_g),
+                                        -g_bound), g_bound)
+        nu = np.minimum(np.maximum(u_p + nu_fixed, -1.0), 1.0)
         self.u_feed_forward = nu_ff * self.u_bound
         self.u_predictive = u_p * self.u_bound
         self.u_compensator = nu_c * self.u_bound

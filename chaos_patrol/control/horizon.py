@@ -178,7 +178,8 @@ class HorizonPredictor:
         """Memberships of channel values y (C, M) -> (C, M, 2, K) (layout of LevelFLS)."""
         d = y[..., None] * self.gain[:, None, :]
         d += self.offset[:, None, :]
-        np.clip(d, _TINY, self.fls._d_max, out=d)   # = clipping z to [-1, 1] and the support
+        np.maximum(d, _TINY, out=d)                 # = clipping z to [-1, 1] and the support
+        np.minimum(d, self.fls._d_max, out=d)
         np.log(d, out=d)
         out = d[..., None] * self.fls.exponents.ravel()
         np.exp(out, out=out)
@@ -245,11 +246,12 @@ class HorizonPredictor:
                     chain.append((prev[:, :, None], cache[x - k * self.delay][:, None],
                                   buf.reshape(C, 2 ** k, 2, K, M)))
                     prev = buf
-                passes.append((W, out, out[:2 * C], m.reshape(2 * C * K, M), chain,
-                               prev.reshape(C * 2 ** v * K, M), self._level_matrices[x],
+                # bound ``dot`` methods: np.dot goes through a Python dispatcher first
+                passes.append((W.dot, out, out[:2 * C], m.reshape(2 * C * K, M), chain,
+                               prev.reshape(C * 2 ** v * K, M), self._level_matrices[x].dot,
                                ext[:, x * L:(x + 1) * L]))
         plan = (ext, flat, R, passes, lv.reshape(C * 2 * L, M), lv[:, :L], lv[:, L:],
-                self._corrector_rows[n])
+                self._corrector_rows[n].dot)
         if len(self._plans) >= _MAX_PLANS:
             del self._plans[next(iter(self._plans))]           # the oldest
         self._plans[M] = plan
@@ -291,22 +293,22 @@ class HorizonPredictor:
         # with the state), their logs, times the exponents (one product), exp, 1 - d^e, the
         # product with the memberships of the other varying inputs, the level numerators and
         # denominators (one product with G_i), their ratio into the state.
-        E, d_max = self._exponent_rows, self.fls._d_max
-        dot, log, exp, subtract, multiply, divide = (np.dot, np.log, np.exp, np.subtract,
-                                                     np.multiply, np.divide)
-        for W, out, d, m, chain, xv, G, slot in passes:
-            dot(W, flat, out=out)
+        exponents, d_max = self._exponent_rows.dot, self.fls._d_max
+        log, exp, subtract, multiply, divide = np.log, np.exp, np.subtract, np.multiply, np.divide
+        for distances, out, d, m, chain, xv, levels, slot in passes:    # outputs positional
+            distances(flat, out)
             if clip:
-                np.clip(d, _TINY, d_max, out=d)
-            log(d, out=d)
-            dot(E, d, out=m)
-            exp(m, out=m)
-            subtract(1.0, m, out=m)
+                np.maximum(d, _TINY, out=d)
+                np.minimum(d, d_max, out=d)
+            log(d, d)
+            exponents(d, m)
+            exp(m, m)
+            subtract(1.0, m, m)
             for a, b, product in chain:
-                multiply(a, b, out=product)
-            dot(G, xv, out=lv)
-            divide(lv_num, lv_den, out=slot)
-        dot(last_rows, flat, out=R[-1])                  # the corrected value at the end
+                multiply(a, b, product)
+            levels(xv, lv)
+            divide(lv_num, lv_den, slot)
+        last_rows(flat, R[-1])                           # the corrected value at the end
         return R[:, 2 * C:].copy()
 
 
@@ -346,7 +348,7 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
         # each channel's changed rows first; k of them, the largest count rounded up to a
         # multiple of N/8 (so that the batches come in at most nine sizes)
         k = min(N, -(-int(changed.sum(axis=1).max()) // quantum) * quantum)
-        rows = np.argsort(~changed, axis=1, kind='stable')[:, :k]    # (C, k)
+        rows = (~changed).argsort(axis=1, kind='stable')[:, :k]     # (C, k)
         cand_values = (cand @ xi)[channel, rows, 0]                  # (C, k)
         if pcost is None:
             c = _finite(cost(np.concatenate([values, cand_values], axis=1)))
@@ -361,14 +363,14 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
         keep |= ~changed
         np.copyto(cand_cost, pcost, where=keep)
         np.copyto(cand, pop, where=keep[..., None])
-        order = np.argsort(cand_cost, axis=1, kind='stable')
+        order = cand_cost.argsort(axis=1, kind='stable')
         pop, pcost = cand[channel, order], cand_cost[channel, order]
     return pop, pcost
 
 
 def _finite(cost: np.ndarray) -> np.ndarray:
     """Non-finite costs count as +inf."""
-    if np.isfinite(cost).all():
+    if math.isfinite(cost.sum()):        # a finite sum has finite terms (one reduction)
         return cost
     return np.where(np.isfinite(cost), cost, np.inf)
 
