@@ -13,7 +13,9 @@ import pytest
 from chaos_patrol.control import fpc
 from chaos_patrol.control.base import Limits, limit_command
 from chaos_patrol.control.bbo import BBO, _gather_rows, _row_index, sort_population
+from chaos_patrol.control.estimator import regressor_from_memberships
 from chaos_patrol.control.fpc import FPCConfig, FuzzyPredictiveController
+from chaos_patrol.control.fuzzy import IntervalType2FLS, IntervalType3FLS
 from chaos_patrol.control.horizon import _finite, tune_population
 
 DT = 0.02
@@ -100,7 +102,45 @@ def old_lead_reference_centred(path, past_rows, n_rows, offset_m, heading,
     return path[k] + offset_m * direction
 
 
+def old_regressor(fls, x):
+    """LevelFLS.regressor before the step-time work (one 7-D broadcast product)."""
+    m = fls.memberships(x)
+    lead = m.shape[:-4]
+    m0, m1, m2, m3 = (m[..., i, :, :, :] for i in range(4))
+    fire = (m0[..., :, None, None, None, :, :] * m1[..., None, :, None, None, :, :]
+            * m2[..., None, None, :, None, :, :] * m3[..., None, None, None, :, :, :])
+    fire = fire.reshape(lead + (16, fls.n_levels, 2))
+    total = fire.sum(axis=(-3, -1))
+    scale = fls.weights / total
+    return (fire * scale[..., None, :, None]).reshape(lead + (fls.n_params,))
+
+
+def old_regressor_from_memberships(fls, memb):
+    """estimator.regressor_from_memberships before the step-time work."""
+    C, _, _, K = memb.shape
+    m0, m1, m2, m3 = memb[:, 0], memb[:, 1], memb[:, 2], memb[:, 3]
+    fire = (m0[:, :, None, None, None, :] * m1[:, None, :, None, None, :]
+            * m2[:, None, None, :, None, :] * m3[:, None, None, None, :, :])
+    fire = fire.reshape(C, 16, fls.n_levels, 2)
+    scale = fls.weights / fire.sum(axis=(1, 3))
+    return (fire * scale[:, None, :, None]).reshape(C, fls.n_params)
+
+
 # ------------------------------------------------------------------ the tests
+@pytest.mark.parametrize('fls', [IntervalType3FLS(), IntervalType2FLS(0.7),
+                                 IntervalType3FLS(((0.1, 0.3), (0.4, 0.6), (0.7, 1.0)), 3.0)])
+def test_the_regressors_equal_the_previous_implementation(fls):
+    rng = np.random.default_rng(fls.n_params)
+    for shape in ((4,), (2, 4), (625, 4), (3, 5, 4)):
+        x = rng.uniform(-1.5, 1.5, shape)
+        np.testing.assert_allclose(fls.regressor(x), old_regressor(fls, x),
+                                   rtol=1e-12, atol=1e-15)
+    memb = fls.memberships(rng.uniform(-1.5, 1.5, (2, 4))).reshape(2, 4, 2, -1)
+    np.testing.assert_allclose(regressor_from_memberships(fls, memb),
+                               old_regressor_from_memberships(fls, memb),
+                               rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.parametrize('C,N,P,generations,mutation_rate', [
     (2, 20, 128, 2, 0.2), (2, 10, 32, 3, 0.0), (1, 7, 5, 4, 1.0), (3, 16, 8, 1, 0.5),
     (2, 4, 6, 0, 0.2)])

@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 
 from chaos_patrol.control.fractional import GLOperator
-from chaos_patrol.control.fuzzy import N_INPUTS, LevelFLS
+from chaos_patrol.control.fuzzy import N_INPUTS, LevelFLS, rule_firing
 
 
 class FractionalEstimator:
@@ -133,11 +133,8 @@ class FractionalEstimator:
 
 def regressor_from_memberships(fls: LevelFLS, memb: np.ndarray) -> np.ndarray:
     """Regressor xi (C, n_params) from flattened memberships (C, 4, 2, K) of the four inputs."""
-    C, _, _, K = memb.shape
-    m0, m1, m2, m3 = memb[:, 0], memb[:, 1], memb[:, 2], memb[:, 3]
-    fire = (m0[:, :, None, None, None, :] * m1[:, None, :, None, None, :]
-            * m2[:, None, None, :, None, :] * m3[:, None, None, None, :, :])
-    fire = fire.reshape(C, 16, fls.n_levels, 2)
+    C = memb.shape[0]
+    fire = rule_firing(memb).reshape(C, 16, fls.n_levels, 2)
     scale = fls.weights / fire.sum(axis=(1, 3))
     return (fire * scale[:, None, :, None]).reshape(C, fls.n_params)
 

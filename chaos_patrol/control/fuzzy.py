@@ -126,9 +126,7 @@ class LevelFLS:
         """
         m = self.memberships(x)
         lead = m.shape[:-4]
-        m0, m1, m2, m3 = (m[..., i, :, :, :] for i in range(N_INPUTS))
-        fire = (m0[..., :, None, None, None, :, :] * m1[..., None, :, None, None, :, :]
-                * m2[..., None, None, :, None, :, :] * m3[..., None, None, None, :, :, :])
+        fire = rule_firing(m.reshape(lead + (N_INPUTS, N_MFS, -1)))
         fire = fire.reshape(lead + (N_RULES, self.n_levels, 2))
         total = fire.sum(axis=(-3, -1))               # (..., n_levels)
         scale = self.weights / total
@@ -158,6 +156,29 @@ class LevelFLS:
         ndarray, shape (N,)
         """
         return np.asarray(population) @ self.regressor(x)
+
+
+def rule_firing(memb: np.ndarray) -> np.ndarray:
+    """Firing strengths of the 16 rules: the products of the four inputs' memberships.
+
+    Parameters
+    ----------
+    memb : ndarray, shape (..., 4, 2, K)
+        Memberships of every input in both MFs (K values each, e.g. levels x bounds).
+
+    Returns
+    -------
+    ndarray, shape (..., 16, K)
+        Rule r = 8 a_1 + 4 a_2 + 2 a_3 + a_4 (a_k the MF of input k, 0 = N) fires with
+        ``((m_1 m_2) m_3) m_4``; the products run on 3-D arrays over the flattened leading
+        axes (cheaper than broadcasting the 7-D product).
+    """
+    lead, K = memb.shape[:-3], memb.shape[-1]
+    m = memb.reshape(-1, N_INPUTS, N_MFS, K)
+    fire = m[:, 0, :, None, :] * m[:, 1, None, :, :]                   # (B, 2, 2, K)
+    for k in range(2, N_INPUTS):
+        fire = fire.reshape(m.shape[0], -1, 1, K) * m[:, k, None, :, :]
+    return fire.reshape(lead + (N_RULES, K))
 
 
 class IntervalType3FLS(LevelFLS):
