@@ -347,7 +347,8 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
         cand, changed = bbo.candidates(pop, bbo.draws(pop.shape))
         # each channel's changed rows first; k of them, the largest count rounded up to a
         # multiple of N/8 (so that the batches come in at most nine sizes)
-        k = min(N, -(-int(changed.sum(axis=1).max()) // quantum) * quantum)
+        most = max(row.count(True) for row in changed.tolist())     # (a bool sum is slower)
+        k = min(N, -(-most // quantum) * quantum)
         rows = (~changed).argsort(axis=1, kind='stable')[:, :k]     # (C, k)
         cand_values = (cand @ xi)[channel, rows, 0]                  # (C, k)
         if pcost is None:
