@@ -216,3 +216,16 @@ def test_the_controller_steps_as_with_the_previous_implementation(monkeypatch, f
         pose = pose + DT * np.array([cmd[0] * math.cos(pose[2]), cmd[0] * math.sin(pose[2]),
                                      cmd[1]])
     assert np.hypot(*(pose[:2] - path(300 * DT))) < 0.5          # it did track
+
+
+@pytest.mark.parametrize('t2_alpha', [0.5, 0.9, 0.7])
+def test_the_type3_g_regressor_equals_its_two_regressors(t2_alpha):
+    """The type-2 part of the type-3 g regressor is sliced from the type-3 firing when its
+    level is one of the type-3 levels (0.5, 0.9 here; 0.7 is not): the same numbers as
+    the two regressors evaluated apart, as the controller did before."""
+    ctrl = FuzzyPredictiveController(FPCConfig(t2_alpha=t2_alpha), Limits(), 't3')
+    assert (ctrl._t2_level is None) == (t2_alpha == 0.7)
+    z = np.random.default_rng(2).uniform(-1.5, 1.5, (2, 4))
+    old = np.concatenate([old_regressor(ctrl.g_type2, z), old_regressor(ctrl.fls, z)],
+                         axis=-1)
+    np.testing.assert_allclose(ctrl.g_regressor(z), old, rtol=1e-12, atol=1e-15)

@@ -226,6 +226,8 @@ class FuzzyPredictiveController:
         # the type-2 system that the type-3 g contains (None for type-2 itself)
         self.g_type2 = (make_fls('t2', (), cfg.t2_alpha, cfg.mf_half_width)
                         if fuzzy_type == 't3' else None)
+        same = np.nonzero(self.fls.levels == cfg.t2_alpha)[0]
+        self._t2_level = int(same[0]) if self.g_type2 is not None and same.size else None
         self.u_bound = cfg.u_bound_mps if cfg.u_bound_mps > 0.0 else self.limits.v_max_mps
         if not self.u_bound > 0.0:
             raise ConfigError('u_bound_mps: the channel bound U must be > 0 (set it or a '
@@ -471,7 +473,13 @@ class FuzzyPredictiveController:
         xi_3(z)] (the contained type-2 system, then the offsets')."""
         if self.g_type2 is None:
             return self.fls.regressor(z)
-        return np.concatenate([self.g_type2.regressor(z), self.fls.regressor(z)], axis=-1)
+        fire = self.fls.firing(z)
+        if self._t2_level is None:
+            xi_2 = self.g_type2.regressor(z)
+        else:   # the type-2 level is one of the type-3 levels: its firing is a slice
+            level = fire[..., self._t2_level:self._t2_level + 1, :].copy()
+            xi_2 = self.g_type2.regressor_from_firing(level)
+        return np.concatenate([xi_2, self.fls.regressor_from_firing(fire)], axis=-1)
 
     def _command(self, u: np.ndarray, h: float) -> np.ndarray:
         """Map channel velocities u (2,) [m/s] to [v, w] with M(phi)^-1 and limit."""

@@ -124,13 +124,20 @@ class LevelFLS:
         -------
         ndarray, shape (..., n_params)
         """
+        return self.regressor_from_firing(self.firing(x))
+
+    def firing(self, x) -> np.ndarray:
+        """Rule firing strengths at every level and bound, shape (..., 16, n_levels, 2)."""
         m = self.memberships(x)
         lead = m.shape[:-4]
         fire = rule_firing(m.reshape(lead + (N_INPUTS, N_MFS, -1)))
-        fire = fire.reshape(lead + (N_RULES, self.n_levels, 2))
+        return fire.reshape(lead + (N_RULES, self.n_levels, 2))
+
+    def regressor_from_firing(self, fire: np.ndarray) -> np.ndarray:
+        """Regressor from the firing strengths (..., 16, n_levels, 2) of :meth:`firing`."""
         total = fire.sum(axis=(-3, -1))               # (..., n_levels)
         scale = self.weights / total
-        return (fire * scale[..., None, :, None]).reshape(lead + (self.n_params,))
+        return (fire * scale[..., None, :, None]).reshape(fire.shape[:-3] + (self.n_params,))
 
     def evaluate(self, theta, x) -> np.ndarray:
         """Output f(x | theta).
