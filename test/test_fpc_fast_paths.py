@@ -102,6 +102,17 @@ def old_lead_reference_centred(path, past_rows, n_rows, offset_m, heading,
     return path[k] + offset_m * direction
 
 
+def old_shift_preview(preview, shift_rows, n_rows):
+    """fpc.shift_preview before the step-time work."""
+    if shift_rows == 0.0:
+        return preview[:n_rows]
+    pos = np.minimum(np.arange(n_rows) + shift_rows, len(preview) - 1)
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, len(preview) - 1)
+    a = (pos - lo)[:, None]
+    return preview[lo] * (1.0 - a) + preview[hi] * a
+
+
 def old_regressor(fls, x):
     """LevelFLS.regressor before the step-time work (one 7-D broadcast product)."""
     m = fls.memberships(x)
@@ -183,6 +194,22 @@ def test_lead_reference_centred_equals_the_previous_implementation():
                                    rtol=1e-12, atol=1e-15)
 
 
+def test_shift_preview_equals_the_previous_implementation():
+    rng = np.random.default_rng(6)
+    for trial in range(100):
+        preview = rng.normal(size=(int(rng.integers(1, 40)), 2))
+        shift = [0.0, 2.5, 2.5000000000000004, float(rng.uniform(0, 50))][trial % 4]
+        n = int(rng.integers(1, 40))
+        for _ in range(2):                     # the second call reads the cached weights
+            got = fpc.shift_preview(preview, shift, n)
+            np.testing.assert_allclose(got, old_shift_preview(preview, shift, n),
+                                       rtol=1e-12, atol=1e-15)
+        if shift:                              # a new array, not the cached weights
+            got *= 2.0
+            np.testing.assert_allclose(fpc.shift_preview(preview, shift, n),
+                                       old_shift_preview(preview, shift, n), rtol=1e-12)
+
+
 @pytest.mark.parametrize('fuzzy_type', ['t3', 't2'])
 def test_the_controller_steps_as_with_the_previous_implementation(monkeypatch, fuzzy_type):
     """A few hundred closed-loop steps with missing poses: the commands and populations of
@@ -208,6 +235,7 @@ def test_the_controller_steps_as_with_the_previous_implementation(monkeypatch, f
         with monkeypatch.context() as patch:
             patch.setattr(fpc, 'tune_population', old_tune_population)
             patch.setattr(fpc, 'lead_reference_centred', old_lead_reference_centred)
+            patch.setattr(fpc, 'shift_preview', old_shift_preview)
             expected = old.step(meas, preview, DT)
         np.testing.assert_allclose(cmd, expected, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(new.population, old.population, rtol=1e-12, atol=1e-14)

@@ -522,11 +522,26 @@ def shift_preview(preview: np.ndarray, shift_rows: float, n_rows: int) -> np.nda
     """
     if shift_rows == 0.0:
         return preview[:n_rows]
-    pos = np.minimum(np.arange(n_rows) + shift_rows, len(preview) - 1)
+    lo, hi, a, b = _shift_weights(float(shift_rows), int(n_rows), len(preview))
+    out = preview[lo]
+    out *= b
+    high = preview[hi]
+    high *= a
+    out += high
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _shift_weights(shift_rows: float, n_rows: int, length: int) -> tuple:
+    """Rows and weights of :func:`shift_preview` (cached: the shift changes seldom)."""
+    pos = np.minimum(np.arange(n_rows) + shift_rows, length - 1)
     lo = np.floor(pos).astype(int)
-    hi = np.minimum(lo + 1, len(preview) - 1)
+    hi = np.minimum(lo + 1, length - 1)
     a = (pos - lo)[:, None]
-    return preview[lo] * (1.0 - a) + preview[hi] * a
+    weights = lo, hi, a, 1.0 - a
+    for w in weights:
+        w.setflags(write=False)
+    return weights
 
 
 def output_spread(fls, t2_alpha: float, mf_half_width: float) -> float:
