@@ -13,7 +13,9 @@ import pytest
 from chaos_patrol.control import fpc
 from chaos_patrol.control.base import Limits, limit_command
 from chaos_patrol.control.bbo import BBO, _gather_rows, _row_index, sort_population
+from chaos_patrol.control.estimator import regressor_from_memberships
 from chaos_patrol.control.fpc import FPCConfig, FuzzyPredictiveController
+from chaos_patrol.control.fuzzy import IntervalType2FLS, IntervalType3FLS
 from chaos_patrol.control.horizon import _finite, tune_population
 
 DT = 0.02
@@ -100,7 +102,56 @@ def old_lead_reference_centred(path, past_rows, n_rows, offset_m, heading,
     return path[k] + offset_m * direction
 
 
+def old_shift_preview(preview, shift_rows, n_rows):
+    """fpc.shift_preview before the step-time work."""
+    if shift_rows == 0.0:
+        return preview[:n_rows]
+    pos = np.minimum(np.arange(n_rows) + shift_rows, len(preview) - 1)
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, len(preview) - 1)
+    a = (pos - lo)[:, None]
+    return preview[lo] * (1.0 - a) + preview[hi] * a
+
+
+def old_regressor(fls, x):
+    """LevelFLS.regressor before the step-time work (one 7-D broadcast product)."""
+    m = fls.memberships(x)
+    lead = m.shape[:-4]
+    m0, m1, m2, m3 = (m[..., i, :, :, :] for i in range(4))
+    fire = (m0[..., :, None, None, None, :, :] * m1[..., None, :, None, None, :, :]
+            * m2[..., None, None, :, None, :, :] * m3[..., None, None, None, :, :, :])
+    fire = fire.reshape(lead + (16, fls.n_levels, 2))
+    total = fire.sum(axis=(-3, -1))
+    scale = fls.weights / total
+    return (fire * scale[..., None, :, None]).reshape(lead + (fls.n_params,))
+
+
+def old_regressor_from_memberships(fls, memb):
+    """estimator.regressor_from_memberships before the step-time work."""
+    C, _, _, K = memb.shape
+    m0, m1, m2, m3 = memb[:, 0], memb[:, 1], memb[:, 2], memb[:, 3]
+    fire = (m0[:, :, None, None, None, :] * m1[:, None, :, None, None, :]
+            * m2[:, None, None, :, None, :] * m3[:, None, None, None, :, :])
+    fire = fire.reshape(C, 16, fls.n_levels, 2)
+    scale = fls.weights / fire.sum(axis=(1, 3))
+    return (fire * scale[:, None, :, None]).reshape(C, fls.n_params)
+
+
 # ------------------------------------------------------------------ the tests
+@pytest.mark.parametrize('fls', [IntervalType3FLS(), IntervalType2FLS(0.7),
+                                 IntervalType3FLS(((0.1, 0.3), (0.4, 0.6), (0.7, 1.0)), 3.0)])
+def test_the_regressors_equal_the_previous_implementation(fls):
+    rng = np.random.default_rng(fls.n_params)
+    for shape in ((4,), (2, 4), (625, 4), (3, 5, 4)):
+        x = rng.uniform(-1.5, 1.5, shape)
+        np.testing.assert_allclose(fls.regressor(x), old_regressor(fls, x),
+                                   rtol=1e-12, atol=1e-15)
+    memb = fls.memberships(rng.uniform(-1.5, 1.5, (2, 4))).reshape(2, 4, 2, -1)
+    np.testing.assert_allclose(regressor_from_memberships(fls, memb),
+                               old_regressor_from_memberships(fls, memb),
+                               rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.parametrize('C,N,P,generations,mutation_rate', [
     (2, 20, 128, 2, 0.2), (2, 10, 32, 3, 0.0), (1, 7, 5, 4, 1.0), (3, 16, 8, 1, 0.5),
     (2, 4, 6, 0, 0.2)])
@@ -143,6 +194,22 @@ def test_lead_reference_centred_equals_the_previous_implementation():
                                    rtol=1e-12, atol=1e-15)
 
 
+def test_shift_preview_equals_the_previous_implementation():
+    rng = np.random.default_rng(6)
+    for trial in range(100):
+        preview = rng.normal(size=(int(rng.integers(1, 40)), 2))
+        shift = [0.0, 2.5, 2.5000000000000004, float(rng.uniform(0, 50))][trial % 4]
+        n = int(rng.integers(1, 40))
+        for _ in range(2):                     # the second call reads the cached weights
+            got = fpc.shift_preview(preview, shift, n)
+            np.testing.assert_allclose(got, old_shift_preview(preview, shift, n),
+                                       rtol=1e-12, atol=1e-15)
+        if shift:                              # a new array, not the cached weights
+            got *= 2.0
+            np.testing.assert_allclose(fpc.shift_preview(preview, shift, n),
+                                       old_shift_preview(preview, shift, n), rtol=1e-12)
+
+
 @pytest.mark.parametrize('fuzzy_type', ['t3', 't2'])
 def test_the_controller_steps_as_with_the_previous_implementation(monkeypatch, fuzzy_type):
     """A few hundred closed-loop steps with missing poses: the commands and populations of
@@ -168,6 +235,7 @@ def test_the_controller_steps_as_with_the_previous_implementation(monkeypatch, f
         with monkeypatch.context() as patch:
             patch.setattr(fpc, 'tune_population', old_tune_population)
             patch.setattr(fpc, 'lead_reference_centred', old_lead_reference_centred)
+            patch.setattr(fpc, 'shift_preview', old_shift_preview)
             expected = old.step(meas, preview, DT)
         np.testing.assert_allclose(cmd, expected, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(new.population, old.population, rtol=1e-12, atol=1e-14)
@@ -176,3 +244,16 @@ def test_the_controller_steps_as_with_the_previous_implementation(monkeypatch, f
         pose = pose + DT * np.array([cmd[0] * math.cos(pose[2]), cmd[0] * math.sin(pose[2]),
                                      cmd[1]])
     assert np.hypot(*(pose[:2] - path(300 * DT))) < 0.5          # it did track
+
+
+@pytest.mark.parametrize('t2_alpha', [0.5, 0.9, 0.7])
+def test_the_type3_g_regressor_equals_its_two_regressors(t2_alpha):
+    """The type-2 part of the type-3 g regressor is sliced from the type-3 firing when its
+    level is one of the type-3 levels (0.5, 0.9 here; 0.7 is not): the same numbers as
+    the two regressors evaluated apart, as the controller did before."""
+    ctrl = FuzzyPredictiveController(FPCConfig(t2_alpha=t2_alpha), Limits(), 't3')
+    assert (ctrl._t2_level is None) == (t2_alpha == 0.7)
+    z = np.random.default_rng(2).uniform(-1.5, 1.5, (2, 4))
+    old = np.concatenate([old_regressor(ctrl.g_type2, z), old_regressor(ctrl.fls, z)],
+                         axis=-1)
+    np.testing.assert_allclose(ctrl.g_regressor(z), old, rtol=1e-12, atol=1e-15)

@@ -242,6 +242,8 @@ class FuzzyPredictiveController:
         # the type-2 system that the type-3 g contains (None for type-2 itself)
         self.g_type2 = (make_fls('t2', (), cfg.t2_alpha, cfg.mf_half_width)
                         if fuzzy_type == 't3' else None)
+        same = np.nonzero(self.fls.levels == cfg.t2_alpha)[0]
+        self._t2_level = int(same[0]) if self.g_type2 is not None and same.size else None
         self.u_bound = cfg.u_bound_mps if cfg.u_bound_mps > 0.0 else self.limits.v_max_mps
         if not self.u_bound > 0.0:
             raise ConfigError('u_bound_mps: the channel bound U must be > 0 (set it or a '
@@ -468,7 +470,8 @@ class FuzzyPredictiveController:
             robot_frame = cfg.saturate_in_robot_frame
 
             def cost(g_values: np.ndarray) -> np.ndarray:
-                nu = np.clip(g_values, -g_bound, g_bound)
+                nu = np.maximum(g_values, -g_bound)    # np.clip without its overhead
+                np.minimum(nu, g_bound, out=nu)
                 nu += nu_fixed[:, None]
                 if robot_frame:
                     nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
@@ -486,13 +489,13 @@ class FuzzyPredictiveController:
         if cfg.predictive_part == 'off':
             u_p = np.zeros(2)
         else:
-            u_p = np.clip(np.einsum('cp,cp->c', self.population[:, 0], xi_g),
-                          -g_bound, g_bound)
+            u_p = np.minimum(np.maximum(np.einsum('cp,cp->c', self.population[:, 0], xi_g),
+                                        -g_bound), g_bound)
         nu = u_p + nu_fixed
         if cfg.saturate_in_robot_frame:
             nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
         else:
-            nu = np.clip(nu, -1.0, 1.0)
+            nu = np.minimum(np.maximum(nu, -1.0), 1.0)
         self.u_feed_forward = nu_ff * self.u_bound
         self.u_predictive = u_p * self.u_bound
         self.u_compensator = nu_c * self.u_bound
@@ -510,7 +513,13 @@ class FuzzyPredictiveController:
         xi_3(z)] (the contained type-2 system, then the offsets')."""
         if self.g_type2 is None:
             return self.fls.regressor(z)
-        return np.concatenate([self.g_type2.regressor(z), self.fls.regressor(z)], axis=-1)
+        fire = self.fls.firing(z)
+        if self._t2_level is None:
+            xi_2 = self.g_type2.regressor(z)
+        else:   # the type-2 level is one of the type-3 levels: its firing is a slice
+            level = fire[..., self._t2_level:self._t2_level + 1, :].copy()
+            xi_2 = self.g_type2.regressor_from_firing(level)
+        return np.concatenate([xi_2, self.fls.regressor_from_firing(fire)], axis=-1)
 
     def _command(self, u: np.ndarray, h: float) -> np.ndarray:
         """Map channel velocities u (2,) [m/s] to [v, w] with M(phi)^-1 and limit."""
@@ -550,11 +559,26 @@ def shift_preview(preview: np.ndarray, shift_rows: float, n_rows: int) -> np.nda
     """
     if shift_rows == 0.0:
         return preview[:n_rows]
-    pos = np.minimum(np.arange(n_rows) + shift_rows, len(preview) - 1)
+    lo, hi, a, b = _shift_weights(float(shift_rows), int(n_rows), len(preview))
+    out = preview[lo]
+    out *= b
+    high = preview[hi]
+    high *= a
+    out += high
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _shift_weights(shift_rows: float, n_rows: int, length: int) -> tuple:
+    """Rows and weights of :func:`shift_preview` (cached: the shift changes seldom)."""
+    pos = np.minimum(np.arange(n_rows) + shift_rows, length - 1)
     lo = np.floor(pos).astype(int)
-    hi = np.minimum(lo + 1, len(preview) - 1)
+    hi = np.minimum(lo + 1, length - 1)
     a = (pos - lo)[:, None]
-    return preview[lo] * (1.0 - a) + preview[hi] * a
+    weights = lo, hi, a, 1.0 - a
+    for w in weights:
+        w.setflags(write=False)
+    return weights
 
 
 def output_spread(fls, t2_alpha: float, mf_half_width: float) -> float:
