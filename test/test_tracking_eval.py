@@ -155,3 +155,18 @@ def test_the_shipped_controller_scales_its_inputs_to_the_reference_area(stack):
         ctl.update(ros_section(data, 'controller_node').get('control', {}))
     area = [0.0, 0.0, ref.get('area_width_m', 10.0), ref.get('area_height_m', 10.0)]
     assert ctl.get('patrol_area_m', [0.0, 0.0, 10.0, 10.0]) == area
+
+
+def test_the_readme_table_marks_the_best_and_names_the_best_peer():
+    def row(ref, cond, sigma, name, mm, ci=1.0):
+        return {'reference': ref, 'condition': cond, 'sigma_m': sigma, 'controller': name,
+                'rmse_mean_m': mm * 1e-3, 'rmse_ci95_m': ci * 1e-3}
+    rows = [row('circle', 'nominal', 0.0, 't3fpc', 2.0), row('circle', 'nominal', 0.0, 'pp', 3.0),
+            row('circle', 'noise', 0.01, 't3fpc', 5.2), row('circle', 'noise', 0.01, 'pp', 5.0),
+            row('circle', 'noise', 0.02, 't3fpc', 9.0), row('circle', 'noise', 0.02, 'pp', 6.0),
+            row('circle', 'noise', 0.02, 'ablation', 1.0)]
+    table = metrics.controller_table(rows, 't3fpc', ['t3fpc', 'pp'], ['circle'],
+                                     ['nominal', 'noise']).splitlines()
+    assert table[0] == '| path | nominal σ=0 | noise σ=10 | noise σ=20 |'
+    assert table[2] == ('| circle | **2.0 ± 1.0** | 5.2 ± 1.0 (pp 5.0)* | '
+                        '9.0 ± 1.0 (pp 6.0) |')     # the ablation is no peer

@@ -37,8 +37,9 @@ import numpy as np  # noqa: E402
 from chaos_patrol.config import ConfigError  # noqa: E402
 from chaos_patrol.evaluation.closed_loop import (RunRecord, record_reference,  # noqa: E402
                                                  run_closed_loop)
-from chaos_patrol.evaluation.metrics import (aggregate, matrix_table, noise_table,  # noqa: E402
-                                             ratio_to_best, run_metrics)
+from chaos_patrol.evaluation.metrics import (aggregate, controller_table,  # noqa: E402
+                                             matrix_table, noise_table, ratio_to_best,
+                                             run_metrics)
 from chaos_patrol.evaluation.scenario import (Scenario, load_scenario,  # noqa: E402
                                               noise_draws, scenario_to_dict)
 
@@ -248,6 +249,11 @@ def write_outputs(out: Path, scenario: Scenario, metrics: list[dict], traces: li
     for ref, table in tables.items():
         md.append(f'## {ref}\n\n{table}')
     if 't3fpc' in names and len(peers) > 1:
+        if scenario.conditions:
+            md.append('## t3fpc per path and condition (the README\'s table)\n\n'
+                      + controller_table(rows, 't3fpc', peers,
+                                         [r.name for r in scenario.references] + ['all'],
+                                         conditions))
         ratios = doc['ratio_to_best']['t3fpc']
         missed = [r for r in ratios if r['ratio'] > 1.05]
         md.append(f'## t3fpc against the best of {", ".join(peers)}\n\n'

@@ -290,6 +290,43 @@ def matrix_table(rows: Sequence[Mapping[str, Any]], reference: str,
     return '\n'.join(lines) + '\n'
 
 
+def controller_table(rows: Sequence[Mapping[str, Any]], controller: str,
+                     peers: Sequence[str], references: Sequence[str],
+                     conditions: Sequence[str]) -> str:
+    """Markdown table of one controller: a row per reference, a column per (condition,
+    sigma), the README's form.
+
+    A cell is ``controller``'s steady RMSE in mm, mean +- 95 % CI, bold where it is the best
+    of itself and ``peers``; elsewhere the best peer and its mean follow in brackets, with an
+    asterisk when ``controller`` is within 5 % of it.
+    """
+    cell = {(r['reference'], r['condition'], r['sigma_m'], r['controller']): r for r in rows}
+    columns = [(c, s) for c in conditions
+               for s in sorted({r['sigma_m'] for r in rows if r['condition'] == c})]
+    head = '| path | ' + ' | '.join(f'{c} σ={s * 1e3:g}' for c, s in columns) + ' |'
+    lines = [head, '|' + '---|' * (len(columns) + 1)]
+    for ref in references:
+        cells = []
+        for cond, sigma in columns:
+            own = cell.get((ref, cond, sigma, controller))
+            if own is None:
+                cells.append('-')
+                continue
+            text = f'{own["rmse_mean_m"] * 1e3:.1f} ± {own["rmse_ci95_m"] * 1e3:.1f}'
+            others = [(cell[k]['rmse_mean_m'], name) for name in peers
+                      if name != controller and (k := (ref, cond, sigma, name)) in cell]
+            best, name = min(others, default=(math.inf, ''))
+            if own['rmse_mean_m'] <= best:
+                text = f'**{text}**'
+            else:
+                text += f' ({name} {best * 1e3:.1f})'
+                if own['rmse_mean_m'] <= 1.05 * best:
+                    text += '*'
+            cells.append(text)
+        lines.append(f'| {ref} | ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
 def ratio_to_best(rows: Sequence[Mapping[str, Any]], controller: str,
                   peers: Sequence[str]) -> list[dict[str, Any]]:
     """Per cell (condition, reference, sigma): ``controller``'s mean over the best peer's.
