@@ -134,3 +134,32 @@ def test_a_map_is_prepared_off_the_executor_and_the_newest_one_wins(rclpy_contex
     finally:
         gate.set()
         ref.destroy_node()
+
+
+def test_a_map_that_fails_to_prepare_is_ignored_and_the_old_one_stays(
+        rclpy_context, monkeypatch):
+    from chaos_patrol.nodes import reference_node as rn
+    real = rn.prepare
+    ref = rn.ReferenceNode(context=rclpy_context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in {
+            'frame_id': 'odom', 'autostart': False, 'reference.guidance': 'mapped',
+            'reference.map.use_map_topic': True}.items()])
+    try:
+        stamp = ref.get_clock().now().to_msg()
+        ref.on_map(occupancy_grid_msg(stamp, 'odom', _room(0.05)))
+        assert ref.wait_for_map(20.0)
+        first = ref.grid
+
+        def broken(*a, **k):
+            raise ValueError('a bug in the planner')
+        monkeypatch.setattr(rn, 'prepare', broken)
+        changed = _room(0.05)
+        changed.occupied[60, 60] = True
+        ref.on_map(occupancy_grid_msg(stamp, 'odom', changed))
+        assert ref.wait_for_map(20.0)             # logged, not raised
+        assert ref.grid is first
+        monkeypatch.setattr(rn, 'prepare', real)
+        ref.on_map(occupancy_grid_msg(stamp, 'odom', changed))   # the same map, working now
+        assert ref.wait_for_map(20.0) and ref.grid.occupied[60, 60]
+    finally:
+        ref.destroy_node()

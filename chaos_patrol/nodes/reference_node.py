@@ -353,8 +353,9 @@ class ReferenceNode(LifecycleNode):
             digest, job = self._map_jobs.popleft()
             try:
                 grid, prepared = job.result()
-            except ConfigError as exc:
-                self.get_logger().error(f'map topic: {exc}; map ignored',
+            except Exception as exc:   # noqa: BLE001 - a bad map must not stop the node
+                why = str(exc) if isinstance(exc, ConfigError) else f'cannot prepare it: {exc!r}'
+                self.get_logger().error(f'map topic: {why}; map ignored',
                                         throttle_duration_sec=5.0)
                 if digest == self._map_wanted:
                     self._map_wanted = None
