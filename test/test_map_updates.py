@@ -130,6 +130,14 @@ def test_a_map_is_prepared_off_the_executor_and_the_newest_one_wins(rclpy_contex
         assert ref.wait_for_map(20.0)
         np.testing.assert_array_equal(ref.grid.occupied, maps[-1].occupied)
         assert len(applied) == 2         # the first map and the newest (the one between skipped)
+        # a map, then the one in use again before the first is prepared: the one in use stays
+        gate.clear()
+        ref.on_map(occupancy_grid_msg(stamp, 'odom', maps[0]))
+        ref.on_map(occupancy_grid_msg(stamp, 'odom', maps[-1]))
+        gate.set()
+        assert ref.wait_for_map(20.0)
+        np.testing.assert_array_equal(ref.grid.occupied, maps[-1].occupied)
+        assert len(applied) == 2
         assert ref.buffer is not None and ref.buffer.generator.guidance.layer.grid is ref.grid
     finally:
         gate.set()

@@ -328,7 +328,11 @@ class ReferenceNode(LifecycleNode):
                                        o.orientation.w)).encode(), digest_size=16)
         digest.update(data.tobytes())
         digest = digest.digest()
-        if digest in (self._map_digest, self._map_wanted):
+        if digest == self._map_wanted or (digest == self._map_digest and
+                                          self._map_wanted is None):
+            return
+        if digest == self._map_digest:
+            self._map_wanted = None            # back to the map in use: drop the pending ones
             return
         try:
             grid = OccupancyMap.from_grid(info.width, info.height, info.resolution,
