@@ -18,6 +18,13 @@ from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import IntervalType2FLS, IntervalType3FLS
 
 DT = 0.02
+try:
+    import numba  # noqa: F401
+except ImportError:
+    numba = None
+#: the horizon prediction's numpy path and (with numba) its compiled kernels
+BACKENDS = [False, pytest.param(True, marks=pytest.mark.skipif(
+    numba is None, reason='the compiled kernels need numba'))]
 
 
 def circle(t, centre=(5.0, 5.0), radius=1.5, omega=0.06):
@@ -126,13 +133,14 @@ def test_the_type3_g_never_leaves_the_consequent_bound():
 
 
 # --------------------------------------------------------------------------- fast paths
+@pytest.mark.parametrize('compiled', BACKENDS)
 @pytest.mark.parametrize('kind,delay,near_edge', [('t3', 5, False), ('t3', 3, True),
                                                   ('t2', 3, False), ('t2', 4, True)])
-def test_horizon_prediction_matches_loop_oracle(kind, delay, near_edge):
+def test_horizon_prediction_matches_loop_oracle(kind, delay, near_edge, compiled):
     rng = np.random.default_rng(31)
     fls = IntervalType3FLS() if kind == 't3' else IntervalType2FLS(0.4)
     q, h, n = 0.8, 0.05, 10
-    model = HorizonPredictor(fls, q, n, delay)
+    model = HorizonPredictor(fls, q, n, delay, compiled=compiled)
     model.set_step(h)
     centre, scale = np.array([1.0, -2.0]), 1.5
     model.set_inputs(centre, scale)
@@ -150,13 +158,14 @@ def test_horizon_prediction_matches_loop_oracle(kind, delay, near_edge):
     np.testing.assert_allclose(fast, slow, rtol=1e-11, atol=1e-12)
 
 
-def test_horizon_prediction_does_not_depend_on_earlier_calls():
+@pytest.mark.parametrize('compiled', BACKENDS)
+def test_horizon_prediction_does_not_depend_on_earlier_calls(compiled):
     """The scratch arrays kept per population size carry nothing from one call to the next:
     not a non-finite control, not another population size, not the previous inputs."""
     rng = np.random.default_rng(5)
     fls = IntervalType3FLS()
     delay = 3
-    used, fresh = (HorizonPredictor(fls, 0.9, 10, delay) for _ in range(2))
+    used, fresh = (HorizonPredictor(fls, 0.9, 10, delay, compiled=compiled) for _ in range(2))
     hist = 0.2 * rng.normal(size=(2, 3 * delay + 1))
     theta = rng.uniform(-1, 1, (2, fls.n_params))
     nu = rng.uniform(-1, 1, (2, 5))

@@ -14,7 +14,12 @@ predicted values vary from row to row; the history inputs are contracted with th
 per step, so each evaluation of f for the whole population is a few small array operations.
 :mod:`chaos_patrol.control.reference_impl` holds loop versions (the tests' oracle).
 
-Pure numpy; no ROS.
+With numba installed, :meth:`HorizonPredictor.prepare` and :meth:`HorizonPredictor.predict`
+run as compiled kernels (:mod:`chaos_patrol.control.horizon_kernel`, the same numbers to
+rounding); without it the numpy code here runs, and it stays the kernels' oracle. The
+predictor says which in ``backend``.
+
+Numpy (numba optional); no ROS.
 """
 
 from __future__ import annotations
@@ -62,11 +67,23 @@ class HorizonPredictor:
         tau [samples].
     n_channels : int
         C.
+    compiled : bool or None
+        Run the compiled kernels: None (default) when numba is available, True requires
+        them (RuntimeError if not), False always runs the numpy path. The kernels are
+        compiled, or loaded from numba's cache, and run once here, so a control loop never
+        waits for them.
     """
 
     def __init__(self, fls: LevelFLS, order: float, n_steps: int, delay: int,
-                 n_channels: int = 2):
+                 n_channels: int = 2, compiled: bool | None = None):
         self.fls = fls
+        kernel, self.backend_reason = _load_kernel() if compiled is not False else (
+            None, 'numpy path asked for')
+        if compiled and kernel is None:
+            raise RuntimeError(f'compiled: the kernel is not available ({self.backend_reason})')
+        self._kernel = kernel
+        #: which implementation :meth:`predict` runs: 'numba' or 'numpy'
+        self.backend = 'numpy' if kernel is None else 'numba'
         self.order = float(order)
         self.n_steps = int(n_steps)
         self.delay = int(delay)
@@ -95,24 +112,38 @@ class HorizonPredictor:
         # [g, c, level, a, bound] (a the varying inputs' MF combination)
         self._groups = []
         self._level_matrices = [None] * (n + 1)
+        if kernel is not None:
+            # the kernel's compact layout of the same entries: (n+1, C, L, 2^4, 2)
+            self._kernel_num = np.zeros((n + 1, C, L, 2 ** N_INPUTS, 2))
+            self._kernel_den = np.zeros((n + 1, C, L, 2 ** N_INPUTS, 2))
+            self._kernel_vary = np.ascontiguousarray(self.n_vary, dtype=np.int64)
+            self._kernel_exponents = np.ascontiguousarray(exponents)
         for v in np.unique(self.n_vary):
             v = int(v)
             steps = np.nonzero(self.n_vary == v)[0] + 1
-            buf = np.zeros((len(steps), C * 2 * L, C * 2 ** v * K))
-            s0, s1, s2 = buf.strides
-            shape = (len(steps), C, L, 2 ** v, 2)
-            strides = (s0, 2 * L * s1 + 2 ** v * K * s2, s1 + 2 * s2, K * s2, s2)
-            num = np.lib.stride_tricks.as_strided(buf, shape, strides)
-            den = np.lib.stride_tricks.as_strided(buf[:, L:], shape, strides)
+            if kernel is not None:               # steps of a group are consecutive
+                num = self._kernel_num[steps[0]:steps[-1] + 1, :, :, :2 ** v]
+                den = self._kernel_den[steps[0]:steps[-1] + 1, :, :, :2 ** v]
+            else:
+                buf = np.zeros((len(steps), C * 2 * L, C * 2 ** v * K))
+                s0, s1, s2 = buf.strides
+                shape = (len(steps), C, L, 2 ** v, 2)
+                strides = (s0, 2 * L * s1 + 2 ** v * K * s2, s1 + 2 * s2, K * s2, s2)
+                num = np.lib.stride_tricks.as_strided(buf, shape, strides)
+                den = np.lib.stride_tricks.as_strided(buf[:, L:], shape, strides)
+                for g, step in enumerate(steps):
+                    self._level_matrices[step] = buf[g]
             # history index of each fixed input k >= v at these steps: j = k tau - i
             hist_index = np.array([k * self.delay - steps for k in range(v, N_INPUTS)],
                                   dtype=np.intp).reshape(N_INPUTS - v, len(steps))
             self._groups.append((v, hist_index, num, den))
-            for g, step in enumerate(steps):
-                self._level_matrices[step] = buf[g]
         self._plans = {}
         self.set_step(1.0)
         self.set_inputs(np.zeros(C), 1.0)
+        if kernel is not None:                   # compiled or loaded before the first step
+            self.prepare(np.zeros((C, fls.n_params)),
+                         np.zeros((C, (N_INPUTS - 1) * self.delay + 1, 2, K_full)))
+            self.predict(np.zeros(C), np.zeros(C), np.zeros((C, 1)))
 
     def set_step(self, h: float) -> None:
         """Set the step h [s] of the ABM tables."""
@@ -135,8 +166,9 @@ class HorizonPredictor:
         Predictor rows (C 2): channel-major distances to the N and P centres; corrector rows
         (C 3): the C 2 distances, then the C corrected values y.
         """
-        if not hasattr(self, '_scale') or not hasattr(self, '_pred'):
-            return
+        if not hasattr(self, '_scale') or not hasattr(self, '_pred') \
+                or self._kernel is not None:
+            return                                # (the kernels need none of them)
         n, C, L = self.n_steps, self.n_channels, self.n_values
         S = (n + 1) * L
         width = S + 3
@@ -170,6 +202,7 @@ class HorizonPredictor:
         self._scale = float(scale)
         self.gain = np.broadcast_to(fls._d_gain / scale, (self.n_channels, 2)).copy()
         self.offset = fls._d_offset - fls._d_gain * centre[:, None] / scale
+        self._kernel_gain = fls._d_gain / scale
         self._ylo = (centre - scale).tolist()
         self._yhi = (centre + scale).tolist()
         self._build_rows()
@@ -199,6 +232,10 @@ class HorizonPredictor:
         # consequents of equal levels merged (weighted) first: (C, 16, K)
         merged = theta.reshape(C, 2 ** N_INPUTS, -1) @ self._merge
         memb = hist_memb[..., self._representative]                # (C, 3 tau + 1, 2, K)
+        if self._kernel is not None:
+            self._kernel.contract_history(merged, np.ascontiguousarray(memb), self._kernel_vary,
+                                          self.delay, self._kernel_num, self._kernel_den)
+            return
         for v, hist_index, num, den in self._groups:
             G = hist_index.shape[1]
             th = merged.reshape(C, 2 ** v, 2 ** (N_INPUTS - v), K)
@@ -276,6 +313,21 @@ class HorizonPredictor:
         ndarray, shape (pi + 1, C, M); row 0 = y0.
         """
         C, M = nu.shape
+        # no clipping needed when no predicted value can leave the inputs' range (a NaN
+        # reach fails every comparison, so it clips)
+        reach = (f_bound + float(np.abs(nu).max())) * self._reach
+        clip = not (self.fls.mf_half_width >= 2.0
+                    and all(lo < y - reach and y + reach < hi
+                            for y, lo, hi in zip(y0.tolist(), self._ylo, self._yhi)))
+        if self._kernel is not None:
+            out = np.empty((self.n_steps + 1, C, M))
+            as_rows = np.ascontiguousarray
+            self._kernel.predict_rows(
+                self._pred, self._corr, self._kernel_gain, self.offset,
+                self._kernel_exponents, _TINY, self.fls._d_max, clip, self._kernel_vary,
+                self.delay, self._kernel_num, self._kernel_den, as_rows(y0, dtype=float),
+                as_rows(f0, dtype=float), as_rows(nu, dtype=float), out)
+            return out
         S = (self.n_steps + 1) * self.n_values
         ext, flat, R, passes, lv, lv_num, lv_den, last_rows = self._plan(M)
         ext[:, :S] = 0.0
@@ -283,12 +335,6 @@ class HorizonPredictor:
         ext[:, S] = nu
         ext[:, S + 2] = y0[:, None]
         R[0, 2 * C:] = y0[:, None]
-        # no clipping needed when no predicted value can leave the inputs' range (a NaN
-        # reach fails every comparison, so it clips)
-        reach = (f_bound + float(np.abs(nu).max())) * self._reach
-        clip = not (self.fls.mf_half_width >= 2.0
-                    and all(lo < y - reach and y + reach < hi
-                            for y, lo, hi in zip(y0.tolist(), self._ylo, self._yhi)))
         # Hot loop, per step and pass (predictor, corrector): the distances (one product
         # with the state), their logs, times the exponents (one product), exp, 1 - d^e, the
         # product with the memberships of the other varying inputs, the level numerators and
@@ -310,6 +356,22 @@ class HorizonPredictor:
             divide(lv_num, lv_den, slot)
         last_rows(flat, R[-1])                           # the corrected value at the end
         return R[:, 2 * C:].copy()
+
+
+def _load_kernel():
+    """The module of the compiled kernels, or None, and which (or why not)."""
+    global _KERNEL
+    if _KERNEL is None:
+        try:
+            from chaos_patrol.control import horizon_kernel
+        except ImportError as exc:
+            _KERNEL = (None, f'numba not available ({exc})')
+        else:
+            _KERNEL = (horizon_kernel, f'numba {horizon_kernel.numba.__version__} kernel')
+    return _KERNEL
+
+
+_KERNEL = None
 
 
 def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,

@@ -93,7 +93,8 @@ class ControllerNode(Node):
         self.diag = Diagnostics(self)
         self.timer = self.create_timer(self.dt, self.on_timer)
         self.diag_timer = self.create_timer(1.0, self.on_diagnostics)
-        self.get_logger().info(f'controller {self.controller.name} at {c.rate_hz:g} Hz')
+        self.get_logger().info(f'controller {self.controller.name} at {c.rate_hz:g} Hz'
+                               + _prediction_note(self.controller))
 
     # ------------------------------------------------------------------ inputs
     def now_s(self) -> float:
@@ -132,7 +133,8 @@ class ControllerNode(Node):
         self.controller = make_controller(config.control)
         self.safe = SafeController(self.controller, config.control.limits)
         self.rebuilds += 1
-        self.get_logger().info(f'parameters changed: new controller {self.controller.name}')
+        self.get_logger().info(f'parameters changed: new controller {self.controller.name}'
+                               + _prediction_note(self.controller))
 
     # ------------------------------------------------------------------ control
     def _inputs_problem(self, now: float, pose) -> str | None:
@@ -196,6 +198,9 @@ class ControllerNode(Node):
         values = {'controller': self.controller.name, 'stops': self.stops,
                   'rebuilds': self.rebuilds, 'frame_errors': self.robot.frame_errors,
                   'reference_frame': self.ref_frame}
+        backend = getattr(getattr(self.controller, 'horizon', None), 'backend', None)
+        if backend is not None:
+            values['horizon_prediction'] = backend
         if self.step_times:
             st = np.array(self.step_times) * 1e3
             values['step_ms_median'] = float(np.median(st))
@@ -224,6 +229,12 @@ class ControllerNode(Node):
             prefixed(c.frame_prefix, c.base_frame_id), 0.0, 0.0))
         self.diag.publish_final('shut down: zero command sent',
                                 {'zero_command_acknowledged': acked})
+
+
+def _prediction_note(controller) -> str:
+    """Which implementation of the horizon prediction a fuzzy controller runs (for the log)."""
+    reason = getattr(getattr(controller, 'horizon', None), 'backend_reason', None)
+    return '' if reason is None else f'; horizon prediction: {reason}'
 
 
 def main(args=None) -> int:

@@ -1,0 +1,190 @@
+"""The horizon prediction of METHOD.md section 5 as one compiled kernel (optional, numba).
+
+:meth:`chaos_patrol.control.horizon.HorizonPredictor.predict` makes about 150 numpy calls
+per prediction on arrays of a few hundred elements, and two predictions per control step
+spend most of their time in call overhead. :func:`predict_rows` is the same computation as
+one ``numba.njit`` function with explicit loops: per channel and row it runs the whole ABM
+predictor-corrector over the horizon in scalars, and it uses the block structure of the
+level matrices (each level's output depends only on its own two bounds, each channel only
+on its own block) instead of the block-diagonal products with their zeros.
+
+It computes what the numpy path computes, in the same order where it matters: the
+memberships as ``1 - exp(e log d)`` with the same clipping of d; only the sums are
+associated differently (the ABM sums over level outputs after summing the levels), so
+the two agree to rounding (``test/test_horizon_kernel.py``).
+
+Importing this module imports numba and compiles (or loads from numba's cache) the kernel;
+:mod:`chaos_patrol.control.horizon` imports it only when a predictor is built, and falls
+back to numpy when numba is not installed. No ROS.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_f8_1 = numba.float64[::1]
+_f8_2 = numba.float64[:, ::1]
+_f8_3 = numba.float64[:, :, ::1]
+_f8_5 = numba.float64[:, :, :, :, ::1]
+_SIGNATURE = numba.void(_f8_2, _f8_2, _f8_1, _f8_2, _f8_1, numba.float64, numba.float64,
+                        numba.boolean, numba.int64[::1], numba.int64, _f8_5, _f8_5,
+                        _f8_1, _f8_1, _f8_2, _f8_3)
+
+
+@numba.njit(_SIGNATURE, cache=True, error_model='numpy', nogil=True)
+def predict_rows(pred, corr, gain, offset, exponents, tiny, d_max, clip, n_vary, delay,
+                 num, den, y0, f0, nu, out):  # pragma: no cover - compiled
+    """ABM prediction of ``D^q y = f[X_f] + nu`` over the horizon for every channel and row.
+
+    Parameters
+    ----------
+    pred, corr : ndarray, shape (n + 1, n + 1)
+        Predictor and corrector tables times h^q; ``corr[x, x]`` weighs F^p_x.
+    gain : ndarray, shape (2,)
+        Distance of a value y to the N and P centres: ``d_j = gain[j] y + offset[c, j]``.
+    offset : ndarray, shape (C, 2)
+    exponents : ndarray, shape (K,)
+        Membership ``1 - d ** exponents[k]`` of bound k (K = 2 L, L distinct levels).
+    tiny, d_max : float
+        Clipping of d (when ``clip``) to [tiny, d_max].
+    clip : bool
+    n_vary : ndarray of int, shape (n,)
+        Varying inputs of X_f at step x (``n_vary[x - 1]``).
+    delay : int
+        tau [samples]: varying input k at step x is the corrected value of step x - k tau.
+    num, den : ndarray, shape (n + 1, C, L, 16, 2)
+        Per step x, channel, level, combination a of the varying inputs' MFs (input 0 the
+        most significant bit) and bound b: the weight of the product of the varying
+        memberships in the level's numerator and denominator (history inputs contracted,
+        level weights folded into num); only the first ``2 ** n_vary`` combinations are
+        used.
+    y0, f0 : ndarray, shape (C,)
+    nu : ndarray, shape (C, M)
+    out : ndarray, shape (n + 1, C, M)
+        Receives the predicted values; row 0 = y0.
+    """
+    n = pred.shape[0] - 1
+    C, M = nu.shape
+    K = exponents.shape[0]
+    L = K // 2
+    F = np.empty(n + 1)                    # F_i + nu of the ABM sums
+    memb = np.empty((n + 1, 2, K))         # memberships of the corrected values
+    mem = np.empty((2, K))                 # ... of the value being evaluated
+    prod = np.empty((16, K))               # products of the varying inputs' memberships
+    for c in range(C):
+        g0, g1 = gain[0], gain[1]
+        o0, o1 = offset[c, 0], offset[c, 1]
+        for r in range(M):
+            nu_r = nu[c, r]
+            y_start = y0[c]
+            out[0, c, r] = y_start
+            F[0] = f0[c] + nu_r
+            for x in range(1, n + 1):
+                v = n_vary[x - 1]
+                for corrected in range(2):
+                    if corrected == 0:
+                        s = 0.0
+                        for i in range(x):
+                            s += pred[x, i] * F[i]
+                        y = y_start + s
+                    else:
+                        s = corr[x, x] * F[x]
+                        for i in range(x):
+                            s += corr[x, i] * F[i]
+                        y = y_start + s
+                        out[x, c, r] = y
+                        if x == n:           # F at the last corrected value is unused
+                            break
+                    # memberships 1 - d^e of y in both MFs
+                    d0 = g0 * y + o0
+                    d1 = g1 * y + o1
+                    if clip:                 # (comparisons keep a NaN, as numpy's)
+                        d0 = tiny if d0 < tiny else (d_max if d0 > d_max else d0)
+                        d1 = tiny if d1 < tiny else (d_max if d1 > d_max else d1)
+                    l0 = math.log(d0)
+                    l1 = math.log(d1)
+                    for k in range(K):
+                        mem[0, k] = 1.0 - math.exp(l0 * exponents[k])
+                        mem[1, k] = 1.0 - math.exp(l1 * exponents[k])
+                    if corrected == 1:
+                        for j in range(2):
+                            for k in range(K):
+                                memb[x, j, k] = mem[j, k]
+                    # times the memberships of the other varying inputs (values x - k tau)
+                    for j in range(2):
+                        for k in range(K):
+                            prod[j, k] = mem[j, k]
+                    width = 2
+                    for inp in range(1, v):
+                        past = x - inp * delay
+                        for a in range(width - 1, -1, -1):
+                            for b in range(1, -1, -1):
+                                for k in range(K):
+                                    prod[2 * a + b, k] = prod[a, k] * memb[past, b, k]
+                        width *= 2
+                    # level outputs: numerator / denominator, each level on its own bounds
+                    f = 0.0
+                    for lev in range(L):
+                        sn = 0.0
+                        sd = 0.0
+                        for a in range(width):
+                            for b in range(2):
+                                w = prod[a, 2 * lev + b]
+                                sn += num[x, c, lev, a, b] * w
+                                sd += den[x, c, lev, a, b] * w
+                        f += sn / sd
+                    F[x] = f + nu_r
+
+
+_PREPARE_SIGNATURE = numba.void(_f8_3, numba.float64[:, :, :, ::1], numba.int64[::1],
+                                numba.int64, _f8_5, _f8_5)
+
+
+@numba.njit(_PREPARE_SIGNATURE, cache=True, error_model='numpy', nogil=True)
+def contract_history(merged, memb, n_vary, delay, num, den):  # pragma: no cover - compiled
+    """The level weights ``num``, ``den`` of :func:`predict_rows` from the history inputs.
+
+    At step x the inputs k >= v = ``n_vary[x - 1]`` of X_f are the history values
+    xi_hat(t - (k tau - x)); their memberships are multiplied into the rules' firing
+    (input v the most significant of the fixed inputs) and contracted with the consequents.
+
+    Parameters
+    ----------
+    merged : ndarray, shape (C, 16, K)
+        Consequents with the level weights folded in (equal levels merged), rule index
+        ``a 2^(4-v) + f`` for varying combination a and fixed combination f.
+    memb : ndarray, shape (C, 3 tau + 1, 2, K)
+        Memberships of xi_hat(t - j).
+    num, den : ndarray, shape (n + 1, C, L, 16, 2)
+        Written for x = 1..n and the first ``2 ** n_vary[x - 1]`` combinations.
+    """
+    C, _, K = merged.shape
+    n = n_vary.shape[0]
+    w = np.empty(16)
+    for x in range(1, n + 1):
+        v = n_vary[x - 1]
+        n_fixed = 1 << (4 - v)
+        for c in range(C):
+            for k in range(K):
+                lev, b = k // 2, k % 2
+                # w[f]: products of the fixed inputs' memberships, ((m_v m_v+1) m_v+2)
+                w[0] = 1.0
+                width = 1
+                for inp in range(v, 4):
+                    j = inp * delay - x
+                    for f in range(width - 1, -1, -1):     # (1 m is m exactly)
+                        w[2 * f + 1] = w[f] * memb[c, j, 1, k]
+                        w[2 * f] = w[f] * memb[c, j, 0, k]
+                    width *= 2
+                total = 0.0
+                for f in range(n_fixed):
+                    total += w[f]
+                for a in range(1 << v):
+                    s = 0.0
+                    for f in range(n_fixed):
+                        s += merged[c, a * n_fixed + f, k] * w[f]
+                    num[x, c, lev, a, b] = s
+                    den[x, c, lev, a, b] = total

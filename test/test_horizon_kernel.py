@@ -1,0 +1,168 @@
+"""The compiled horizon prediction (numba, optional) against the numpy path it replaces.
+
+The numpy implementation of :class:`HorizonPredictor` stays the oracle: the kernel must give
+the same predictions (to rounding: it sums the ABM terms in another order) on random
+inputs, for every group of varying inputs, with clipping on and off, and the controller
+built on it must command what the numpy-path controller commands.
+"""
+
+import math
+import sys
+import types
+
+import numpy as np
+import pytest
+
+import chaos_patrol.control
+from chaos_patrol.control import horizon
+from chaos_patrol.control.base import Limits, limit_command
+from chaos_patrol.control.estimator import regressor_from_memberships
+from chaos_patrol.control.fpc import FPCConfig, FuzzyPredictiveController
+from chaos_patrol.control.fuzzy import IntervalType2FLS, IntervalType3FLS
+from chaos_patrol.control.horizon import HorizonPredictor
+
+pytest.importorskip('numba', reason='the kernel is optional: numba is not installed')
+
+DT = 0.02
+
+
+def twins(fls, q, n, delay, h, centre, scale):
+    """A kernel predictor and a numpy predictor with the same settings."""
+    pair = []
+    for compiled in (True, False):
+        model = HorizonPredictor(fls, q, n, delay, compiled=compiled)
+        model.set_step(h)
+        model.set_inputs(centre, scale)
+        pair.append(model)
+    assert [m.backend for m in pair] == ['numba', 'numpy']
+    return pair
+
+
+def record_clipping(model, seen):
+    """Wrap the model's kernel to note the clipping flag of each call."""
+    kernels = model._kernel
+
+    def recording(*args):
+        seen.add(args[7])
+        return kernels.predict_rows(*args)
+
+    model._kernel = types.SimpleNamespace(predict_rows=recording,
+                                          contract_history=kernels.contract_history)
+
+
+@pytest.mark.parametrize('kind,n,delay,half_width', [
+    ('t3', 10, 5, 2.0),      # the default: 1 and 2 varying inputs
+    ('t3', 10, 2, 2.0),      # 1, 2, 3 and 4 varying inputs
+    ('t3', 7, 1, 1.5),       # every input varies soon; MFs narrower than a partition
+    ('t2', 9, 3, 2.0),
+    ('t2', 1, 4, 2.0),       # a one-step horizon
+])
+def test_the_kernel_predicts_what_the_numpy_path_predicts(kind, n, delay, half_width):
+    rng = np.random.default_rng(7 + n + delay)
+    fls = (IntervalType3FLS(((0.2, 0.5), (0.5, 0.9)), half_width) if kind == 't3'
+           else IntervalType2FLS(0.4, half_width))
+    fast, oracle = twins(fls, 0.85, n, delay, 0.05, np.array([0.4, -1.0]), 1.5)
+    assert fast.n_vary.max() == min(4, 1 + (n - 1) // delay)
+    seen = set()
+    record_clipping(fast, seen)
+    worst = 0.0
+    for trial in range(12):
+        theta = rng.uniform(-1.0, 1.0, (2, fls.n_params))
+        spread = 1.6 if trial % 3 else 0.2         # far out (clipped) or near the centre
+        hist = np.array([0.4, -1.0])[:, None] + spread * rng.uniform(-1.5, 1.5,
+                                                                     (2, 3 * delay + 1))
+        memb = oracle.memberships(hist)
+        for model in (fast, oracle):
+            model.prepare(theta, memb)
+        xi_f = regressor_from_memberships(fls, memb[:, np.arange(4) * delay])
+        f0 = np.einsum('cp,cp->c', theta, xi_f)
+        M = (1, 3, 17, 40)[trial % 4]
+        nu = rng.uniform(-1.0, 1.0, (2, M)) * (0.05 if trial % 3 == 0 else 1.0)
+        for f_bound in (math.inf, 0.05):
+            got = fast.predict(hist[:, 0], f0, nu, f_bound)
+            want = oracle.predict(hist[:, 0], f0, nu, f_bound)
+            assert got.shape == want.shape == (n + 1, 2, M)
+            np.testing.assert_array_equal(got[0], want[0])
+            worst = max(worst, float(np.max(np.abs(got - want) / (1.0 + np.abs(want)))))
+    assert worst < 1e-12
+    if half_width >= 2.0:
+        assert seen == {True, False}     # both the clipped and the unclipped loop ran
+    else:
+        assert seen == {True}            # MFs narrower than 2 always clip
+
+
+def test_a_non_finite_control_spoils_only_its_own_channel_and_row():
+    """The numpy path's block-diagonal products also spread a NaN of one channel's control
+    to the other channel's prediction of that row (0 times NaN); the kernel keeps the
+    channels apart. Elsewhere the two agree."""
+    fls = IntervalType3FLS()
+    fast, oracle = twins(fls, 0.9, 10, 3, DT, np.zeros(2), 2.0)
+    rng = np.random.default_rng(3)
+    hist = 0.3 * rng.normal(size=(2, 10))
+    theta = rng.uniform(-1, 1, (2, fls.n_params))
+    for model in (fast, oracle):
+        model.prepare(theta, model.memberships(hist))
+    nu = rng.uniform(-1, 1, (2, 6))
+    nu[0, 1], nu[1, 4] = np.nan, np.inf
+    got = fast.predict(hist[:, 0], np.array([0.1, 0.2]), nu, 1.0)
+    with np.errstate(invalid='ignore'):
+        want = oracle.predict(hist[:, 0], np.array([0.1, 0.2]), nu, 1.0)
+    bad = ~np.isfinite(nu)
+    assert np.all(np.isfinite(got[0]))
+    np.testing.assert_array_equal(~np.isfinite(got[1:]), np.broadcast_to(bad, got[1:].shape))
+    both = np.isfinite(want)
+    assert np.all(both <= np.isfinite(got))
+    np.testing.assert_allclose(got[both], want[both], rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize('fuzzy_type', ['t3', 't2'])
+def test_the_controller_commands_what_the_numpy_path_commands(monkeypatch, fuzzy_type):
+    """300 closed-loop steps, the plant driven by the kernel controller: the numpy-path twin
+    sees the same inputs. The predictions differ by rounding only (~1e-16), and the BBO
+    keeps a candidate only if strictly better, so a near tie could pick another row: the
+    commands are compared to 1e-9 (far below what a robot resolves, far above rounding)."""
+    cfg = FPCConfig(population=20, generations=2, horizon_steps=10)
+    fast = FuzzyPredictiveController(cfg, Limits(), fuzzy_type)
+    with monkeypatch.context() as patch:
+        patch.setattr(horizon, '_KERNEL', (None, 'numpy path asked for'))
+        oracle = FuzzyPredictiveController(cfg, Limits(), fuzzy_type)
+    assert (fast.horizon.backend, oracle.horizon.backend) == ('numba', 'numpy')
+
+    def path(t):
+        return np.stack([5.0 + 3.0 * np.sin(0.031 * t + 0.4), 5.0 + 3.0 * np.sin(0.023 * t)],
+                        axis=-1)
+
+    rng = np.random.default_rng(11)
+    pose = np.array([8.2, 5.0, math.pi / 2])
+    prev = np.zeros(2)
+    offsets = DT * np.arange(31)
+    worst = 0.0
+    for n in range(300):
+        preview = path(n * DT + offsets)
+        meas = pose + rng.normal(0.0, [0.005, 0.005, 0.002])
+        cmd = fast.step(meas, preview, DT)
+        want = oracle.step(meas, preview, DT)
+        worst = max(worst, float(np.max(np.abs(cmd - want))))
+        cmd = limit_command(cmd, prev, fast.limits, DT)
+        prev = cmd
+        pose = pose + DT * np.array([cmd[0] * math.cos(pose[2]), cmd[0] * math.sin(pose[2]),
+                                     cmd[1]])
+    assert worst < 1e-9
+    assert np.hypot(*(pose[:2] - path(300 * DT))) < 0.5          # it did track
+
+
+def test_without_numba_the_numpy_path_runs(monkeypatch):
+    monkeypatch.setattr(horizon, '_KERNEL', None)
+    monkeypatch.setitem(sys.modules, 'numba', None)              # import numba fails
+    monkeypatch.delitem(sys.modules, 'chaos_patrol.control.horizon_kernel', raising=False)
+    monkeypatch.delattr(chaos_patrol.control, 'horizon_kernel', raising=False)
+    fls = IntervalType2FLS()
+    model = HorizonPredictor(fls, 0.9, 5, 2)
+    assert model.backend == 'numpy'
+    assert 'numba' in model.backend_reason
+    with pytest.raises(RuntimeError, match='compiled'):
+        HorizonPredictor(fls, 0.9, 5, 2, compiled=True)
+    ctrl = FuzzyPredictiveController(FPCConfig(population=6, horizon_steps=5), Limits(), 't2')
+    assert ctrl.horizon.backend == 'numpy'
+    assert np.all(np.isfinite(ctrl.step(np.array([5.0, 5.0, 0.0]),
+                                        np.full((31, 2), 5.2), DT)))
