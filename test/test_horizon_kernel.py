@@ -16,10 +16,11 @@ import pytest
 import chaos_patrol.control
 from chaos_patrol.control import horizon
 from chaos_patrol.control.base import Limits, limit_command
+from chaos_patrol.control.bbo import BBO
 from chaos_patrol.control.estimator import regressor_from_memberships
 from chaos_patrol.control.fpc import FPCConfig, FuzzyPredictiveController
 from chaos_patrol.control.fuzzy import IntervalType2FLS, IntervalType3FLS
-from chaos_patrol.control.horizon import HorizonPredictor
+from chaos_patrol.control.horizon import HorizonPredictor, tune_population
 
 pytest.importorskip('numba', reason='the kernel is optional: numba is not installed')
 
@@ -118,7 +119,8 @@ def test_a_non_finite_control_spoils_only_its_own_channel_and_row():
 @pytest.mark.parametrize('fuzzy_type', ['t3', 't2'])
 def test_the_controller_commands_what_the_numpy_path_commands(monkeypatch, fuzzy_type):
     """300 closed-loop steps, the plant driven by the kernel controller: the numpy-path twin
-    sees the same inputs. The predictions differ by rounding only (~1e-16), and the BBO
+    sees the same inputs and runs numpy only (prediction and tuning). The predictions and
+    the g values differ by rounding only (~1e-16), and the BBO
     keeps a candidate only if strictly better, so a near tie could pick another row: the
     commands are compared to 1e-9 (far below what a robot resolves, far above rounding)."""
     cfg = FPCConfig(population=20, generations=2, horizon_steps=10)
@@ -141,7 +143,9 @@ def test_the_controller_commands_what_the_numpy_path_commands(monkeypatch, fuzzy
         preview = path(n * DT + offsets)
         meas = pose + rng.normal(0.0, [0.005, 0.005, 0.002])
         cmd = fast.step(meas, preview, DT)
-        want = oracle.step(meas, preview, DT)
+        with monkeypatch.context() as patch:          # the twin's tuning on numpy too
+            patch.setattr(horizon, '_KERNEL', (None, 'numpy path asked for'))
+            want = oracle.step(meas, preview, DT)
         worst = max(worst, float(np.max(np.abs(cmd - want))))
         cmd = limit_command(cmd, prev, fast.limits, DT)
         prev = cmd
@@ -149,6 +153,39 @@ def test_the_controller_commands_what_the_numpy_path_commands(monkeypatch, fuzzy
                                      cmd[1]])
     assert worst < 1e-9
     assert np.hypot(*(pose[:2] - path(300 * DT))) < 0.5          # it did track
+
+
+@pytest.mark.parametrize('C,N,P,generations,mutation_rate,primary', [
+    (2, 20, 64, 2, 0.2, None),       # the controller's t2 shape
+    (2, 20, 192, 3, 0.2, 64),        # t3: the type-2 block and offsets from two generators
+    (1, 7, 5, 4, 0.9, None),         # N not a multiple of 8, most rows mutated
+    (3, 12, 9, 2, 0.0, None),        # migration only
+])
+def test_the_compiled_tuning_equals_the_numpy_tuning(monkeypatch, C, N, P, generations,
+                                                     mutation_rate, primary):
+    """tune_population with the compiled candidates and selection against its numpy path,
+    on a cost with ties and non-finite values."""
+    rng = np.random.default_rng(N + P)
+    population = rng.uniform(-0.5, 0.5, (C, N, P))
+    xi_g = rng.dirichlet(np.ones(P), size=C)
+    target = rng.uniform(-0.2, 0.2, (C, 1))
+
+    def cost(g):
+        out = np.round((g - target) ** 2, 3)          # ties: the stable order decides
+        out[g > 0.45] = np.nan                        # non-finite: +inf
+        return out
+
+    def run():
+        bbo = BBO(N, -1.0, 1.0, 0.5, mutation_rate, 0.3, np.random.default_rng(5),
+                  primary_dims=primary, extra_seed=np.random.default_rng(6))
+        return tune_population(bbo, population, xi_g, cost, generations)
+
+    got = run()
+    with monkeypatch.context() as patch:
+        patch.setattr(horizon, '_KERNEL', (None, 'numpy path asked for'))
+        want = run()
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-13, atol=1e-15)
+    np.testing.assert_array_equal(got[1], want[1])
 
 
 def test_without_numba_the_numpy_path_runs(monkeypatch):

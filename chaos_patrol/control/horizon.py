@@ -402,8 +402,11 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
     if generations == 0:
         return sort_population(population, _finite(cost(values)))
     C, N = values.shape
-    channel = _row_index(C)
     quantum = -(-N // 8)
+    kernels = _load_kernel()[0]
+    if kernels is not None:
+        return _tune_compiled(kernels, bbo, population, xi_g, cost, generations, quantum)
+    channel = _row_index(C)
     pop, pcost = population, None
     for _ in range(generations):
         cand, changed = bbo.candidates(pop, bbo.draws(pop.shape))
@@ -428,6 +431,46 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
         np.copyto(cand, pop, where=keep[..., None])
         order = cand_cost.argsort(axis=1, kind='stable')
         pop, pcost = cand[channel, order], cand_cost[channel, order]
+    return pop, pcost
+
+
+def _tune_compiled(kernels, bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
+                   generations: int, quantum: int) -> tuple[np.ndarray, np.ndarray]:
+    """The generations of :func:`tune_population` with the candidates, the choice of the
+    rows to score and the selection compiled (the random draws and the cost stay here).
+
+    The same numbers as the numpy path, except that the g values are summed in another
+    order than numpy's matrix product (all of them, rows and candidates alike, so that a
+    candidate equal to its row costs the same and is not kept).
+    """
+    pop = np.ascontiguousarray(population, dtype=float)
+    C, N, D = pop.shape
+    xi = np.ascontiguousarray(xi_g, dtype=float)
+    values = np.empty((C, N))
+    kernels.g_values(pop, xi, values)
+    sigma = np.array(np.broadcast_to(bbo.mutation_sigma, (D,)), dtype=float)   # writable
+    cand = np.empty_like(pop)
+    changed = np.empty((C, N), dtype=bool)
+    rows = np.empty((C, N), dtype=np.int64)
+    cand_values = np.empty((C, N))
+    pcost = None
+    for _ in range(generations):
+        draws = bbo.draws(pop.shape)
+        k = kernels.bbo_candidates(pop, draws.migrate, draws.partner, draws.mutate,
+                                   np.ascontiguousarray(draws.noise, dtype=float),
+                                   bbo.immigration, bbo.cdf, bbo.eta, bbo.mutation_rate,
+                                   sigma, bbo.low, bbo.high, xi, quantum, cand, changed,
+                                   rows, cand_values)
+        if pcost is None:
+            c = _finite(cost(np.concatenate([values, cand_values[:, :k]], axis=1)))
+            pcost, scored = c[:, :N], c[:, N:]
+        else:
+            scored = _finite(cost(cand_values[:, :k].copy())) if k else cand_values[:, :0]
+        new_pop, new_cost = np.empty_like(pop), np.empty((C, N))
+        kernels.bbo_select(pop, np.ascontiguousarray(pcost), cand, changed,
+                           np.ascontiguousarray(rows[:, :k]), np.ascontiguousarray(scored),
+                           new_pop, new_cost)
+        pop, pcost = new_pop, new_cost
     return pop, pcost
 
 

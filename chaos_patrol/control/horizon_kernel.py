@@ -188,3 +188,141 @@ def contract_history(merged, memb, n_vary, delay, num, den):  # pragma: no cover
                         s += merged[c, a * n_fixed + f, k] * w[f]
                     num[x, c, lev, a, b] = s
                     den[x, c, lev, a, b] = total
+
+
+_CANDIDATES_SIGNATURE = numba.int64(_f8_3, _f8_2, _f8_2, _f8_2, _f8_2, _f8_1, _f8_2,
+                                    numba.float64, numba.float64, _f8_1, numba.float64,
+                                    numba.float64, _f8_2, numba.int64, _f8_3,
+                                    numba.boolean[:, ::1], numba.int64[:, ::1], _f8_2)
+
+
+@numba.njit(_CANDIDATES_SIGNATURE, cache=True, error_model='numpy', nogil=True)
+def bbo_candidates(pop, u_migrate, u_partner, u_mutate, noise, immigration, cdf, eta,
+                   mutation_rate, sigma, low, high, xi, quantum, cand, changed, rows,
+                   values):  # pragma: no cover - compiled
+    """One BBO generation's candidates and the rows to score (:func:`horizon.tune_population`).
+
+    The arithmetic of :meth:`chaos_patrol.control.bbo.BBO.candidates` row by row: a row
+    migrates if ``u_migrate < immigration`` towards the partner its CDF row picks
+    (``P_j + eta (P_j' - P_j)``), and is mutated if ``u_mutate < mutation_rate`` by the next
+    noise row (C order), clipped to [low, high].
+
+    Parameters
+    ----------
+    pop : ndarray, shape (C, N, D)
+        Sorted best first.
+    u_migrate, u_partner, u_mutate : ndarray, shape (C, N)
+    noise : ndarray, shape (n_mutated, D)
+    immigration : ndarray, shape (N,)
+    cdf : ndarray, shape (N, N)
+    sigma : ndarray, shape (D,)
+    xi : ndarray, shape (C, D)
+        Regressor of g: a candidate's value is ``cand @ xi``.
+    quantum : int
+        The count k of rows to score is the largest per-channel count of changed
+        candidates rounded up to a multiple of quantum (at most N).
+    cand : ndarray, shape (C, N, D)
+        Receives the candidates.
+    changed : ndarray of bool, shape (C, N)
+    rows, values : ndarray, shape (C, N)
+        Receive, in the first k columns, each channel's changed rows first (then unchanged
+        ones as padding), in order, and their g values.
+
+    Returns
+    -------
+    k
+    """
+    C, N, D = pop.shape
+    n_mut = 0
+    most = 0
+    for c in range(C):
+        count = 0
+        for j in range(N):
+            migrate = u_migrate[c, j] < immigration[j]
+            partner = j
+            if migrate:
+                partner = 0
+                for i in range(N):
+                    if cdf[j, i] < u_partner[c, j]:
+                        partner += 1
+                partner = min(partner, N - 1)
+            for d in range(D):
+                p = pop[c, j, d]
+                cand[c, j, d] = (pop[c, partner, d] - p) * eta + p
+            mutate = u_mutate[c, j] < mutation_rate
+            if mutate:
+                for d in range(D):
+                    moved = sigma[d] * noise[n_mut, d] + cand[c, j, d]
+                    moved = low if moved < low else moved
+                    cand[c, j, d] = high if moved > high else moved
+                n_mut += 1
+            changed[c, j] = migrate or mutate
+            count += changed[c, j]
+        most = max(most, count)
+    k = min(N, -(-most // quantum) * quantum)
+    for c in range(C):
+        i = 0
+        for first in (True, False):
+            for j in range(N):
+                if i < k and changed[c, j] == first:
+                    rows[c, i] = j
+                    s = 0.0
+                    for d in range(D):
+                        s += cand[c, j, d] * xi[c, d]
+                    values[c, i] = s
+                    i += 1
+    return k
+
+
+_SELECT_SIGNATURE = numba.void(_f8_3, _f8_2, _f8_3, numba.boolean[:, ::1], numba.int64[:, ::1],
+                               _f8_2, _f8_3, _f8_2)
+
+
+@numba.njit(_SELECT_SIGNATURE, cache=True, error_model='numpy', nogil=True)
+def bbo_select(pop, cost, cand, changed, rows, scored, pop_out, cost_out
+               ):  # pragma: no cover - compiled
+    """Keep each changed candidate only if strictly better, then sort best first (stable).
+
+    Parameters
+    ----------
+    pop, cand : ndarray, shape (C, N, D)
+    cost : ndarray, shape (C, N)
+    changed : ndarray of bool, shape (C, N)
+    rows, scored : ndarray, shape (C, k)
+        The scored rows of :func:`bbo_candidates` and their (finite or +inf) costs.
+    pop_out, cost_out : ndarray, shapes (C, N, D), (C, N)
+        Receive the new population and its costs.
+    """
+    C, N, D = pop.shape
+    k = rows.shape[1]
+    new_cost = np.empty(N)
+    take = np.empty(N, dtype=np.bool_)
+    for c in range(C):
+        for j in range(N):
+            new_cost[j] = cost[c, j]
+            take[j] = False
+        for i in range(k):
+            j = rows[c, i]
+            if changed[c, j] and scored[c, i] < cost[c, j]:
+                new_cost[j] = scored[c, i]
+                take[j] = True
+        order = np.argsort(new_cost, kind='mergesort')
+        for i in range(N):
+            j = order[i]
+            cost_out[c, i] = new_cost[j]
+            source = cand if take[j] else pop
+            for d in range(D):
+                pop_out[c, i, d] = source[c, j, d]
+
+
+@numba.njit(numba.void(_f8_3, _f8_2, _f8_2), cache=True, nogil=True)
+def g_values(pop, xi, out):  # pragma: no cover - compiled
+    """``out[c, j] = pop[c, j] @ xi[c]``, summed as :func:`bbo_candidates` sums (so that a
+    candidate equal to its row has its row's value to the bit, and ties stay ties)."""
+    C, N, D = pop.shape
+    for c in range(C):
+        for j in range(N):
+            s = 0.0
+            for d in range(D):
+                s += pop[c, j, d] * xi[c, d]
+            out[c, j] = s
