@@ -18,10 +18,13 @@ Usage::
     scripts/dev.sh python benchmarks/bench_controller.py [--steps 20000] [--quick]
         [--fuzzy-type t3|t2] [--blas-threads 1] [--baseline REV [--skip-hour]]
 
-``--quick`` shortens the hour to 5 simulated minutes. The process limits OpenBLAS to
-``--blas-threads`` threads (default 1, set before numpy is imported): a real-time loop with
-small matrices should not wake BLAS threads, and on a loaded 2-core machine they cost more
-than they compute. The load average is printed because the machine is shared.
+``--quick`` shortens the hour to 5 simulated minutes. With numba installed the horizon
+prediction and the BBO bookkeeping run compiled (the benchmark says which);
+``benchmarks/bench_startup.py`` times what that costs when a controller is built. The
+process limits OpenBLAS to ``--blas-threads`` threads (default 1, set before numpy is
+imported): a real-time loop with small matrices should not wake BLAS threads, and on a
+loaded 2-core machine they cost more than they compute. The load average is printed because
+the machine is shared.
 """
 
 from __future__ import annotations
@@ -133,6 +136,7 @@ def bench_steps(fuzzy_type: str, steps: int) -> None:
     times = np.array([loop.step() for _ in range(steps)])
     cpu = np.array(loop.cpu)
     med, p99 = np.median(times) * 1e3, np.percentile(times, 99) * 1e3
+    print(f'[step] horizon prediction and tuning: {ctrl.horizon.backend_reason}')
     print(f'[step] {ctrl.name}: {steps} steps, wall clock: median {med:.3f} ms, p99 '
           f'{p99:.3f} ms, max {times.max() * 1e3:.2f} ms (targets: median <= 1 ms, '
           f'p99 <= 3 ms)')

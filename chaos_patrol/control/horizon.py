@@ -78,7 +78,7 @@ class HorizonPredictor:
                  n_channels: int = 2, compiled: bool | None = None):
         self.fls = fls
         kernel, self.backend_reason = _load_kernel() if compiled is not False else (
-            None, 'numpy path asked for')
+            None, 'numpy (asked for)')
         if compiled and kernel is None:
             raise RuntimeError(f'compiled: the kernel is not available ({self.backend_reason})')
         self._kernel = kernel
@@ -365,7 +365,10 @@ def _load_kernel():
         try:
             from chaos_patrol.control import horizon_kernel
         except ImportError as exc:
-            _KERNEL = (None, f'numba not available ({exc})')
+            _KERNEL = (None, f'numpy (numba not available: {exc})')
+        except Exception as exc:    # numba there but cannot compile: run numpy, say why
+            _KERNEL = (None, f'numpy (the numba kernels failed: {type(exc).__name__}: '
+                             f'{exc})')
         else:
             _KERNEL = (horizon_kernel, f'numba {horizon_kernel.numba.__version__} kernel')
     return _KERNEL
