@@ -208,6 +208,22 @@ def test_a_robot_that_does_not_move_is_reported_blocked_not_tracking(controller)
     assert diags and diags[-1].startswith('blocked'), diags
 
 
+def test_the_diagnostics_say_which_horizon_prediction_runs(controller):
+    """numba is optional: the compiled kernels or the numpy path, and the log says why."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    h = controller
+    values = []
+    h.peer.create_subscription(DiagnosticArray, '/diagnostics', lambda m: values.extend(
+        {kv.key: kv.value for kv in s.values} for s in m.status
+        if s.name.endswith('controller_node')), 10)
+    h.spin_until(lambda: h.peer.count_subscribers('odom') >= 1)
+    h.node.on_diagnostics()
+    h.spin(0.1)
+    backend = h.node.controller.horizon.backend
+    assert backend in ('numba', 'numpy')
+    assert values and values[-1]['horizon_prediction'] == backend, values
+
+
 def test_bad_startup_override_names_the_parameter(rclpy_context):
     from chaos_patrol.nodes.controller_node import ControllerNode
     with pytest.raises(StartupError, match='control.limits.a_max_mps2'):
