@@ -24,6 +24,11 @@ def pytest_ignore_collect(collection_path, config):
 
 
 from chaos_patrol.bringup import free_domain_id  # noqa: E402
+from chaos_patrol.control.horizon import load_kernels  # noqa: E402
+
+# numba (optional) compiles the controller's kernels once into its cache, here, before any
+# test starts node processes: a cold cache takes 5-15 s, a node's start-up should not pay it
+load_kernels()
 
 os.environ['ROS_DOMAIN_ID'] = str(free_domain_id())  # reserved for this test process
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

@@ -77,7 +77,7 @@ class HorizonPredictor:
     def __init__(self, fls: LevelFLS, order: float, n_steps: int, delay: int,
                  n_channels: int = 2, compiled: bool | None = None):
         self.fls = fls
-        kernel, self.backend_reason = _load_kernel() if compiled is not False else (
+        kernel, self.backend_reason = load_kernels() if compiled is not False else (
             None, 'numpy (asked for)')
         if compiled and kernel is None:
             raise RuntimeError(f'compiled: the kernel is not available ({self.backend_reason})')
@@ -358,8 +358,13 @@ class HorizonPredictor:
         return R[:, 2 * C:].copy()
 
 
-def _load_kernel():
-    """The module of the compiled kernels, or None, and which (or why not)."""
+def load_kernels() -> tuple:
+    """The module of the compiled kernels (or None) and a note of which runs, or why not.
+
+    The first call imports numba and compiles the kernels or loads them from numba's cache;
+    later calls return the same. A process that starts others (a test session, a launcher)
+    can call it first, so that a cold cache is filled once and not in every child.
+    """
     global _KERNEL
     if _KERNEL is None:
         try:
@@ -406,7 +411,7 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
         return sort_population(population, _finite(cost(values)))
     C, N = values.shape
     quantum = -(-N // 8)
-    kernels = _load_kernel()[0]
+    kernels = load_kernels()[0]
     if kernels is not None:
         return _tune_compiled(kernels, bbo, population, xi_g, cost, generations, quantum)
     channel = _row_index(C)
@@ -484,4 +489,4 @@ def _finite(cost: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(cost), cost, np.inf)
 
 
-__all__ = ['HorizonPredictor', 'tune_population']
+__all__ = ['HorizonPredictor', 'load_kernels', 'tune_population']

@@ -1,4 +1,4 @@
-"""The horizon prediction of METHOD.md section 5 as one compiled kernel (optional, numba).
+"""The hot loops of METHOD.md section 5 as compiled kernels (optional, numba).
 
 :meth:`chaos_patrol.control.horizon.HorizonPredictor.predict` makes about 150 numpy calls
 per prediction on arrays of a few hundred elements, and two predictions per control step
@@ -11,11 +11,15 @@ on its own block) instead of the block-diagonal products with their zeros.
 It computes what the numpy path computes, in the same order where it matters: the
 memberships as ``1 - exp(e log d)`` with the same clipping of d; only the sums are
 associated differently (the ABM sums over level outputs after summing the levels), so
-the two agree to rounding (``test/test_horizon_kernel.py``).
+the two agree to rounding (``test/test_horizon_kernel.py``). :func:`contract_history` is
+the contraction of :meth:`~chaos_patrol.control.horizon.HorizonPredictor.prepare`;
+:func:`bbo_candidates`, :func:`bbo_select` and :func:`g_values` are the bookkeeping of a BBO
+generation in :func:`~chaos_patrol.control.horizon.tune_population` (its random draws and
+the cost stay in Python).
 
-Importing this module imports numba and compiles (or loads from numba's cache) the kernel;
-:mod:`chaos_patrol.control.horizon` imports it only when a predictor is built, and falls
-back to numpy when numba is not installed. No ROS.
+Importing this module imports numba and compiles (or loads from numba's cache) the kernels;
+:mod:`chaos_patrol.control.horizon` imports it only when a predictor is built or a
+population tuned, and falls back to numpy when numba is not installed. No ROS.
 """
 
 from __future__ import annotations
