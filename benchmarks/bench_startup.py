@@ -3,7 +3,8 @@ process, with numba's cache cold and warm, and on the numpy path (numba blocked)
 
 Prints figures, asserts nothing. Each case runs ``--repeat`` fresh Python processes; a
 process times the import of the controller module and the construction of one
-``FuzzyPredictiveController`` (which loads or compiles the kernels and runs them once).
+``FuzzyPredictiveController`` (which loads or compiles the kernels and runs them once), and
+reports its resident memory then (Linux).
 The cold case points ``NUMBA_CACHE_DIR`` at an empty directory for each process (numba then
 compiles); the warm case reuses one directory filled by a first process.
 
@@ -34,7 +35,10 @@ from chaos_patrol.control.fpc import FuzzyPredictiveController
 t1 = time.perf_counter()
 ctrl = FuzzyPredictiveController()
 t2 = time.perf_counter()
-print(json.dumps({'import_s': t1 - t0, 'build_s': t2 - t1,
+import os
+with open('/proc/self/statm') as fh:
+    rss = int(fh.read().split()[1]) * os.sysconf('SC_PAGE_SIZE') / 2 ** 20
+print(json.dumps({'import_s': t1 - t0, 'build_s': t2 - t1, 'rss_mib': rss,
                   'backend': ctrl.horizon.backend}))
 '''
 
@@ -51,9 +55,11 @@ def run_child(mode: str, cache_dir: str | None) -> dict:
 def report(name: str, runs: list) -> None:
     build = [r['build_s'] for r in runs]
     total = [r['build_s'] + r['import_s'] for r in runs]
+    rss = [r['rss_mib'] for r in runs]
     print(f'[startup] {name} ({runs[0]["backend"]}): build the controller median '
           f'{statistics.median(build):.3f} s (min {min(build):.3f}), import + build median '
-          f'{statistics.median(total):.3f} s, {len(runs)} processes')
+          f'{statistics.median(total):.3f} s, RSS then {statistics.median(rss):.0f} MiB, '
+          f'{len(runs)} processes')
 
 
 def main(argv=None) -> int:
