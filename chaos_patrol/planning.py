@@ -17,7 +17,8 @@ scipy.sparse.csgraph, bounded by a search radius first), :func:`shortcut` pulls 
 where the straight line keeps the clearance the lattice path had (Theta*-like any-angle
 legs), and :func:`fillet` replaces a corner by a circular arc of bounded curvature that
 stays in free space. :class:`ObstacleLayer` holds cells blocked for a while (obstacles the IR
-sensors saw that the map lacks, places where the robot got stuck), which the plans avoid.
+sensors saw that the map lacks, places where the robot got stuck), which the plans avoid;
+a beam that sees through an IR obstacle clears it.
 Pure numpy/scipy; no ROS.
 """
 
@@ -311,49 +312,184 @@ def line_points(a, b, spacing_m: float) -> np.ndarray:
 
 
 class ObstacleLayer:
-    """Short-memory blocked cells over a map: discs stamped with an expiry time.
+    """Short-memory blocked cells over a map: disc stamps, each with an expiry time.
 
-    The cells are the map's. A disc marks every cell whose centre lies within its radius;
-    a cell stays blocked until the latest expiry stamped on it. The planner leaves out the
-    lattice nodes on blocked cells (:meth:`blocked_nodes`) and checks curves against
-    :meth:`blocked_at`.
+    A stamp is a disc (centre, ``radius``) that blocks every cell whose centre lies within
+    it until its expiry; a cell stays blocked until the latest expiry of the stamps on it.
+    The planner leaves out the lattice nodes on blocked cells (:meth:`blocked_nodes`) and
+    checks curves against :meth:`blocked_at`. The map's own occupied cells are never in it.
+
+    A stamp may carry a *clearing radius* (the obstacle's own size, without the inflation
+    its blocking radius adds): :meth:`clear_beams` removes it when a sensor beam passes
+    within that radius of its centre and ends beyond the disc's far side (Nav2's
+    obstacle-layer ray clearing, on the obstacle rather than on the cells). A stamp without
+    one (a place where the robot got stuck) only expires.
 
     Attributes
     ----------
     until : (rows, cols) float32
         Expiry time of each cell [s]; ``-inf`` = never blocked.
     version : int
-        Grows each time a stamp blocks a cell that was not blocked: a path checked at one
-        version is still clear while the version has not changed.
+        Grows each time a stamp blocks a cell that was not blocked and each time stamps are
+        cleared: a path checked at one version is still clear while the version has not
+        changed, and a cache of blocked nodes is fresh while it has not.
     """
+
+    #: stamps whose centres and radii agree to this share of a cell are one (refreshed)
+    MERGE_CELLS = 0.5
 
     def __init__(self, grid: OccupancyMap):
         self.grid = grid
         self.until = np.full(grid.shape, -np.inf, dtype=np.float32)
         self.version = 0
+        self.centre = np.zeros((0, 2))      # stamps: centre (n, 2) [m]
+        self.radius = np.zeros(0)           # blocking radius (n,) [m]
+        self.clear_radius = np.zeros(0)     # clearing radius (n,) [m]; 0 = never cleared
+        self.expiry = np.zeros(0)           # (n,) [s]
+        self.cleared = 0                    # stamps removed by beams so far
 
-    def mark(self, centres, radii_m, until_s: float, t: float) -> None:
-        """Block the cells within ``radii_m`` (scalar or (n,)) of ``centres`` (n, 2) until
-        ``until_s``; ``t`` is now (to tell newly blocked cells)."""
+    def __len__(self) -> int:
+        return len(self.expiry)
+
+    #: a joint paint covers at most this many (stamp, cell) pairs; more go one by one
+    PAINT_BATCH = 200_000
+
+    def _paint(self, centres, radii, untils, t: float, window=None) -> bool:
+        """Block the cells within ``radii`` (k,) of ``centres`` (k, 2) until ``untils`` (k,)
+        (inside ``window`` (r0, r1, c0, c1) only, if given); True if a cell free at ``t`` got
+        blocked. The discs are painted together on the box round them all (one array pass,
+        not one per disc), or one by one when that box is large."""
         centres = np.asarray(centres, dtype=float).reshape(-1, 2)
-        radii = np.broadcast_to(np.asarray(radii_m, dtype=float), (len(centres),))
+        rad = np.asarray(radii, dtype=float).reshape(-1) / self.grid.resolution
+        untils = np.broadcast_to(np.asarray(untils, dtype=float), rad.shape)
         rows, cols = self.grid.shape
-        res = self.grid.resolution
-        for (u, v), radius in zip(self.grid.world_to_grid(centres), radii):
-            rad = radius / res
-            if not rad > 0.0:
-                continue
-            c0, c1 = max(0, int(math.floor(u - rad))), min(cols - 1, int(math.floor(u + rad)))
-            r0, r1 = max(0, int(math.floor(v - rad))), min(rows - 1, int(math.floor(v + rad)))
-            if c1 < c0 or r1 < r0:
-                continue
-            cc = np.arange(c0, c1 + 1) + 0.5 - u
-            rr = np.arange(r0, r1 + 1) + 0.5 - v
-            inside = rr[:, None] ** 2 + cc[None, :] ** 2 <= rad * rad
-            window = self.until[r0:r1 + 1, c0:c1 + 1]
-            if np.any(inside & (window <= t)):
-                self.version += 1
-            window[inside] = np.maximum(window[inside], until_s)
+        uv = self.grid.world_to_grid(centres)
+        use = rad > 0.0
+        if not use.any():
+            return False
+        uv, rad, untils = uv[use], rad[use], untils[use]
+        c0 = max(0, int(math.floor((uv[:, 0] - rad).min())))
+        c1 = min(cols - 1, int(math.floor((uv[:, 0] + rad).max())))
+        r0 = max(0, int(math.floor((uv[:, 1] - rad).min())))
+        r1 = min(rows - 1, int(math.floor((uv[:, 1] + rad).max())))
+        if window is not None:
+            r0, r1 = max(r0, window[0]), min(r1, window[1])
+            c0, c1 = max(c0, window[2]), min(c1, window[3])
+        if c1 < c0 or r1 < r0:
+            return False
+        if len(rad) > 1 and len(rad) * (r1 - r0 + 1) * (c1 - c0 + 1) > self.PAINT_BATCH:
+            fresh = False
+            for i in range(len(rad)):
+                fresh |= self._paint(centres[use][i:i + 1], rad[i:i + 1] * self.grid.resolution,
+                                     untils[i:i + 1], t, window)
+            return fresh
+        cc = np.arange(c0, c1 + 1)[None, None, :] + 0.5 - uv[:, 0, None, None]
+        rr = np.arange(r0, r1 + 1)[None, :, None] + 0.5 - uv[:, 1, None, None]
+        inside = rr ** 2 + cc ** 2 <= (rad * rad)[:, None, None]      # (k, rows, cols)
+        stamp = np.where(inside, untils[:, None, None], -np.inf).max(axis=0)
+        block = self.until[r0:r1 + 1, c0:c1 + 1]
+        fresh = bool(np.any((stamp > -np.inf) & (block <= t)))
+        np.maximum(block, stamp.astype(np.float32), out=block)
+        return fresh
+
+    def _prune(self, t: float) -> None:
+        live = self.expiry > t
+        if not live.all():
+            self.centre, self.radius = self.centre[live], self.radius[live]
+            self.clear_radius, self.expiry = self.clear_radius[live], self.expiry[live]
+
+    def mark(self, centres, radii_m, until_s: float, t: float, clear_radii_m=0.0) -> None:
+        """Stamp discs of ``radii_m`` (scalar or (n,)) at ``centres`` (n, 2) until
+        ``until_s``; ``t`` is now (to tell newly blocked cells). ``clear_radii_m`` (scalar
+        or (n,)) is each obstacle's own radius, within which a beam seeing through clears
+        the stamp (0: only time clears it). A stamp equal to a live one (centre and radii
+        within half a cell) refreshes it."""
+        centres = np.asarray(centres, dtype=float).reshape(-1, 2)
+        n = len(centres)
+        radii = np.broadcast_to(np.asarray(radii_m, dtype=float), (n,))
+        clear = np.maximum(np.broadcast_to(np.asarray(clear_radii_m, dtype=float), (n,)), 0.0)
+        self._prune(t)
+        use = radii > 0.0
+        centres, radii, clear = centres[use], radii[use], clear[use]
+        if not len(centres):
+            return
+        if self._paint(centres, radii, until_s, t):
+            self.version += 1
+        same = np.full(len(centres), -1)
+        if len(self.expiry):
+            tol = self.MERGE_CELLS * self.grid.resolution
+            close = (np.abs(centres[:, None, :] - self.centre[None, :, :]).max(axis=2) <= tol) \
+                & (np.abs(radii[:, None] - self.radius[None, :]) <= tol) \
+                & (np.abs(clear[:, None] - self.clear_radius[None, :]) <= tol)
+            same = np.where(close.any(axis=1), close.argmax(axis=1), -1)
+        old = same[same >= 0]
+        self.expiry[old] = np.maximum(self.expiry[old], until_s)
+        new = same < 0
+        if new.any():
+            self.centre = np.vstack([self.centre, centres[new]])
+            self.radius = np.append(self.radius, radii[new])
+            self.clear_radius = np.append(self.clear_radius, clear[new])
+            self.expiry = np.append(self.expiry, np.full(int(new.sum()), float(until_s)))
+
+    def seen_through(self, starts, ends, margin_m: float) -> np.ndarray:
+        """Bool per stamp: some beam (segment ``starts`` -> ``ends``, (m, 2) each) passes
+        within the stamp's clearing radius of its centre and ends at least ``margin_m``
+        beyond the point where it leaves that disc."""
+        starts = np.asarray(starts, dtype=float).reshape(-1, 2)
+        ends = np.asarray(ends, dtype=float).reshape(-1, 2)
+        n = len(self.expiry)
+        if not n or not len(starts):
+            return np.zeros(n, dtype=bool)
+        d = ends - starts
+        length = np.hypot(d[:, 0], d[:, 1])
+        u = d / np.maximum(length, 1e-12)[:, None]
+        rel = self.centre[None, :, :] - starts[:, None, :]            # (m, n, 2)
+        along = rel[..., 0] * u[:, None, 0] + rel[..., 1] * u[:, None, 1]
+        off2 = np.maximum(rel[..., 0] ** 2 + rel[..., 1] ** 2 - along ** 2, 0.0)
+        rho2 = self.clear_radius[None, :] ** 2
+        on_line = off2 <= rho2
+        exit_at = along + np.sqrt(np.maximum(rho2 - off2, 0.0))
+        # the segment reaches the disc (it ends past the entry point) and leaves it by margin
+        hit = on_line & (exit_at >= 0.0) & (exit_at + margin_m <= length[:, None])
+        return hit.any(axis=0) & (self.clear_radius > 0.0)
+
+    def clear_beams(self, starts, ends, margin_m: float, t: float, hits=None) -> int:
+        """Remove the stamps the beams see through (:meth:`seen_through`) and rebuild the
+        cells they covered from the stamps left; the number removed. A stamp that one of
+        ``hits`` (k, 2), points the same scan hit, lies within its clearing radius plus
+        ``margin_m`` of stays: the obstacle is seen there now, whatever other beams see."""
+        self._prune(t)
+        gone = self.seen_through(starts, ends, margin_m)
+        if not gone.any():
+            return 0
+        hits = np.zeros((0, 2)) if hits is None else np.asarray(hits, dtype=float).reshape(-1, 2)
+        if len(hits):
+            i = np.flatnonzero(gone)
+            gap = np.hypot(self.centre[i, None, 0] - hits[None, :, 0],
+                           self.centre[i, None, 1] - hits[None, :, 1])
+            gone[i[(gap <= self.clear_radius[i, None] + margin_m).any(axis=1)]] = False
+            if not gone.any():
+                return 0
+        rows, cols = self.grid.shape
+        uv = self.grid.world_to_grid(self.centre)
+        rad = (self.radius / self.grid.resolution)[:, None]
+        lo, hi = np.floor(uv - rad), np.floor(uv + rad)     # (col, row) boxes of the discs
+        # one window round everything cleared: reset it, then repaint the stamps left in it
+        w = (max(0, int(lo[gone, 1].min())), min(rows - 1, int(hi[gone, 1].max())),
+             max(0, int(lo[gone, 0].min())), min(cols - 1, int(hi[gone, 0].max())))
+        left = ~gone
+        near = left & (hi[:, 1] >= w[0]) & (lo[:, 1] <= w[1]) & (hi[:, 0] >= w[2]) & \
+            (lo[:, 0] <= w[3])
+        if w[1] >= w[0] and w[3] >= w[2]:
+            self.until[w[0]:w[1] + 1, w[2]:w[3] + 1] = -np.inf
+        if near.any():
+            self._paint(self.centre[near], self.radius[near], self.expiry[near], t, w)
+        self.centre, self.radius = self.centre[left], self.radius[left]
+        self.clear_radius, self.expiry = self.clear_radius[left], self.expiry[left]
+        removed = int(gone.sum())
+        self.cleared += removed
+        self.version += 1
+        return removed
 
     def blocked_at(self, xy, t: float) -> np.ndarray:
         """True where points (..., 2) lie on a cell blocked at time ``t``."""
@@ -369,20 +505,24 @@ class ObstacleLayer:
         return int((self.until > t).sum())
 
     def carry_over(self, old: 'ObstacleLayer', t: float) -> None:
-        """Keep the blocks of ``old`` (the layer of the map this one replaces) that are still
-        on at ``t``: each such cell's centre blocks the cell of this map it falls in, until
-        the same time (a map update must not forget the obstacles the IR and the guard found)."""
-        rows, cols = np.nonzero(old.until > t)
-        if not len(rows):
+        """Keep the stamps of ``old`` (the layer of the map this one replaces) that are still
+        on at ``t``, painted on this map's cells (a map update must not forget the obstacles
+        the IR and the guard found)."""
+        live = old.expiry > t
+        if not live.any():
             return
-        xy = old.grid.grid_to_world(np.stack([cols + 0.5, rows + 0.5], axis=1))
-        r, c, inside = self.grid.cell_of(xy)
-        np.maximum.at(self.until, (r[inside], c[inside]), old.until[rows, cols][inside])
+        self.centre = np.vstack([self.centre, old.centre[live]])
+        self.radius = np.append(self.radius, old.radius[live])
+        self.clear_radius = np.append(self.clear_radius, old.clear_radius[live])
+        self.expiry = np.append(self.expiry, old.expiry[live])
+        self._paint(old.centre[live], old.radius[live], old.expiry[live], t)
         self.version += 1
 
     def clear(self) -> None:
         """Forget every block."""
         self.until[:] = -np.inf
+        self.centre, self.radius = np.zeros((0, 2)), np.zeros(0)
+        self.clear_radius, self.expiry = np.zeros(0), np.zeros(0)
         self.version += 1
 
 

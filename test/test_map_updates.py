@@ -23,24 +23,23 @@ def _room(res: float, origin=(0.0, 0.0, 0.0)) -> OccupancyMap:
 
 def test_blocks_carry_over_to_a_new_map_by_position_until_they_expire():
     old = ObstacleLayer(_room(0.05))
-    old.mark([[2.0, 3.0]], 0.3, until_s=50.0, t=0.0)      # still on at t = 10
+    old.mark([[2.0, 3.0]], 0.32, until_s=50.0, t=0.0, clear_radii_m=0.1)   # on at t = 10
     old.mark([[4.0, 1.0]], 0.3, until_s=5.0, t=0.0)       # expired by t = 10
     new = ObstacleLayer(_room(0.1, origin=(-0.35, 0.25, 0.0)))   # coarser, shifted
     version = new.version
     new.carry_over(old, t=10.0)
-    # brute force: a new cell is blocked iff it holds the centre of an old cell still on
-    rows, cols = np.nonzero(old.until > 10.0)
-    centres = old.grid.grid_to_world(np.stack([cols + 0.5, rows + 0.5], axis=1))
-    want = np.zeros(new.grid.shape, dtype=bool)
-    for xy in centres:
-        r, c, inside = new.grid.cell_of(xy)
-        if inside:
-            want[r, c] = True
+    # brute force: a new cell is blocked iff its centre lies in a stamp still on
+    centres = new.grid.cell_centres()
+    want = np.hypot(centres[..., 0] - 2.0, centres[..., 1] - 3.0) <= 0.32
     np.testing.assert_array_equal(new.until > 10.0, want)
     assert want.any() and new.version > version
     assert new.blocked_at(np.array([2.0, 3.0]), 10.0)
     assert not new.blocked_at(np.array([4.0, 1.0]), 10.0)
     assert np.all(new.until[want] == 50.0)
+    # the stamp itself came over: a beam that sees through it clears it on the new map
+    assert len(new) == 1
+    assert new.clear_beams([[1.5, 3.0]], [[2.5, 3.0]], 0.05, t=10.0) == 1
+    assert new.count(10.0) == 0
 
 
 def test_reference_node_skips_an_unchanged_map(rclpy_context, monkeypatch):

@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from chaos_patrol.maps import OccupancyMap
 from chaos_patrol.planning import PlanningGrid, arc_points, fillet, shortcut
@@ -143,6 +145,107 @@ def test_the_obstacle_layer_blocks_the_cells_within_each_disc_until_it_expires()
     assert np.array_equal(nodes, layer.until[r, cc] > 30.0) and nodes.any()
     layer.clear()
     assert layer.count(0.0) == 0
+
+
+def _seen_through_brute(start, end, centre, rho, margin):
+    """Beam vs disc by sampling: the segment reaches the disc, and the line leaves it at
+    least ``margin`` before the segment ends; with the distances to the two borders."""
+    start, end, centre = (np.asarray(v, dtype=float) for v in (start, end, centre))
+    length = float(np.hypot(*(end - start)))
+    u = (end - start) / length
+    t = np.linspace(-3.0, length + 3.0, 200_001)
+    pts = start + t[:, None] * u
+    d = np.hypot(*(pts - centre).T)
+    inside = d <= rho
+    on_segment = (t >= 0.0) & (t <= length)
+    reach_gap = float(d[on_segment].min()) - rho
+    if not inside.any():
+        return False, reach_gap, math.inf
+    exit_gap = float(t[inside].max()) + margin - length
+    return bool(inside[on_segment].any()) and exit_gap <= 0.0, reach_gap, exit_gap
+
+
+_coord = st.floats(-1.5, 1.5, allow_nan=False)
+
+
+@given(start=st.tuples(_coord, _coord), end=st.tuples(_coord, _coord),
+       centre=st.tuples(_coord, _coord), rho=st.floats(0.02, 0.6),
+       margin=st.floats(0.0, 0.2))
+@settings(max_examples=150, deadline=None)
+def test_a_beam_sees_through_a_stamp_as_a_sampled_segment_against_the_disc_says(
+        start, end, centre, rho, margin):
+    from chaos_patrol.planning import ObstacleLayer
+    assume(math.dist(start, end) > 0.05)
+    want, reach_gap, exit_gap = _seen_through_brute(start, end, centre, rho, margin)
+    # the sampling resolves the borders to about 1e-4 m: keep off them
+    assume(abs(reach_gap) > 1e-3 and abs(exit_gap) > 1e-3)
+    layer = ObstacleLayer(OccupancyMap.rectangle(4.0, 4.0, RES))
+    layer.mark([centre], rho + 0.25, 10.0, 0.0, clear_radii_m=rho)
+    assert layer.seen_through([start], [end], margin).tolist() == [want]
+    # a stamp without a clearing radius is never seen through
+    bare = ObstacleLayer(layer.grid)
+    bare.mark([centre], rho + 0.25, 10.0, 0.0)
+    assert not bare.seen_through([start], [end], margin).any()
+
+
+def test_clearing_rebuilds_the_cells_from_the_stamps_left_and_bumps_the_version():
+    from chaos_patrol.planning import ObstacleLayer
+    m = OccupancyMap(OccupancyMap.rectangle(6.0, 4.0, RES).occupied, RES, (1.0, -2.0, 0.3))
+    rng = np.random.default_rng(11)
+    n = 300   # distinct places 0.1 m apart (stamps closer than half a cell would merge)
+    gx, gy = np.meshgrid(np.arange(2.0, 4.5, 0.1), np.arange(-0.5, 1.5, 0.1))
+    centres = np.column_stack([gx.ravel(), gy.ravel()])[rng.permutation(gx.size)[:n]]
+    rho = rng.uniform(0.05, 0.2, n)
+    until = rng.uniform(5.0, 60.0, n)
+    clearable = rng.random(n) < 0.8
+    layer = ObstacleLayer(m)
+    for i in range(n):
+        layer.mark(centres[i:i + 1], rho[i] + 0.25, until[i], 0.0,
+                   rho[i] if clearable[i] else 0.0)
+    assert len(layer) == n
+    starts = np.column_stack([np.full(8, 2.0), rng.uniform(-0.5, 1.5, 8)])
+    ends = starts + np.column_stack([np.full(8, 1.5), rng.uniform(-0.3, 0.3, 8)])
+    gone = layer.seen_through(starts, ends, 0.1)
+    assert gone.any() and not gone[~clearable].any()
+    version = layer.version
+    assert layer.clear_beams(starts, ends, 0.1, 1.0) == gone.sum()
+    assert layer.version > version and len(layer) == n - gone.sum()
+    # the cells are exactly those of a layer that only ever had the stamps left
+    fresh = ObstacleLayer(m)
+    for i in np.flatnonzero(~gone):
+        fresh.mark(centres[i:i + 1], rho[i] + 0.25, until[i], 0.0)
+    np.testing.assert_array_equal(layer.until, fresh.until)
+    # nothing left to see through: no change, no new version
+    version = layer.version
+    assert layer.clear_beams(starts, ends, 0.1, 1.0) == 0 and layer.version == version
+
+
+def test_a_beam_beside_an_obstacle_through_its_inflation_only_clears_nothing():
+    from chaos_patrol.planning import ObstacleLayer
+    layer = ObstacleLayer(OccupancyMap.rectangle(4.0, 4.0, RES))
+    layer.mark([[2.0, 2.0]], 0.4, 60.0, 0.0, clear_radii_m=0.15)
+    before = layer.until.copy()
+    # beams 0.2 and 0.35 m off the centre (in the inflation), long past it
+    for off in (0.2, 0.35):
+        assert layer.clear_beams([[1.0, 2.0 + off]], [[3.5, 2.0 + off]], 0.1, 1.0) == 0
+    # a beam through the obstacle that ends inside it or short of the margin
+    assert layer.clear_beams([[1.0, 2.0]], [[2.1, 2.0]], 0.1, 1.0) == 0
+    assert layer.clear_beams([[1.0, 2.0]], [[2.2, 2.0]], 0.1, 1.0) == 0
+    np.testing.assert_array_equal(layer.until, before)
+    # the same line just past the margin clears it
+    assert layer.clear_beams([[1.0, 2.0]], [[2.26, 2.0]], 0.1, 1.0) == 1
+    assert layer.count(1.0) == 0 and layer.cleared == 1
+
+
+def test_a_repeated_stamp_refreshes_the_one_there():
+    from chaos_patrol.planning import ObstacleLayer
+    layer = ObstacleLayer(OccupancyMap.rectangle(4.0, 4.0, RES))
+    layer.mark([[2.0, 2.0]], 0.4, 10.0, 0.0, 0.15)
+    layer.mark([[2.01, 2.0]], 0.4, 20.0, 5.0, 0.15)     # within half a cell
+    layer.mark([[2.5, 2.0]], 0.4, 20.0, 5.0, 0.15)      # another one
+    assert len(layer) == 2 and layer.expiry.tolist() == [20.0, 20.0]
+    layer.mark([[3.0, 3.0]], 0.4, 30.0, 25.0)           # the first two have expired
+    assert len(layer) == 1
 
 
 def test_a_goal_across_a_wall_ends_the_path_at_the_node_it_snapped_to():
