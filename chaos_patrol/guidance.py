@@ -162,6 +162,10 @@ class MappedConfig:
                                         'obstacle of this radius behind it (a beam samples '
                                         'one point of an object) [m]', low=0.0, high=10.0,
                                         read_only=True)
+    ir_clearing: bool = param(True, 'a reading that sees through an IR obstacle (its beam '
+                              'passes within ir_obstacle_radius_m of the centre and ends '
+                              'ir_map_tolerance_m beyond its far side; +inf: nothing up to '
+                              'the max range) clears it at once', read_only=True)
     target_fraction: float = param(0.3, 'share of legs, chosen by the switching signal, that '
                                    'go to one of the map\'s targets instead of a stale cell '
                                    '(0: the targets are ignored)', low=0.0, high=1.0,
@@ -193,8 +197,9 @@ class Guidance(abc.ABC):
                 held_back: bool = False) -> None:
         """Feedback from the robot (pose in the path's frame); ignored by default."""
 
-    def sense(self, t: float, pose, ranges) -> None:
-        """The IR readings (8,) [m, REP 117] at the robot's pose; ignored by default."""
+    def sense(self, t: float, pose, ranges, max_range_m=None) -> None:
+        """The IR readings (8,) [m, REP 117] at the robot's pose, and the sensors' maximum
+        range (scalar or (8,), what ``+inf`` means; None: unknown); ignored by default."""
 
     def status(self) -> dict[str, object]:
         """Key/values for diagnostics (never anything secret)."""
@@ -444,9 +449,15 @@ class MappedGuidance(Guidance):
         self.forgotten = 0
         self.diversions = 0
         self.ir_hits = 0
+        self._cleared_before = 0   # stamps cleared by beams on the layers of earlier maps
         self.history: deque = deque()
         self.hold = False
         self._replan_from: tuple | None = None
+        # the waypoint a diversion gave up (cut off by blocks), and the layer's clearings seen
+        self._dropped_goal: np.ndarray | None = None
+        self._detour_end: np.ndarray | None = None   # until the path gets there
+        self._cleared_seen = 0
+        self.returns = 0   # re-plans back to a dropped waypoint once beams cleared the way
 
     def _set_targets(self, grid: OccupancyMap) -> None:
         """The map's targets a leg can end at: the reachable nodes near each (targets with
@@ -702,6 +713,9 @@ class MappedGuidance(Guidance):
             self._layer_seen = self.layer.version
             if self._map_changed or self._ahead_blocked():
                 self._divert(view)
+            elif self.layer.cleared != self._cleared_seen and self._dropped_goal is not None:
+                self._return_to_dropped_goal(view)
+            self._cleared_seen = self.layer.cleared
             self._map_changed = False
         a = self.config.accel_max_mps2
         horizon = self.speed * 1.0 + 0.5
@@ -720,6 +734,9 @@ class MappedGuidance(Guidance):
             f = (self.s - self.cum[k - 1]) / max(self.cum[k] - self.cum[k - 1], 1e-12)
             self.out = self.pts[k - 1] + f * (self.pts[k] - self.pts[k - 1])
         self._trim(k)
+        if self._dropped_goal is not None and (self._detour_end is None or float(np.hypot(
+                *(self.out - self._detour_end))) <= self.planner.lattice_m):
+            self._dropped_goal = None   # the detour is done: the patrol goes on from here
         self.memory.visit(self.out, t)
         if len(self.target_xy):
             d = np.hypot(*(self.target_xy - self.out).T)
@@ -746,6 +763,7 @@ class MappedGuidance(Guidance):
         self.route = [xy]
         self.heading0 = None   # the robot faces what blocked it: any way out will do
         self.out = xy.copy()
+        self._dropped_goal = None
 
     # ------------------------------------------------------------------ diversions
     def _ahead_blocked(self) -> bool:
@@ -770,16 +788,30 @@ class MappedGuidance(Guidance):
         self.cum = np.append(self.cum[:j], s_cut)
         self.limits = deque((a, min(b, s_cut), v) for a, b, v in self.limits if a < s_cut)
 
-    def _divert(self, view: ChaosView) -> None:
+    def _return_to_dropped_goal(self, view: ChaosView) -> None:
+        """Beams cleared blocks: if the waypoint a diversion gave up can be reached again,
+        re-plan the rest of the leg back to it (through the door that was blocked)."""
+        goal = self._dropped_goal
+        if not self._usable(goal[None, :]) or self.planner.nearest_node(
+                goal, self.component, max_m=0.5 * self.planner.lattice_m) < 0 or \
+                self.planner.plan(self.pts[-1], goal, self._blocked_nodes()) is None:
+            return   # still cut off: the next clearing tries again, while the detour lasts
+        self._dropped_goal = None
+        self.returns += 1
+        self._divert(view, goal, cut=True)
+
+    def _divert(self, view: ChaosView, goal: np.ndarray | None = None,
+                cut: bool = False) -> None:
         """Re-plan the rest of the leg from just ahead of the walker, around what is blocked
         now: brake onto the committed curve, run a short straight lead-in along its tangent
-        (so the first new corner is rounded), then plan to the same waypoint (another one
-        when it cannot be reached)."""
+        (so the first new corner is rounded), then plan to the same waypoint (``goal`` if
+        given; another one when it cannot be reached). ``cut``: end the committed curve as
+        soon as the brakes allow even where it is free (turning back to ``goal``)."""
         a = self.config.accel_max_mps2
         k = max(int(np.searchsorted(self.cum, self.s, side='right')) - 1, 0)
         ahead = self.pts[k:]
         bad = self._in_block(ahead) | ~self.planner.is_free(ahead)
-        if bad.any():
+        if bad.any() or cut:
             # stop short of the first blocked point if the brakes allow; never behind the walker
             brake = self.v * self.v / (2.0 * a) + self.v * self.dt
             self._truncate(self.s + brake)
@@ -788,7 +820,9 @@ class MappedGuidance(Guidance):
         heading = None
         if d is not None and float(np.hypot(*d)) > 1e-9:
             heading = math.atan2(d[1], d[0])
-        goal = self.goal if len(self.route) > 1 else None   # the waypoint still ahead
+        if goal is None:
+            goal = self.goal if len(self.route) > 1 else None   # the waypoint still ahead
+        wanted = goal
         if goal is not None and (not self._usable(goal[None, :]) or self.planner.nearest_node(
                 goal, self.component, max_m=0.5 * self.planner.lattice_m) < 0):
             # drawn on the old map (now in an obstacle, or cut off from here), or blocked
@@ -823,12 +857,18 @@ class MappedGuidance(Guidance):
         if legs is not None:
             self.goal = legs[-1]
             self.route.extend(legs[1:])
+        # a waypoint given up for blocks (the first, if detours follow one another): beams
+        # that clear them may lead back to it
+        if wanted is not None and self._dropped_goal is None and (
+                legs is None or float(np.hypot(*(legs[-1] - wanted))) > 1e-9):
+            self._dropped_goal = wanted.copy()
+        self._detour_end = self.goal
         if heading is not None and not lead_in:
             # no lead-in: the turn onto the new leg happens at the origin, crawled through
             self.limits.append((self.cum[-1] - 1e-3, self.cum[-1] + 1e-3, CRAWL_MPS))
         self.diversions += 1
 
-    def sense(self, t: float, pose, ranges) -> None:
+    def sense(self, t: float, pose, ranges, max_range_m=None) -> None:
         """IR readings (8,) [m, REP 117] at the robot's pose (x, y, yaw) in the map frame.
 
         Hits farther than ``ir_map_tolerance_m`` from every occupied map cell are obstacles
@@ -836,16 +876,27 @@ class MappedGuidance(Guidance):
         ``ir_obstacle_radius_m``; the cells within that radius plus the inflation of its
         centre are blocked for ``ir_memory_s`` (never the robot's own place: the radius
         stays a lattice step short of it).
+
+        With ``ir_clearing``, first every valid reading clears the IR obstacles it sees
+        through: its beam passes within ``ir_obstacle_radius_m`` of one's centre and ends
+        ``ir_map_tolerance_m`` beyond that disc (``+inf`` ends at ``max_range_m``; ``-inf``
+        and NaN clear nothing). A beam beside an obstacle, through its inflation only,
+        clears nothing, nor does any beam clear an obstacle that a reading of the same set
+        hits, or the blocks where the robot got stuck (no beam saw those).
         """
         c = self.config
         pose = np.asarray(pose, dtype=float)
         if c.ir_memory_s <= 0.0 or not np.all(np.isfinite(pose[:3])):
             return
-        pts, idx = ranging.hit_points(ranges, pose)
-        if not len(pts):
-            return
-        new = self.planner.clearance_at(pts) > c.ir_map_tolerance_m
-        pts, idx = pts[new], idx[new]
+        starts, ends, idx, hit = ranging.beam_segments(ranges, pose, max_range_m)
+        pts, idx = ends[hit], idx[hit]      # the hit points (as ranging.hit_points gives)
+        if len(pts):
+            new = self.planner.clearance_at(pts) > c.ir_map_tolerance_m
+            pts, idx = pts[new], idx[new]
+        now = max(t, self.t)   # blocks expire on the path's clock, which runs ahead
+        if c.ir_clearing and len(self.layer) and len(starts):
+            # an obstacle a reading hits now stays, whatever the other beams see
+            self.layer.clear_beams(starts, ends, c.ir_map_tolerance_m, now, pts)
         if not len(pts):
             return
         self.ir_hits += len(pts)
@@ -855,8 +906,7 @@ class MappedGuidance(Guidance):
         gap = np.hypot(centres[:, 0] - pose[0], centres[:, 1] - pose[1]) - \
             self.planner.lattice_m
         radius = np.minimum(c.ir_obstacle_radius_m + self.planner.inflation_m, gap)
-        now = max(t, self.t)   # blocks expire on the path's clock, which runs ahead
-        self.layer.mark(centres, radius, now + c.ir_memory_s, now)
+        self.layer.mark(centres, radius, now + c.ir_memory_s, now, c.ir_obstacle_radius_m)
 
     def set_map(self, grid: OccupancyMap, prepared: planning.PlanningGrid | None = None
                 ) -> None:
@@ -885,6 +935,8 @@ class MappedGuidance(Guidance):
         self._set_targets(grid)
         layer = planning.ObstacleLayer(grid)
         layer.carry_over(self.layer, self.t)
+        self._cleared_before += self.layer.cleared
+        self._cleared_seen = 0
         self.layer = layer
         self._layer_seen = self.layer.version
         self._map_changed = True
@@ -945,4 +997,6 @@ class MappedGuidance(Guidance):
                 'legs': self.legs, 'target_legs': self.target_legs,
                 'sharp_corners': self.sharp_corners,
                 'blocked_nodes': int(self.blocked_nodes().sum()),
-                'diversions': self.diversions, 'ir_hits': self.ir_hits}
+                'diversions': self.diversions, 'returns': self.returns,
+                'ir_hits': self.ir_hits,
+                'ir_cleared': self.layer.cleared + self._cleared_before}

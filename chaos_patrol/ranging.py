@@ -59,6 +59,32 @@ def hit_points(ranges, pose=(0.0, 0.0, 0.0), mounts_xy=SENSOR_XY, yaws=SENSOR_YA
     return np.column_stack([x + c * bx - s * by, y + s * bx + c * by]), idx
 
 
+def beam_segments(ranges, pose=(0.0, 0.0, 0.0), max_range_m=None, mounts_xy=SENSOR_XY,
+                  yaws=SENSOR_YAWS):
+    """The free stretch each valid reading vouches for: from the sensor to what it hit.
+
+    Returns ``starts`` (m, 2), ``ends`` (m, 2) in the frame of ``pose``, the sensor indices
+    (m,) and whether each reading hit something (m,) (a finite range: its end is the point
+    :func:`hit_points` gives). A finite reading ends at its range; ``+inf`` (REP 117:
+    nothing within range) at ``max_range_m`` (scalar or (n,); None: ``+inf`` vouches for
+    nothing); ``-inf`` (too near) and NaN (no reading) give no segment.
+    """
+    r = np.asarray(ranges, dtype=float).reshape(-1)
+    yaws = np.asarray(yaws, dtype=float).reshape(-1)
+    if r.shape != yaws.shape:
+        raise ValueError(f'ranges: expected {yaws.size} readings, got {r.size}')
+    hit = np.isfinite(r)
+    if max_range_m is not None:
+        reach = np.broadcast_to(np.asarray(max_range_m, dtype=float), r.shape)
+        r = np.where(np.isposinf(r), reach, r)
+    idx = np.flatnonzero(np.isfinite(r) & (r >= 0.0))
+    mxy = np.asarray(mounts_xy, dtype=float)[idx]
+    ends = mxy + r[idx, None] * np.column_stack([np.cos(yaws[idx]), np.sin(yaws[idx])])
+    x, y, phi = (float(v) for v in pose[:3])
+    rot = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
+    return mxy @ rot.T + (x, y), ends @ rot.T + (x, y), idx, hit[idx]
+
+
 @dataclass(frozen=True)
 class RangingConfig:
     """Sensor range, noise and the world the rays hit."""
@@ -156,8 +182,9 @@ class IRArray:
             step = 0.25 * grid.resolution
             self._t = np.arange(step, config.max_range_m + 2 * step, step)
 
-    def true_distances(self, pose) -> np.ndarray:
-        """Noise-free distance from each sensor to the first surface along its ray, (8,)."""
+    def true_distances(self, pose, moving=None) -> np.ndarray:
+        """Noise-free distance from each sensor to the first surface along its ray, (8,);
+        ``moving`` (k, 3) adds circles cx, cy, radius where they are now (people)."""
         x, y, phi = float(pose[0]), float(pose[1]), float(pose[2])
         c, s = math.cos(phi), math.sin(phi)
         ox = x + c * self._mx - s * self._my
@@ -168,7 +195,7 @@ class IRArray:
             d = _ray_box(ox, oy, dx, dy, 0.0, 0.0, cfg.area_width_m, cfg.area_height_m, True)
         else:
             d = self._ray_grid(ox, oy, dx, dy)
-        for cx, cy, r in self._circles:
+        for cx, cy, r in self._with(moving):
             d = np.minimum(d, _ray_circle(ox, oy, dx, dy, cx, cy, r))
         for box in self._boxes:
             d = np.minimum(d, _ray_box(ox, oy, dx, dy, *box, False))
@@ -185,8 +212,14 @@ class IRArray:
         d = np.where(hit.any(axis=1), t[first] - 0.5 * (t[1] - t[0]), np.inf)
         return np.where(start, 0.0, d)
 
-    def collides(self, pose) -> bool:
-        """True if the footprint disc at ``pose`` touches a map cell, wall or obstacle."""
+    def _with(self, moving) -> np.ndarray:
+        if moving is None or not len(moving):
+            return self._circles
+        return np.vstack([self._circles, np.asarray(moving, dtype=float).reshape(-1, 3)])
+
+    def collides(self, pose, moving=None) -> bool:
+        """True if the footprint disc at ``pose`` touches a map cell, wall or obstacle
+        (``moving``: as in :meth:`true_distances`)."""
         x, y = float(pose[0]), float(pose[1])
         r = self.config.footprint_radius_m
         if self.grid is not None:
@@ -196,7 +229,7 @@ class IRArray:
             cfg = self.config
             if x < r or y < r or x > cfg.area_width_m - r or y > cfg.area_height_m - r:
                 return True
-        for cx, cy, radius in self._circles:
+        for cx, cy, radius in self._with(moving):
             if math.hypot(x - cx, y - cy) < radius + r:
                 return True
         for x0, y0, x1, y1 in self._boxes:
@@ -204,10 +237,11 @@ class IRArray:
                 return True
         return False
 
-    def ranges(self, pose) -> np.ndarray:
-        """Sensor readings (8,) in metres: noisy, ``-inf`` below and ``+inf`` beyond range."""
+    def ranges(self, pose, moving=None) -> np.ndarray:
+        """Sensor readings (8,) in metres: noisy, ``-inf`` below and ``+inf`` beyond range
+        (``moving``: as in :meth:`true_distances`)."""
         cfg = self.config
-        d = self.true_distances(pose) + cfg.noise_m * self.rng.normal(size=8)
+        d = self.true_distances(pose, moving) + cfg.noise_m * self.rng.normal(size=8)
         out = np.where(d > cfg.max_range_m, np.inf, d)
         return np.where(out < cfg.min_range_m, -np.inf, out)
 

@@ -413,9 +413,9 @@ class SecureReference:
         """Feedback from the robot for the guidance (see :meth:`Guidance.observe`)."""
         self.guidance.observe(t, pose, lag_m, guard_stopped, held_back)
 
-    def sense(self, t: float, pose, ranges) -> None:
+    def sense(self, t: float, pose, ranges, max_range_m=None) -> None:
         """IR readings at the robot's pose for the guidance (see :meth:`Guidance.sense`)."""
-        self.guidance.sense(t, pose, ranges)
+        self.guidance.sense(t, pose, ranges, max_range_m)
 
     # ------------------------------------------------------------------ generation
     def _generate(self) -> Sample:

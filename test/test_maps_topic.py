@@ -4,6 +4,7 @@ The maps are drawn here at random (rooms, a dividing wall with a door, boxes), s
 cannot have them from a file.
 """
 
+import math
 import time
 
 import numpy as np
@@ -108,6 +109,16 @@ def test_reference_node_patrols_a_map_it_did_not_draw_and_replans_at_once_on_a_n
         assert spin_until(ex, seen, 10.0)
         point = dock + (0.08 + 0.3, 0.04)
         assert guidance.layer.blocked_at(point, guidance.t)
+        # and a reading that sees through it clears it: +inf up to the message's max_range
+        # (REP 117); ir_clearing is on in the shipped design
+        msg.range, msg.max_range = math.inf, 0.8
+
+        def cleared():
+            front.publish(msg)
+            robot()
+            return not guidance.layer.blocked_at(point, guidance.t)
+        assert spin_until(ex, cleared, 10.0)
+        assert guidance.status()['ir_cleared'] >= 1
 
         # refused: a map in another frame, and one whose data does not fit its size
         wrong_frame = occupancy_grid_msg(peer.get_clock().now().to_msg(), 'map', first)

@@ -82,3 +82,27 @@ def test_hit_points_lie_on_the_obstacle_the_rays_hit():
     assert idx.tolist() == [3] and pts.shape == (1, 2)
     with pytest.raises(ValueError, match='ranges'):
         hit_points([1.0, 2.0])
+
+
+def test_beam_segments_run_from_the_sensors_to_the_hits_or_the_max_range():
+    from chaos_patrol.ranging import SENSOR_XY, SENSOR_YAWS, beam_segments, hit_points
+    pose = (2.0, -1.0, 0.7)
+    ranges = np.array([0.3, np.inf, -np.inf, np.nan, 0.55, np.inf, 0.1, 0.79])
+    starts, ends, idx, hit = beam_segments(ranges, pose, 0.8)
+    assert idx.tolist() == [0, 1, 4, 5, 6, 7]
+    assert hit.tolist() == [True, False, True, False, True, True]
+    # the hit ends are hit_points'; the starts are the mounts; every end is its range away
+    pts, hit_idx = hit_points(ranges, pose)
+    np.testing.assert_allclose(ends[hit], pts, atol=1e-12)
+    assert idx[hit].tolist() == hit_idx.tolist()
+    c, s = np.cos(0.7), np.sin(0.7)
+    mounts = SENSOR_XY[idx] @ np.array([[c, s], [-s, c]]) + (2.0, -1.0)
+    np.testing.assert_allclose(starts, mounts, atol=1e-12)
+    length = np.where(np.isinf(ranges[idx]), 0.8, ranges[idx])
+    np.testing.assert_allclose(np.hypot(*(ends - starts).T), length, atol=1e-12)
+    heading = np.arctan2(*(ends - starts).T[::-1])
+    np.testing.assert_allclose(np.cos(heading - 0.7 - SENSOR_YAWS[idx]), 1.0, atol=1e-12)
+    # a per-sensor max range; without one +inf vouches for nothing
+    _, ends2, idx2, _ = beam_segments(ranges, pose, np.linspace(0.5, 1.2, 8))
+    assert idx2.tolist() == idx.tolist()
+    assert beam_segments(ranges, pose)[2].tolist() == [0, 4, 6, 7]

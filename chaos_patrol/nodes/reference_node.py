@@ -55,6 +55,7 @@ from it (initial conditions, table, chaotic states) is logged, published or decl
 from __future__ import annotations
 
 import hashlib
+import math
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -173,6 +174,7 @@ class ReferenceNode(LifecycleNode):
             self.sub_map = self.create_subscription(OccupancyGrid, 'map', self.on_map, latched)
         self.ranges = np.full(len(SENSOR_NAMES), np.nan)
         self.ranges_time = np.full(len(SENSOR_NAMES), -np.inf)
+        self.max_ranges = np.full(len(SENSOR_NAMES), np.nan)   # each sensor's, from its msgs
         self.ranges_new = False
         if r.guidance == 'mapped':
             for i, name in enumerate(SENSOR_NAMES):
@@ -442,11 +444,15 @@ class ReferenceNode(LifecycleNode):
             self.ranges_new = False
             fresh = now - self.ranges_time <= IR_MAX_AGE_S
             self.buffer.generator.sense(now - self.start, pose,
-                                        np.where(fresh, self.ranges, np.nan))
+                                        np.where(fresh, self.ranges, np.nan),
+                                        self.max_ranges)
 
     def on_range(self, index: int, msg: Range) -> None:
         """One IR reading (REP 117: +inf nothing, -inf too near); placed at the next pose."""
         self.ranges[index] = msg.range
+        # what +inf means (nothing up to here); a bad value vouches for nothing
+        self.max_ranges[index] = msg.max_range if math.isfinite(msg.max_range) and \
+            msg.max_range > 0.0 else np.nan
         self.ranges_time[index] = self.now_s()
         self.ranges_new = True
 
