@@ -87,6 +87,9 @@ def test_patrol_cli_writes_runs_and_the_map_plot(tmp_path):
 @pytest.mark.parametrize('argv, message', [
     (['--map', 'nowhere'], 'nowhere'),
     (['--obstacle', '1,2'], 'X,Y,R'),
+    (['--walker', '0.2,0,1,1'], 'R,T,X,Y'),
+    (['--walker', '0.2,5,1,1,4,2,2'], 'times must not decrease'),
+    (['--walker=-0.2,0,1,1,4,2,2'], 'radius_m'),
     (['--set', 'reference.mapped.hold_s=-1.0'], 'hold_s'),
     (['--set', 'colour.red=1'], 'colour'),
     (['--start', '6.0,4.0,0.0'], 'start position'),

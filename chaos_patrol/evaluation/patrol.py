@@ -15,6 +15,10 @@ do:
   ``stuck_after_s`` earlier (counted once per episode); ``longest_stuck_s`` is the longest
   time it stayed within ``stuck_radius_m`` of one point, stuck or not.
 
+:class:`Walker` is an obstacle the map lacks that moves (a person crossing a door), seen by
+the IR sensors and counted in the collisions like the fixed ones. The obstacle layer's
+blocked cells are recorded over time.
+
 Pure numpy; no ROS.
 """
 
@@ -85,12 +89,53 @@ def load_setup(files, changes: dict[str, Any] | None = None) -> PatrolSetup:
                        float(sim.get('ir_rate_hz', 20.0)), start)
 
 
+@dataclass(frozen=True)
+class Walker:
+    """A round obstacle of ``radius_m`` moving straight between keypoints ``path``
+    ((t [s], x, y [m]), ...: it stands where two follow at one place), there from the first
+    keypoint's time to the last's only."""
+
+    radius_m: float
+    path: tuple
+
+    def __post_init__(self):
+        keys = np.asarray(self.path, dtype=float)
+        if keys.ndim != 2 or keys.shape[1] != 3 or len(keys) < 2 or \
+                not np.all(np.isfinite(keys)):
+            raise ConfigError(f'walker path: needs two or more finite (t, x, y), got '
+                              f'{self.path!r}')
+        if np.any(np.diff(keys[:, 0]) < 0.0):
+            raise ConfigError(f'walker path: times must not decrease, got {keys[:, 0]}')
+        if not (math.isfinite(self.radius_m) and self.radius_m > 0.0):
+            raise ConfigError(f'walker radius_m: must be > 0, got {self.radius_m}')
+
+    @classmethod
+    def parse(cls, text: str) -> 'Walker':
+        """From ``R,T,X,Y,T,X,Y[,...]`` (the patrol CLI's ``--walker``)."""
+        try:
+            v = [float(p) for p in text.split(',')]
+        except ValueError:
+            v = []
+        if len(v) < 7 or (len(v) - 1) % 3:
+            raise ConfigError(f'--walker {text!r}: expected R,T,X,Y,T,X,Y[,T,X,Y...]')
+        return cls(v[0], tuple(tuple(v[i:i + 3]) for i in range(1, len(v), 3)))
+
+    def at(self, t: float) -> np.ndarray | None:
+        """The circle (cx, cy, radius) at time ``t``, or None when it is not there."""
+        keys = np.asarray(self.path, dtype=float)
+        if not keys[0, 0] <= t <= keys[-1, 0]:
+            return None
+        return np.array([np.interp(t, keys[:, 0], keys[:, 1]),
+                         np.interp(t, keys[:, 0], keys[:, 2]), self.radius_m])
+
+
 @dataclass
 class PatrolResult:
     """What one patrol did.
 
-    ``t`` (n,), ``pose`` (n, 3), ``ref`` (n, 2) and ``state`` (n,) are recorded every
-    ``record_period_s``; the counts cover the whole run.
+    ``t`` (n,), ``pose`` (n, 3), ``ref`` (n, 2), ``state`` (n,), ``blocked_cells`` (n,)
+    (the obstacle layer's) and ``watched`` (n, k) (whether each watched point is blocked)
+    are recorded every ``record_period_s``; the counts cover the whole run.
     """
 
     duration_s: float
@@ -111,6 +156,10 @@ class PatrolResult:
     diversions: int = 0
     error_m: np.ndarray = field(default_factory=lambda: np.empty(0))
     collision_at: list = field(default_factory=list)
+    blocked_cells: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    watched: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))
+    ir_cleared: int = 0
+    returns: int = 0
 
     def summary(self) -> dict[str, Any]:
         """Counts and figures for reports (JSON-friendly)."""
@@ -122,6 +171,14 @@ class PatrolResult:
             'guard_stops': self.guard_stops, 'guard_stopped_s': round(self.guard_stopped_s, 2),
             'replans': self.replans, 'blocked_episodes': self.blocked_episodes,
             'sharp_corners': self.sharp_corners, 'diversions': self.diversions,
+            'ir_cleared': self.ir_cleared, 'returns': self.returns,
+            'blocked_cells_mean': round(float(self.blocked_cells.mean()), 1)
+            if self.blocked_cells.size else 0.0,
+            'blocked_cells_max': int(self.blocked_cells.max()) if self.blocked_cells.size
+            else 0,
+            'blocked_cells_10s': [int(b) for b in
+                                  self.blocked_cells[np.isclose(np.mod(self.t + 1e-9, 10.0),
+                                                                0.0, atol=1e-6)]],
             'collision_at': self.collision_at[:20],
             'tracking_error_p50_m': float(np.median(err)) if err.size else math.nan,
             'tracking_error_p99_m': float(np.quantile(err, 0.99)) if err.size else math.nan,
@@ -132,12 +189,14 @@ class PatrolResult:
 
 def run_patrol(setup: PatrolSetup, key: bytes, duration_s: float, controller: str = '',
                seed: int = 0, record_period_s: float = 0.5, stuck_after_s: float = 30.0,
-               stuck_radius_m: float = 0.1, grid=None, prepared=None) -> PatrolResult:
+               stuck_radius_m: float = 0.1, grid=None, prepared=None, walkers=(),
+               watch=None) -> PatrolResult:
     """Run one patrol of ``duration_s`` on the setup's map with ``key``.
 
     ``controller`` overrides ``control.controller``; ``seed`` drives the sensor noise;
     ``grid``/``prepared`` reuse an already loaded map and planning grid (see
-    :class:`~chaos_patrol.reference.SecureReference`).
+    :class:`~chaos_patrol.reference.SecureReference`); ``walkers`` are moving obstacles
+    (:class:`Walker`); ``watch`` (k, 2) are points whose blocking is recorded.
     """
     dt = 1.0 / setup.rate_hz
     n = int(round(duration_s / dt))
@@ -158,6 +217,10 @@ def run_patrol(setup: PatrolSetup, key: bytes, duration_s: float, controller: st
     rec_t, rec_pose = np.zeros(n_rec), np.zeros((n_rec, 3))
     rec_ref, rec_state = np.zeros((n_rec, 2)), np.zeros(n_rec, dtype='<U10')
     err = np.zeros(n_rec)
+    watch = np.zeros((0, 2)) if watch is None else np.asarray(watch, dtype=float).reshape(-1, 2)
+    rec_blocked = np.zeros(n_rec, dtype=int)
+    rec_watched = np.zeros((n_rec, len(watch)), dtype=bool)
+    moving = None
     ranges = ir.ranges(sim.pose)
     collisions, in_collision, collision_time = 0, False, 0.0
     collision_at: list = []
@@ -174,9 +237,13 @@ def run_patrol(setup: PatrolSetup, key: bytes, duration_s: float, controller: st
         _, ref = buffer.window(t, setup.preview_s, dt)
         result = safe.step(meas, ref, dt)
         v, w = result.command
+        if walkers:
+            here = [c for c in (w.at(t) for w in walkers) if c is not None]
+            moving = np.array(here).reshape(-1, 3)
         if k % ir_every == 0:
-            ranges = ir.ranges(pose)
-            gen.sense(t, meas, ranges)   # hit points placed from the localised pose
+            ranges = ir.ranges(pose, moving)
+            # hit points placed from the localised pose
+            gen.sense(t, meas, ranges, setup.ranging.max_range_m)
         v, w = guard.filter(v, w, ranges)
         stopped = guard.state == 'stopped'
         if stopped:
@@ -190,10 +257,14 @@ def run_patrol(setup: PatrolSetup, key: bytes, duration_s: float, controller: st
         if k % rec_every == 0 and j < n_rec:
             rec_t[j], rec_pose[j], rec_ref[j], rec_state[j] = t, pose, ref[0], state
             err[j] = float(np.hypot(*(ref[0] - pose[:2])))
+            layer = getattr(gen.guidance, 'layer', None)
+            if layer is not None:
+                rec_blocked[j] = layer.count(gen.guidance.t)
+                rec_watched[j] = layer.blocked_at(watch, gen.guidance.t)
             j += 1
         sim.set_wheel_rates(*wheel_rates_from_twist(v, w, r_nom, l_nom))
         sim.step(dt)
-        hit = ir.collides(sim.pose)
+        hit = ir.collides(sim.pose, moving)
         if hit:
             collision_time += dt
             if not in_collision:
@@ -216,4 +287,6 @@ def run_patrol(setup: PatrolSetup, key: bytes, duration_s: float, controller: st
                         collision_time, stuck_events, longest_stuck, guard.stops,
                         guard_stopped_s, int(status.get('replans', 0)), blocked_episodes,
                         int(status.get('sharp_corners', 0)), time.perf_counter() - wall0,
-                        int(status.get('diversions', 0)), err[:j], collision_at)
+                        int(status.get('diversions', 0)), err[:j], collision_at,
+                        rec_blocked[:j], rec_watched[:j], int(status.get('ir_cleared', 0)),
+                        int(status.get('returns', 0)))

@@ -5,6 +5,7 @@ Usage::
     chaos_patrol_patrol --map office --duration 1800 --keys 3 --out report/patrol
     chaos_patrol_patrol --params config/sim.yaml --map warehouse --controller pure_pursuit
     chaos_patrol_patrol --map room --obstacle 3.0,5.0,0.3    # an obstacle the map lacks
+    chaos_patrol_patrol --map room --walker 0.2,0,5,5,20,5,5,25,9,5   # a person: stands, leaves
 
 Runs :func:`chaos_patrol.evaluation.patrol.run_patrol` once per evaluation key (public,
 reproducible keys; never a deployment key) and writes ``patrol.json`` (per run: collisions,
@@ -29,7 +30,7 @@ from typing import Sequence  # noqa: E402
 import yaml  # noqa: E402
 
 from chaos_patrol.config import ConfigError  # noqa: E402
-from chaos_patrol.evaluation.patrol import load_setup, run_patrol  # noqa: E402
+from chaos_patrol.evaluation.patrol import Walker, load_setup, run_patrol  # noqa: E402
 from chaos_patrol.evaluation.security import evaluation_key  # noqa: E402
 from chaos_patrol.maps import load_map  # noqa: E402
 from chaos_patrol.planning import PlanningGrid  # noqa: E402
@@ -52,6 +53,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument('--controller', default='', help='controller (default: the files\')')
     ap.add_argument('--obstacle', action='append', default=[], metavar='X,Y,R',
                     help='a round obstacle in the simulated world only (repeatable)')
+    ap.add_argument('--walker', action='append', default=[], metavar='R,T,X,Y,T,X,Y',
+                    help='a round obstacle of radius R moving through (t, x, y) keypoints, '
+                         'there from the first time to the last only (repeatable)')
     ap.add_argument('--set', action='append', default=[], metavar='SECTION.KEY=VALUE',
                     help='override, e.g. reference.mapped.hold_s=3.0 (repeatable)')
     ap.add_argument('--out', default='report/patrol', help='output folder')
@@ -123,6 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if len(start) != 3:
                 raise ConfigError(f'--start {args.start!r}: expected X,Y,YAW')
             setup = type(setup)(**{**setup.__dict__, 'start': start})
+        walkers = tuple(Walker.parse(text) for text in args.walker)
         if args.keys < 1 or args.duration <= 0.0:
             raise ConfigError('--keys must be >= 1 and --duration > 0')
         grid = load_patrol_map(setup.reference)
@@ -139,7 +144,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for index in range(args.first_key, args.first_key + args.keys):
         try:
             result = run_patrol(setup, evaluation_key(0, index, 'patrol'), args.duration,
-                                args.controller, seed=index, grid=grid, prepared=prepared)
+                                args.controller, seed=index, grid=grid, prepared=prepared,
+                                walkers=walkers)
         except ConfigError as exc:
             print(f'chaos_patrol_patrol: {exc}', file=sys.stderr)
             return 2

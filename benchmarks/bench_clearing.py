@@ -1,0 +1,103 @@
+"""Cost of one IR update of mapped guidance, with ray clearing (figures, not pass/fail).
+
+    scripts/dev.sh python benchmarks/bench_clearing.py
+
+On the office map (the largest shipped; 600 x 400 cells), the obstacle layer is filled with
+N stamps of IR obstacles (0.15 m, blocking 0.4 m) around the robot's corridor, then
+``MappedGuidance.sense`` is timed for one set of 8 readings at a time, from poses along the
+corridor, in three cases:
+
+* ``quiet``: all readings +inf through free space the stamps are not in (the clearing test
+  runs over every stamp, nothing is cleared or marked);
+* ``mark``: 2 of the 8 readings hit something new (two stamps added or refreshed);
+* ``clear``: the readings see through stamps (each call clears some, and the cells are
+  rebuilt from the stamps left); the cleared stamps are put back between calls.
+
+reference_node calls ``sense`` at the sensor rate (20 Hz). Target: well under 1 ms a call.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+import numpy as np  # noqa: E402
+
+from chaos_patrol.guidance import MappedConfig, MappedGuidance, WaypointConfig  # noqa: E402
+from chaos_patrol.maps import load_map  # noqa: E402
+
+INFLATION = 0.25
+MAX_RANGE = 0.8
+
+
+def guidance(grid) -> MappedGuidance:
+    return MappedGuidance(MappedConfig(), WaypointConfig(), grid, INFLATION, (1.0, 10.0), 0.0,
+                          0.2, 0.02, 4.0)
+
+
+def fill(g: MappedGuidance, n: int, rng) -> None:
+    """n clearable IR stamps in the corridor's south half and the offices south of it."""
+    c = g.config
+    centres = np.column_stack([rng.uniform(2.0, 28.0, n), rng.uniform(6.0, 9.4, n)])
+    g.layer.mark(centres, c.ir_obstacle_radius_m + INFLATION, 1e6, 0.0, c.ir_obstacle_radius_m)
+
+
+def timed(g: MappedGuidance, cases, repeat: int) -> list[float]:
+    out = []
+    for _ in range(repeat):
+        for pose, ranges, before in cases:
+            if before is not None:
+                before()
+            t0 = time.perf_counter()
+            g.sense(1.0, pose, ranges, MAX_RANGE)
+            out.append(time.perf_counter() - t0)
+    return out
+
+
+def main() -> None:
+    grid = load_map('office.yaml')
+    rng = np.random.default_rng(3)
+    print(f'office {grid.shape[1]} x {grid.shape[0]} cells; sense() per call [ms]: '
+          'median / p99 / max')
+    for n in (100, 300, 600):
+        g = guidance(grid)
+        fill(g, n, rng)
+        # quiet: heading east along y = 10.6 (north of every stamp); +inf everywhere
+        poses = [np.array([x, 10.6, 0.0]) for x in np.linspace(3.0, 27.0, 50)]
+        quiet = [(p, np.full(8, np.inf), None) for p in poses]
+        hits = np.full(8, np.inf)
+        hits[[0, 1]] = 0.5             # the two forward beams see something 0.5 m ahead
+        mark = [(p, hits, None) for p in poses]
+        # clear: facing south at y = 9.6, the forward beams run through the stamps
+        snapshot = (g.layer.centre.copy(), g.layer.radius.copy(),
+                    g.layer.clear_radius.copy(), g.layer.expiry.copy())
+
+        def restore():
+            layer = g.layer
+            if len(layer) < n:
+                layer.clear()
+                layer.mark(snapshot[0], snapshot[1], 1e6, 0.0, snapshot[2])
+
+        south = [(np.array([x, 9.6, -np.pi / 2]), np.full(8, np.inf), restore)
+                 for x in np.linspace(3.0, 27.0, 50)]
+        for name, cases in (('quiet', quiet), ('mark', mark), ('clear', south)):
+            if name == 'mark':
+                g = guidance(grid)
+                fill(g, n, np.random.default_rng(3))
+            if name == 'clear':
+                g.layer.clear()
+                g.layer.mark(snapshot[0], snapshot[1], 1e6, 0.0, snapshot[2])
+            before = g.layer.cleared
+            dt = timed(g, cases, 10)
+            ms = sorted(1e3 * v for v in dt)
+            extra = f', {(g.layer.cleared - before) / len(dt):.1f} stamps cleared a call' \
+                if name == 'clear' else ''
+            print(f'  {n:4d} stamps, {name:5s}: {statistics.median(ms):.3f} / '
+                  f'{ms[int(0.99 * len(ms))]:.3f} / {ms[-1]:.3f}{extra}')
+
+
+if __name__ == '__main__':
+    main()
