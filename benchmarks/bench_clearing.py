@@ -13,6 +13,10 @@ corridor, in three cases:
 * ``clear``: the readings see through stamps (each call clears some, and the cells are
   rebuilt from the stamps left); the cleared stamps are put back between calls.
 
+Then the same inside a headless patrol: 300 s on the office with its three obstacles the map
+lacks and five people crossing the corridor, every ``sense`` call timed, with ``ir_clearing``
+off and on in the same run (the ratio is the cost of clearing).
+
 reference_node calls ``sense`` at the sensor rate (20 Hz). Target: well under 1 ms a call.
 """
 
@@ -21,6 +25,7 @@ from __future__ import annotations
 import os
 import statistics
 import time
+from pathlib import Path
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
@@ -99,5 +104,41 @@ def main() -> None:
                   f'{ms[int(0.99 * len(ms))]:.3f} / {ms[-1]:.3f}{extra}')
 
 
+def in_a_patrol() -> None:
+    from chaos_patrol.evaluation.patrol import Walker, load_setup, run_patrol
+    from chaos_patrol.evaluation.security import evaluation_key
+    root = Path(__file__).resolve().parents[1] / 'config'
+    people = tuple(Walker(0.2, ((t0, x, 9.3), (t0 + 4.0, x, 10.7)))
+                   for t0, x in zip(range(20, 300, 55), (2.5, 5.2, 7.9, 10.6, 13.3)))
+    real = MappedGuidance.sense
+    calls: list[float] = []
+
+    def timed_sense(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        real(self, *args, **kwargs)
+        calls.append(time.perf_counter() - t0)
+
+    MappedGuidance.sense = timed_sense
+    try:
+        print('in a 300 s office patrol (3 obstacles, 5 people), sense() per call [ms]: '
+              'median / p99 / max')
+        for clearing in (False, True):
+            calls.clear()
+            setup = load_setup([root / 'sim.yaml', root / 'sim_office.yaml'], {
+                'reference': {'mapped': {'ir_clearing': clearing}},
+                'ranging': {'circle_obstacles': [12.0, 10.0, 0.3, 15.2, 8.4, 0.35,
+                                                 21.0, 10.3, 0.25]}})
+            result = run_patrol(setup, evaluation_key(0, 0, 'patrol'), 300.0, 'pure_pursuit',
+                                walkers=people)
+            ms = sorted(1e3 * v for v in calls)
+            print(f'  ir_clearing {str(clearing):5s}: {statistics.median(ms):.3f} / '
+                  f'{ms[int(0.99 * len(ms))]:.3f} / {ms[-1]:.3f} over {len(ms)} calls '
+                  f'(stamps cleared: {result.ir_cleared}, mean blocked cells '
+                  f'{result.blocked_cells.mean():.0f})')
+    finally:
+        MappedGuidance.sense = real
+
+
 if __name__ == '__main__':
     main()
+    in_a_patrol()

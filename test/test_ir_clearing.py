@@ -149,3 +149,16 @@ def test_an_obstacle_the_map_lacks_stays_blocked_while_the_robot_drives_past_it(
     near = (np.arange(len(d)) >= first) & (d < 1.0)
     assert near.sum() > 30 and result.watched[near, 0].all()
     assert d.min() > 0.25 + 0.12 + 0.02
+
+
+def test_a_person_crossing_in_front_of_the_robot_is_seen_then_cleared():
+    # run_patrol(crossings=...): someone steps out 1.2 m ahead and walks across at 1 m/s
+    setup = load_setup([SIM])
+    result = run_patrol(setup, PATROL_KEY, 14.0, 'pure_pursuit', record_period_s=0.1,
+                        crossings=(6.0,))
+    s = result.summary()
+    assert s['collisions'] == 0 and s['diversions'] >= 1
+    seen = result.t[result.blocked_cells > 0]
+    assert seen.size and 6.0 < seen[0] < 7.5
+    # the person is past 2 s after stepping out; the beams see through at once after that
+    assert s['ir_cleared'] > 0 and np.all(result.blocked_cells[result.t >= 9.0] == 0)

@@ -89,6 +89,10 @@ def load_setup(files, changes: dict[str, Any] | None = None) -> PatrolSetup:
                        float(sim.get('ir_rate_hz', 20.0)), start)
 
 
+#: the people of ``run_patrol(crossings=...)``: radius, how far ahead and to each side [m]
+CROSSING_RADIUS_M, CROSSING_AHEAD_M, CROSSING_SIDE_M = 0.2, 1.2, 1.0
+
+
 @dataclass(frozen=True)
 class Walker:
     """A round obstacle of ``radius_m`` moving straight between keypoints ``path``
@@ -190,13 +194,16 @@ class PatrolResult:
 def run_patrol(setup: PatrolSetup, key: bytes, duration_s: float, controller: str = '',
                seed: int = 0, record_period_s: float = 0.5, stuck_after_s: float = 30.0,
                stuck_radius_m: float = 0.1, grid=None, prepared=None, walkers=(),
-               watch=None) -> PatrolResult:
+               watch=None, crossings=(), crossing_speed_mps: float = 1.0) -> PatrolResult:
     """Run one patrol of ``duration_s`` on the setup's map with ``key``.
 
     ``controller`` overrides ``control.controller``; ``seed`` drives the sensor noise;
     ``grid``/``prepared`` reuse an already loaded map and planning grid (see
     :class:`~chaos_patrol.reference.SecureReference`); ``walkers`` are moving obstacles
     (:class:`Walker`); ``watch`` (k, 2) are points whose blocking is recorded.
+    ``crossings`` are times [s] at which a person (radius 0.2 m) appears 1 m to the robot's
+    left and 1.2 m ahead of it and walks straight across its way at ``crossing_speed_mps``
+    to 1 m to its right, then is gone (someone stepping out of a door in front of it).
     """
     dt = 1.0 / setup.rate_hz
     n = int(round(duration_s / dt))
@@ -221,6 +228,8 @@ def run_patrol(setup: PatrolSetup, key: bytes, duration_s: float, controller: st
     rec_blocked = np.zeros(n_rec, dtype=int)
     rec_watched = np.zeros((n_rec, len(watch)), dtype=bool)
     moving = None
+    walkers = list(walkers)
+    crossings = sorted(float(c) for c in crossings)
     ranges = ir.ranges(sim.pose)
     collisions, in_collision, collision_time = 0, False, 0.0
     collision_at: list = []
@@ -237,6 +246,14 @@ def run_patrol(setup: PatrolSetup, key: bytes, duration_s: float, controller: st
         _, ref = buffer.window(t, setup.preview_s, dt)
         result = safe.step(meas, ref, dt)
         v, w = result.command
+        while crossings and crossings[0] <= t:
+            crossings.pop(0)
+            x, y, yaw = (float(v) for v in pose[:3])
+            ahead = np.array([x, y]) + CROSSING_AHEAD_M * np.array([math.cos(yaw), math.sin(yaw)])
+            side = CROSSING_SIDE_M * np.array([-math.sin(yaw), math.cos(yaw)])
+            walk_s = 2.0 * CROSSING_SIDE_M / crossing_speed_mps
+            walkers.append(Walker(CROSSING_RADIUS_M, ((t, *(ahead + side)),
+                                                      (t + walk_s, *(ahead - side)))))
         if walkers:
             here = [c for c in (w.at(t) for w in walkers) if c is not None]
             moving = np.array(here).reshape(-1, 3)

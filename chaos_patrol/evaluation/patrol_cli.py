@@ -6,6 +6,7 @@ Usage::
     chaos_patrol_patrol --params config/sim.yaml --map warehouse --controller pure_pursuit
     chaos_patrol_patrol --map room --obstacle 3.0,5.0,0.3    # an obstacle the map lacks
     chaos_patrol_patrol --map room --walker 0.2,0,5,5,20,5,5,25,9,5   # a person: stands, leaves
+    chaos_patrol_patrol --map office --crossings-every 30   # people crossing in front of it
 
 Runs :func:`chaos_patrol.evaluation.patrol.run_patrol` once per evaluation key (public,
 reproducible keys; never a deployment key) and writes ``patrol.json`` (per run: collisions,
@@ -27,6 +28,7 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Sequence  # noqa: E402
 
+import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
 from chaos_patrol.config import ConfigError  # noqa: E402
@@ -56,6 +58,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument('--walker', action='append', default=[], metavar='R,T,X,Y,T,X,Y',
                     help='a round obstacle of radius R moving through (t, x, y) keypoints, '
                          'there from the first time to the last only (repeatable)')
+    ap.add_argument('--crossings-every', type=float, default=0.0, metavar='S',
+                    help='every S seconds a person steps out 1.2 m ahead of the robot and '
+                         'walks across its way at 1 m/s (0: never)')
     ap.add_argument('--set', action='append', default=[], metavar='SECTION.KEY=VALUE',
                     help='override, e.g. reference.mapped.hold_s=3.0 (repeatable)')
     ap.add_argument('--out', default='report/patrol', help='output folder')
@@ -128,6 +133,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError(f'--start {args.start!r}: expected X,Y,YAW')
             setup = type(setup)(**{**setup.__dict__, 'start': start})
         walkers = tuple(Walker.parse(text) for text in args.walker)
+        if args.crossings_every < 0.0:
+            raise ConfigError(f'--crossings-every: must be >= 0, got {args.crossings_every}')
+        every = args.crossings_every
+        crossings = tuple(np.arange(every, args.duration, every)) if every > 0.0 else ()
         if args.keys < 1 or args.duration <= 0.0:
             raise ConfigError('--keys must be >= 1 and --duration > 0')
         grid = load_patrol_map(setup.reference)
@@ -145,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             result = run_patrol(setup, evaluation_key(0, index, 'patrol'), args.duration,
                                 args.controller, seed=index, grid=grid, prepared=prepared,
-                                walkers=walkers)
+                                walkers=walkers, crossings=crossings)
         except ConfigError as exc:
             print(f'chaos_patrol_patrol: {exc}', file=sys.stderr)
             return 2
