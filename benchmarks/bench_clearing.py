@@ -17,6 +17,10 @@ Then the same inside a headless patrol: 300 s on the office with its three obsta
 lacks and five people crossing the corridor, every ``sense`` call timed, with ``ir_clearing``
 off and on in the same run (the ratio is the cost of clearing).
 
+Each call is timed twice: wall time (perf_counter) and the thread's CPU time
+(thread_time), which leaves out the time the process waits for a core. On this shared
+machine the wall time's tail is the scheduler's, not the code's.
+
 reference_node calls ``sense`` at the sensor rate (20 Hz). Target: well under 1 ms a call.
 """
 
@@ -50,23 +54,29 @@ def fill(g: MappedGuidance, n: int, rng) -> None:
     g.layer.mark(centres, c.ir_obstacle_radius_m + INFLATION, 1e6, 0.0, c.ir_obstacle_radius_m)
 
 
-def timed(g: MappedGuidance, cases, repeat: int) -> list[float]:
-    out = []
+def timed(g: MappedGuidance, cases, repeat: int) -> tuple[list[float], list[float]]:
+    wall, cpu = [], []
     for _ in range(repeat):
         for pose, ranges, before in cases:
             if before is not None:
                 before()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             g.sense(1.0, pose, ranges, MAX_RANGE)
-            out.append(time.perf_counter() - t0)
-    return out
+            cpu.append(time.thread_time() - c0)
+            wall.append(time.perf_counter() - t0)
+    return wall, cpu
+
+
+def figures(seconds: list[float]) -> str:
+    ms = sorted(1e3 * v for v in seconds)
+    return f'{statistics.median(ms):.3f} / {ms[int(0.99 * len(ms))]:.3f} / {ms[-1]:.3f}'
 
 
 def main() -> None:
     grid = load_map('office.yaml')
     rng = np.random.default_rng(3)
-    print(f'office {grid.shape[1]} x {grid.shape[0]} cells; sense() per call [ms]: '
-          'median / p99 / max')
+    print(f'office {grid.shape[1]} x {grid.shape[0]} cells; sense() per call [ms], '
+          'median / p99 / max, wall | CPU')
     for n in (100, 300, 600):
         g = guidance(grid)
         fill(g, n, rng)
@@ -96,12 +106,10 @@ def main() -> None:
                 g.layer.clear()
                 g.layer.mark(snapshot[0], snapshot[1], 1e6, 0.0, snapshot[2])
             before = g.layer.cleared
-            dt = timed(g, cases, 10)
-            ms = sorted(1e3 * v for v in dt)
-            extra = f', {(g.layer.cleared - before) / len(dt):.1f} stamps cleared a call' \
+            wall, cpu = timed(g, cases, 10)
+            extra = f', {(g.layer.cleared - before) / len(wall):.1f} stamps cleared a call' \
                 if name == 'clear' else ''
-            print(f'  {n:4d} stamps, {name:5s}: {statistics.median(ms):.3f} / '
-                  f'{ms[int(0.99 * len(ms))]:.3f} / {ms[-1]:.3f}{extra}')
+            print(f'  {n:4d} stamps, {name:5s}: {figures(wall)} | {figures(cpu)}{extra}')
 
 
 def in_a_patrol() -> None:
@@ -111,17 +119,19 @@ def in_a_patrol() -> None:
     people = tuple(Walker(0.2, ((t0, x, 9.3), (t0 + 4.0, x, 10.7)))
                    for t0, x in zip(range(20, 300, 55), (2.5, 5.2, 7.9, 10.6, 13.3)))
     real = MappedGuidance.sense
-    calls: list[float] = []
+    calls: list[tuple[float, float, bool]] = []
 
     def timed_sense(self, *args, **kwargs):
-        t0 = time.perf_counter()
+        cleared = self.layer.cleared
+        t0, c0 = time.perf_counter(), time.thread_time()
         real(self, *args, **kwargs)
-        calls.append(time.perf_counter() - t0)
+        calls.append((time.perf_counter() - t0, time.thread_time() - c0,
+                      self.layer.cleared > cleared))
 
     MappedGuidance.sense = timed_sense
     try:
-        print('in a 300 s office patrol (3 obstacles, 5 people), sense() per call [ms]: '
-              'median / p99 / max')
+        print('in a 300 s office patrol (3 obstacles, 5 people), sense() per call [ms], '
+              'median / p99 / max, wall | CPU')
         for clearing in (False, True):
             calls.clear()
             setup = load_setup([root / 'sim.yaml', root / 'sim_office.yaml'], {
@@ -130,11 +140,14 @@ def in_a_patrol() -> None:
                                                  21.0, 10.3, 0.25]}})
             result = run_patrol(setup, evaluation_key(0, 0, 'patrol'), 300.0, 'pure_pursuit',
                                 walkers=people)
-            ms = sorted(1e3 * v for v in calls)
-            print(f'  ir_clearing {str(clearing):5s}: {statistics.median(ms):.3f} / '
-                  f'{ms[int(0.99 * len(ms))]:.3f} / {ms[-1]:.3f} over {len(ms)} calls '
-                  f'(stamps cleared: {result.ir_cleared}, mean blocked cells '
-                  f'{result.blocked_cells.mean():.0f})')
+            wall, cpu, cleared = zip(*calls)
+            print(f'  ir_clearing {str(clearing):5s}: {figures(wall)} | {figures(cpu)} over '
+                  f'{len(wall)} calls (stamps cleared: {result.ir_cleared}, mean blocked '
+                  f'cells {result.blocked_cells.mean():.0f})')
+            if any(cleared):
+                print('    the calls that cleared: ' + figures(
+                    [w for w, c in zip(wall, cleared) if c]) + ' | ' + figures(
+                    [u for u, c in zip(cpu, cleared) if c]))
     finally:
         MappedGuidance.sense = real
 
