@@ -215,6 +215,17 @@ def test_clearing_rebuilds_the_cells_from_the_stamps_left_and_bumps_the_version(
     for i in np.flatnonzero(~gone):
         fresh.mark(centres[i:i + 1], rho[i] + 0.25, until[i], 0.0)
     np.testing.assert_array_equal(layer.until, fresh.until)
+    # painted all at once (carried over to the same grid: the discs one by one, their box
+    # being large) or in a small joint box, the cells are the same
+    moved = ObstacleLayer(m)
+    moved.carry_over(layer, 1.0)
+    np.testing.assert_array_equal(moved.until, layer.until)
+    pair = ObstacleLayer(m)
+    pair.mark(centres[:2], rho[:2] + 0.25, 9.0, 0.0)
+    single = ObstacleLayer(m)
+    for i in range(2):
+        single.mark(centres[i:i + 1], rho[i] + 0.25, 9.0, 0.0)
+    np.testing.assert_array_equal(pair.until, single.until)
     # nothing left to see through: no change, no new version
     version = layer.version
     assert layer.clear_beams(starts, ends, 0.1, 1.0) == 0 and layer.version == version
