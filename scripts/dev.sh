@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Set up what the project needs (system packages, the pinned venvs) if needed, then run a job:
 #   scripts/dev.sh demo [patrol_sim args]   a simulated patrol with its report in report/
-#   scripts/dev.sh test                     everything CI runs (.ci/run), in this order:
+#   scripts/dev.sh test                     everything CI runs (.ci/run), in this order
+#                                           (each suite: the pure-algorithm modules on every
+#                                           core first, then the node modules one at a time):
 #       1. the whole suite in the project venv (.venv, Python 3.11, requirements.txt);
 #       2. the whole suite again, colcon build included, in .venv-ubuntu24.04: Python 3.11
 #          with the robot laptop's versions (Ubuntu 24.04's Jazzy: scripts/ubuntu-24.04.txt);
@@ -116,11 +118,18 @@ export MPLBACKEND=Agg
 # small arrays everywhere: BLAS threads only add overhead and fight over the 2 cores
 export OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1}
 
-run_suite() {  # run_suite NAME VENV ARGS...: pytest in VENV, timed
-  local name=$1 dir=$2; shift 2
-  local t0=$SECONDS
+run_suite() {  # run_suite NAME VENV [pure] ARGS...: pytest in VENV, timed
+  # The pure-algorithm modules (test/purity.py) run on every core (pytest-xdist); the
+  # modules that start nodes and time real links run after them, one at a time.
+  local name=$1 dir=$2 only=""; shift 2
+  [ "${1:-}" = pure ] && { only=pure; shift; }
+  local t0=$SECONDS jobs
+  jobs=$(nproc 2>/dev/null || echo 2); [ "$jobs" -gt 4 ] && jobs=4
   echo "[dev] == $name ($("$dir/bin/python" -c 'import sys; print(sys.version.split()[0])'))" >&2
-  PATH="$dir/bin:$PATH" "$dir/bin/python" -m pytest "$@"
+  PATH="$dir/bin:$PATH" CHAOS_PATROL_SELECT=pure "$dir/bin/python" -m pytest -n "$jobs" "$@"
+  if [ -z "$only" ]; then
+    PATH="$dir/bin:$PATH" CHAOS_PATROL_SELECT=ros "$dir/bin/python" -m pytest "$@"
+  fi
   echo "[dev] == $name passed in $((SECONDS - t0)) s" >&2
 }
 
@@ -151,9 +160,8 @@ ci_tests() {
   run_suite "1/3 main suite" "$venv" -q
   ci_venvs
   run_suite "2/3 the whole suite on Ubuntu 24.04's versions" "$root/.venv-ubuntu24.04" -q
-  export CHAOS_PATROL_PURE=1   # conftest.py: only the modules that reach no ROS
-  run_suite "3/3 pure-algorithm tests on Python 3.12" \
-    "$root/.venv-py312" -q -p no:cacheprovider
+  run_suite "3/3 pure-algorithm tests on Python 3.12" "$root/.venv-py312" pure \
+    -q -p no:cacheprovider
   echo "[dev] all three passed in $((SECONDS - t0)) s" >&2
 }
 

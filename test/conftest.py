@@ -10,16 +10,22 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-#: CHAOS_PATROL_PURE=1: collect only the pure-algorithm test modules (no ROS anywhere in
-#: their imports), as scripts/dev.sh does on Python 3.12, where there is no rclpy.
-PURE = os.environ.get('CHAOS_PATROL_PURE') == '1'
+#: CHAOS_PATROL_SELECT=pure: collect only the pure-algorithm test modules (no ROS anywhere in
+#: their imports), as scripts/dev.sh does on Python 3.12, where there is no rclpy, and in
+#: parallel on the other two suites; CHAOS_PATROL_SELECT=ros: only the others (the nodes,
+#: real time: one at a time). CHAOS_PATROL_PURE=1 is the same as SELECT=pure.
+SELECT = os.environ.get('CHAOS_PATROL_SELECT', '')
+if os.environ.get('CHAOS_PATROL_PURE') == '1':
+    SELECT = 'pure'
+if SELECT not in ('', 'pure', 'ros'):
+    raise pytest.UsageError(f'CHAOS_PATROL_SELECT: expected pure or ros, got {SELECT!r}')
 
 
 def pytest_ignore_collect(collection_path, config):
-    """In the pure run, skip every test module that reaches ROS through its imports."""
-    if PURE and collection_path.suffix == '.py' and collection_path.name.startswith('test_'):
+    """In a selected run, skip the test modules of the other kind (ROS or pure)."""
+    if SELECT and collection_path.suffix == '.py' and collection_path.name.startswith('test_'):
         from purity import is_pure
-        return not is_pure(collection_path)
+        return is_pure(collection_path) != (SELECT == 'pure')
     return None
 
 

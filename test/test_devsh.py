@@ -36,6 +36,28 @@ def test_the_pure_run_keeps_the_algorithm_tests_and_drops_the_ros_ones():
         assert not is_pure(tests / f'{name}.py'), name
 
 
+def test_the_pure_and_the_ros_selections_split_the_suite_without_overlap():
+    """dev.sh runs each suite as SELECT=pure (on every core) then SELECT=ros: together they
+    are every test module, each exactly once (conftest.pytest_ignore_collect)."""
+    script = ('import sys; sys.path[:0] = ["test", "."]; import conftest\n'
+              'from pathlib import Path\n'
+              'for f in sorted(Path("test").glob("test_*.py")):\n'
+              '    print(f.name, conftest.pytest_ignore_collect(f, None))\n')
+    kept = {}
+    for select in ('pure', 'ros', ''):
+        env = {k: v for k, v in os.environ.items() if k != 'CHAOS_PATROL_PURE'}
+        env['CHAOS_PATROL_SELECT'] = select
+        out = subprocess.run([sys.executable, '-c', script], cwd=ROOT, env=env,
+                             capture_output=True, text=True, timeout=120,
+                             check=True).stdout.split('\n')
+        rows = [line.split() for line in out if line]
+        kept[select] = {name for name, ignored in rows if ignored != 'True'}
+    assert kept[''] == {f.name for f in (ROOT / 'test').glob('test_*.py')}
+    assert kept['pure'] | kept['ros'] == kept['']
+    assert not kept['pure'] & kept['ros']
+    assert 'test_fpc.py' in kept['pure'] and 'test_integration.py' in kept['ros']
+
+
 def _fake_apt(tmp_path, apt_rc: int) -> Path:
     """A PATH directory whose dpkg-query reports simavr missing (everything else installed)
     and whose apt-get records its arguments in apt.log and exits with ``apt_rc``."""
