@@ -12,7 +12,8 @@ from chaos_patrol.control.base import Limits, lead_reference, limit_command
 from chaos_patrol.control.bbo import BBO, sort_population
 from chaos_patrol.control.estimator import FractionalEstimator, regressor_from_memberships
 from chaos_patrol.control.fpc import (FPCConfig, FuzzyPredictiveController,
-                                      lead_reference_centred, saturate_in_heading_frame)
+                                      backward_side, drop_backward, lead_reference_centred,
+                                      saturate_in_heading_frame)
 from chaos_patrol.control.horizon import HorizonPredictor, tune_population
 from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import IntervalType2FLS, IntervalType3FLS
@@ -519,3 +520,83 @@ def test_the_saturation_in_the_heading_frame_lets_v_reach_its_bound():
     demand = np.array([2.0, 0.0])
     assert heading @ saturate_in_heading_frame(demand, phi, 1.5) == pytest.approx(1.0)
     assert heading @ np.clip(demand, -1, 1) == pytest.approx(math.cos(phi))
+
+
+def test_a_demand_behind_the_robot_becomes_a_turn_towards_it_of_the_same_size():
+    rng = np.random.default_rng(5)
+    phi = rng.uniform(-math.pi, math.pi, 300)
+    nu = rng.uniform(-3, 3, (2, 300))
+    nu[:, 0] = [-1.0, 0.0]                             # straight behind (phi[0] set to 0)
+    phi[0] = 0.0
+    for k in range(300):
+        c, s = math.cos(phi[k]), math.sin(phi[k])
+        out = drop_backward(nu[:, k], phi[k])
+        along, across = c * nu[0, k] + s * nu[1, k], -s * nu[0, k] + c * nu[1, k]
+        out_along, out_across = c * out[0] + s * out[1], -s * out[0] + c * out[1]
+        if along >= 0.0:
+            np.testing.assert_array_equal(out, nu[:, k])
+        else:
+            assert out_along == pytest.approx(0.0, abs=1e-12)
+            assert out_across == pytest.approx(math.copysign(math.hypot(along, across),
+                                                             across if across else 1.0))
+        sat = saturate_in_heading_frame(drop_backward(nu[:, k:k + 1], phi[k]), phi[k], 1.5)
+        assert c * sat[0, 0] + s * sat[1, 0] >= -1e-12
+        np.testing.assert_allclose(sat[:, 0], saturate_in_heading_frame(out, phi[k], 1.5),
+                                   atol=1e-12)
+    # the batch form (the BBO's candidates as columns) agrees column by column
+    batch = drop_backward(nu, 0.7)
+    for k in (0, 5, 77):
+        np.testing.assert_allclose(batch[:, k], drop_backward(nu[:, k], 0.7), atol=1e-15)
+
+
+def test_the_turn_side_holds_while_the_demand_stays_behind():
+    """Straight behind, tiny lateral parts of alternating sign (BBO noise) must not flip the
+    turn every step: the side chosen first holds until the demand is ahead again."""
+    side = 0.0
+    sides = []
+    for k in range(20):
+        nu = np.array([-0.5, 1e-4 * (-1) ** k])     # heading 0: behind, wobbling sideways
+        side = backward_side(nu, 0.0, side)
+        sides.append(side)
+    assert sides == [1.0] * 20                       # left (the first wobble was +)
+    assert backward_side(np.array([0.3, -0.2]), 0.0, side) == 0.0     # ahead: released
+    assert backward_side(np.array([-0.3, -0.2]), 0.0, 0.0) == -1.0    # its own side
+    assert backward_side(np.array([-0.3, 0.0]), 0.0, 0.0) == 1.0      # straight: left
+
+
+def _cusp(t):
+    """East at 0.2 m/s for 6 s, then back west along the same line: a reference that
+    doubles back on itself (the track law of Example 1 has such cusps)."""
+    t = np.asarray(t, dtype=float)
+    s = np.where(t < 6.0, 0.2 * t, 1.2 - 0.1 * (t - 6.0))
+    return np.stack([2.0 + s, 3.0 + 0.0 * s], axis=-1)
+
+
+@pytest.mark.parametrize('forward_only', [True, False])
+def test_at_a_cusp_the_robot_turns_in_place_instead_of_settling_backwards(forward_only):
+    """The point P ahead of the axle cannot follow a reference that turns back: its lead
+    swings behind the robot. Forward only, the robot turns in place and follows the path
+    nose first; allowed to reverse, it backs along the path with P trailing, a stable wrong
+    equilibrium 2 d_p off the path (what the robot in test_integration_fpc hit)."""
+    limits = Limits()
+    cfg = dataclasses.replace(FPCConfig(), forward_only=forward_only)
+    ctrl = FuzzyPredictiveController(cfg, limits)
+    commands = []
+    original = ctrl._command
+
+    def record(u, h):
+        cmd = original(u, h)
+        commands.append(cmd.copy())
+        return cmd
+
+    ctrl._command = record
+    errors, pose = simulate(ctrl, _cusp, np.array([2.0, 3.0, 0.0]), 1000, limits)
+    late = np.sqrt(np.mean(errors[-250:] ** 2))          # the last 5 s, heading west
+    facing_west = math.cos(pose[2]) < -0.9
+    if forward_only:
+        assert min(c[0] for c in commands) >= 0.0
+        assert late < 0.03 and facing_west, (late, pose)
+    else:
+        # the old behaviour, kept as the evidence for the default: it reverses and stays
+        assert min(c[0] for c in commands) < -0.05
+        assert late > 0.1 and not facing_west, (late, pose)

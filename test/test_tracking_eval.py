@@ -141,6 +141,10 @@ def test_the_shipped_tracking_scenarios():
                                               't3fpc_no_delay_prediction',
                                               't3fpc_commanded_prediction'}
     assert load_scenario(SCENARIOS / 'tracking_npc.yaml').controllers == ('t3fpc', 'npc')
+    cusps = load_scenario(SCENARIOS / 'tracking_cusps.yaml')
+    assert cusps.duration_s >= 30.0 and cusps.seeds >= 20
+    assert [(v.name, v.controller, v.overrides) for v in cusps.variants] == [
+        ('t3fpc_reverse', 't3fpc', (('fpc', 'forward_only', False),))]
 
 
 @pytest.mark.parametrize('stack', [['sim.yaml'], ['robot.yaml'], ['sim.yaml', 'example1.yaml'],

@@ -47,6 +47,13 @@ the BBO tuning are :mod:`chaos_patrol.control.horizon` (section 5).
   d_p w_max across it (:func:`saturate_in_heading_frame`), in the applied control and in
   BBO's candidates alike; METHOD's per-channel "saturate u at U" (``saturate_in_robot_frame:
   false``) cut v whenever the robot turned;
+* forward only (``forward_only``, a deviation: METHOD's M(phi)^-1 gives any sign of v): a
+  demand with a part against the heading is turned across it, its size kept, to one side
+  held until the demand is ahead again (:func:`drop_backward`, :func:`backward_side`), in
+  the applied control and in BBO's candidates. Where the reference doubles back on itself
+  (the cusps of the paper's track law) P's lead swings behind the robot; reversing after
+  it, the robot settled driving backwards with P trailing, 2 d_p off the path (stable: the
+  mirror of the forward equilibrium), and never turned round. Now it turns on the spot;
 * mapping (section 6): [v, w] = M(phi)^-1 [u_x, u_y], then :func:`limit_command`.
 
 Pure numpy; no ROS.
@@ -165,6 +172,11 @@ class FPCConfig:
                                           'along the heading, d_p |w| <= d_p w_max across '
                                           'it, direction kept (false: at U per world axis, '
                                           'x and y)')
+    forward_only: bool = param(True, 'never command a negative v: the part of P\'s velocity '
+                               'against the heading is dropped, so a reference that doubles '
+                               'back (a cusp of the track law) is met by turning in place, '
+                               'and the robot cannot settle driving backwards along the '
+                               'path (false: P\'s velocity in any direction)')
     offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
@@ -319,6 +331,7 @@ class FuzzyPredictiveController:
         self._dt = cfg.nominal_period_s
         self.horizon.set_step(self._dt)
         self._prev_cmd = np.zeros(2)
+        self._turn_side = 0.0       # forward_only: the side a demand behind is turned to
         self._phi = None
         self._lookahead_rows = 0
         self._preview = None
@@ -468,11 +481,15 @@ class FuzzyPredictiveController:
             f_bound = cfg.theta_f_bound
 
             robot_frame = cfg.saturate_in_robot_frame
+            forward = cfg.forward_only
+            side = self._turn_side
 
             def cost(g_values: np.ndarray) -> np.ndarray:
                 nu = np.maximum(g_values, -g_bound)    # np.clip without its overhead
                 np.minimum(nu, g_bound, out=nu)
                 nu += nu_fixed[:, None]
+                if forward:
+                    nu = drop_backward(nu, self._phi, side)
                 if robot_frame:
                     nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
                 else:
@@ -492,6 +509,11 @@ class FuzzyPredictiveController:
             u_p = np.minimum(np.maximum(np.einsum('cp,cp->c', self.population[:, 0], xi_g),
                                         -g_bound), g_bound)
         nu = u_p + nu_fixed
+        if cfg.forward_only:
+            # a demand behind the robot turns it on the spot, to one side until it is ahead
+            # again (each step's own side would chatter where the demand is straight behind)
+            self._turn_side = backward_side(nu, self._phi, self._turn_side)
+            nu = drop_backward(nu, self._phi, self._turn_side)
         if cfg.saturate_in_robot_frame:
             nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
         else:
@@ -528,7 +550,10 @@ class FuzzyPredictiveController:
         else:
             c, s = math.cos(self._phi), math.sin(self._phi)
             d = self.config.offset_m
-            raw = np.array([c * u[0] + s * u[1], (-s * u[0] + c * u[1]) / d])
+            v = c * u[0] + s * u[1]
+            if self.config.forward_only:
+                v = max(v, 0.0)       # (u has no backward part: this is rounding only)
+            raw = np.array([v, (-s * u[0] + c * u[1]) / d])
         cmd = limit_command(raw, self._prev_cmd, self.limits, h)
         self._prev_cmd = cmd
         return cmd
@@ -550,6 +575,42 @@ def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.
     # along and across / across in one product, then the larger of the two per column
     size = np.abs(np.array([[c, s], [-s / across, c / across]]) @ nu).max(axis=0)
     return nu / np.maximum(size, 1.0)
+
+
+def drop_backward(nu: np.ndarray, heading: float, side: float = 0.0) -> np.ndarray:
+    """The channel control nu (2, ...) turned so that it has no part against the heading.
+
+    P's velocity along the heading is v and across it d_p w (section 6). A demand with a
+    backward part (v < 0) is turned across the heading, keeping its size: to ``side`` (+1
+    left, -1 right), or with ``side`` 0 to the side it lies on (left when straight behind).
+    The robot then turns towards it on the spot instead of reversing. A unicycle steered by
+    a point ahead of its axle is stable driving forwards; driving backwards the point
+    trails and the robot settles facing the wrong way, a second equilibrium that a
+    reference doubling back on itself leads into.
+    """
+    c, s = math.cos(heading), math.sin(heading)
+    along = c * nu[0] + s * nu[1]
+    if np.ndim(along) == 0 and along >= 0.0:
+        return nu
+    across = -s * nu[0] + c * nu[1]
+    back = along < 0.0
+    sign = side if side else np.where(across >= 0.0, 1.0, -1.0)
+    turned = sign * np.hypot(along, across)
+    along = np.where(back, 0.0, along)
+    across = np.where(back, turned, across)
+    return np.stack([c * along - s * across, s * along + c * across])
+
+
+def backward_side(nu: np.ndarray, heading: float, side: float) -> float:
+    """The side (+1 left, -1 right; 0 none) a demand nu (2,) behind the robot is turned to:
+    ``side`` while the demand stays behind, else its own side (left when straight behind);
+    0 once it is not behind."""
+    c, s = math.cos(heading), math.sin(heading)
+    if c * nu[0] + s * nu[1] >= 0.0:
+        return 0.0
+    if side:
+        return side
+    return 1.0 if -s * nu[0] + c * nu[1] >= 0.0 else -1.0
 
 
 def shift_preview(preview: np.ndarray, shift_rows: float, n_rows: int) -> np.ndarray:
@@ -683,5 +744,6 @@ def _chord_rows(past_rows: int, n_rows: int, last: int) -> tuple[np.ndarray, np.
 
 
 __all__ = ['DEFAULT_AREA_M', 'FPCConfig', 'FuzzyPredictiveController',
-           'lead_reference_centred', 'position_inputs', 'saturate_in_heading_frame',
+           'backward_side', 'drop_backward', 'lead_reference_centred', 'position_inputs',
+           'saturate_in_heading_frame',
            'shift_preview']
