@@ -124,6 +124,23 @@ def test_mismatch_is_drawn_per_seed_within_the_fraction():
     assert a.position_noise_m == 0.0 and a.heading_noise_rad == 0.0
 
 
+@pytest.mark.parametrize('bias, low, high', [(-0.15, 0.7, 1.0), (0.15, 1.0, 1.3)])
+def test_a_biased_mismatch_is_one_sided_and_keeps_the_symmetric_draws(bias, low, high):
+    # the held-out "-30 % only" and "+30 % only": the same unit draws, shifted by the bias
+    sc = scenario(mismatch={'fraction': 0.15, 'bias': bias})
+    sym = scenario(mismatch={'fraction': 0.15})
+    for seed in range(5):
+        a, s = true_robot(sc, seed), true_robot(sym, seed)
+        for name in sc.mismatch.parameters:
+            ratio = getattr(a, name) / getattr(sc.robot, name)
+            assert low - 1e-12 <= ratio <= high + 1e-12, name
+            assert ratio - getattr(s, name) / getattr(sc.robot, name) == pytest.approx(bias)
+    only_bias = true_robot(scenario(mismatch={'bias': -0.3}), 0)
+    assert only_bias.mass_kg == pytest.approx(0.7 * sc.robot.mass_kg)
+    with pytest.raises(ConfigError, match='mismatch.bias'):
+        scenario(mismatch={'fraction': 0.5, 'bias': 0.5})
+
+
 # ---------------------------------------------------------------------- metrics
 def test_metrics_on_hand_made_signals():
     assert metrics.rmse(np.full(10, 0.3)) == pytest.approx(0.3)

@@ -96,10 +96,19 @@ class MismatchConfig:
     """Random parameter mismatch between the true robot and its nominal values, per seed."""
 
     fraction: float = param(0.0, 'each listed parameter is scaled by a factor drawn '
-                            'uniformly in [1 - fraction, 1 + fraction], once per seed',
-                            low=0.0, high=0.9)
+                            'uniformly in [1 + bias - fraction, 1 + bias + fraction], once '
+                            'per seed', low=0.0, high=0.9)
+    bias: float = param(0.0, 'centre of the factors less 1: -0.15 with fraction 0.15 draws '
+                        'in [0.7, 1] (every parameter lower), 0.15 in [1, 1.3]',
+                        low=-0.9, high=0.9)
     parameters: tuple = param(list(MISMATCHABLE[:8]), 'RobotParams fields the mismatch '
                               'applies to', choices=MISMATCHABLE)
+
+    def __post_init__(self):
+        if abs(self.bias) + self.fraction > 0.9:
+            raise ConfigError(f'mismatch.bias: |bias| + fraction must be <= 0.9 (factors '
+                              f'above 0.1), got bias {self.bias} with fraction '
+                              f'{self.fraction}')
 
 
 @dataclass(frozen=True)
@@ -475,11 +484,11 @@ def true_robot(scenario: Scenario, seed: int) -> RobotParams:
     """
     nominal = dataclasses.replace(scenario.robot, position_noise_m=0.0, heading_noise_rad=0.0)
     m = scenario.mismatch
-    if m.fraction == 0.0:
+    if m.fraction == 0.0 and m.bias == 0.0:
         return nominal
     rng = np.random.default_rng([seed, STREAM_MISMATCH])
     draws = rng.uniform(-1.0, 1.0, len(MISMATCHABLE))
-    factors = dict(zip(MISMATCHABLE, 1.0 + m.fraction * draws))
+    factors = dict(zip(MISMATCHABLE, 1.0 + m.bias + m.fraction * draws))
     changes = {name: getattr(nominal, name) * float(factors[name]) for name in m.parameters}
     true = nominal
     for name, value in changes.items():
