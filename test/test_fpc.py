@@ -253,8 +253,8 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
                                cfg.mutation_rate, twin.mutation_sigma, -1.0, 1.0)
     np.testing.assert_allclose(ctrl.population, slow_pop, rtol=1e-12, atol=1e-14)
     assert not np.allclose(ctrl.population, pop0)            # the step did tune something
-    # the oracle saturates each channel alone (METHOD); the controller scales both in the
-    # robot frame (saturate_in_heading_frame). They agree because nothing saturates here:
+    # the oracle saturates each channel alone (METHOD); the controller clips along and across
+    # the heading (saturate_in_heading_frame). They agree because nothing saturates here:
     nu = (ctrl.u_feed_forward + ctrl.u_predictive + ctrl.u_compensator) / ctrl.u_bound
     assert np.all(np.abs(nu) < 1.0), nu
     np.testing.assert_array_equal(saturate_in_heading_frame(nu, poses[-1][2],
@@ -496,9 +496,10 @@ def test_the_centred_lead_shrinks_its_chord_symmetrically_at_the_end_of_the_prev
 
 
 def test_the_saturation_in_the_heading_frame_lets_v_reach_its_bound():
-    """Inside the box |along| <= 1, |across| <= b nothing changes; outside, the demand is
-    scaled as a whole onto the box's edge (direction kept), column by column. So v = U for
-    a large forward demand whatever the heading, where the world-axis box can cut v."""
+    """Inside the box |along| <= 1, |across| <= b nothing changes; outside, each part is
+    clipped on its own (the nearest point of the box: v and w are separate actuators),
+    column by column. So v = U for a large forward demand whatever the heading, where the
+    world-axis box can cut v, and the turn is kept when v saturates."""
     rng = np.random.default_rng(12)
     phi = rng.uniform(-math.pi, math.pi)
     c, s = math.cos(phi), math.sin(phi)
@@ -509,8 +510,13 @@ def test_the_saturation_in_the_heading_frame_lets_v_reach_its_bound():
     size = np.maximum(np.abs(along), np.abs(across) / 1.5)
     inside = size <= 1.0
     np.testing.assert_allclose(out[:, inside], nu[:, inside], atol=1e-12)
-    np.testing.assert_allclose(np.maximum(np.abs(a), np.abs(b) / 1.5)[~inside], 1.0)
-    np.testing.assert_allclose(a * across, b * along, atol=1e-12)        # direction kept
+    np.testing.assert_allclose(a, np.clip(along, -1, 1), atol=1e-12)
+    np.testing.assert_allclose(b, np.clip(across, -1.5, 1.5), atol=1e-12)
+    # the nearest point of the box: no point of it on a grid is nearer
+    grid_a, grid_b = np.meshgrid(np.linspace(-1, 1, 41), np.linspace(-1.5, 1.5, 61))
+    for k in range(0, 500, 50):
+        dist = np.hypot(grid_a - along[k], grid_b - across[k]).min()
+        assert math.hypot(a[k] - along[k], b[k] - across[k]) <= dist + 1e-12
     np.testing.assert_allclose(saturate_in_heading_frame(nu[:, 7], phi, 1.5), out[:, 7])
     # P's velocity along the world x axis (the path), the heading 25 degrees off it (the
     # robot turns, P moves d_p w sideways): the world box gives v = cos(25 deg) U
@@ -519,3 +525,8 @@ def test_the_saturation_in_the_heading_frame_lets_v_reach_its_bound():
     demand = np.array([2.0, 0.0])
     assert heading @ saturate_in_heading_frame(demand, phi, 1.5) == pytest.approx(1.0)
     assert heading @ np.clip(demand, -1, 1) == pytest.approx(math.cos(phi))
+    # a robot that lags on a curve: twice the speed along, a turn across that fits; the turn
+    # is kept whole (scaling the demand onto the box halved it)
+    normal = np.array([-heading[1], heading[0]])
+    out = saturate_in_heading_frame(2.0 * heading + 0.8 * normal, phi, 1.5)
+    assert normal @ out == pytest.approx(0.8) and heading @ out == pytest.approx(1.0)

@@ -43,7 +43,7 @@ the BBO tuning are :mod:`chaos_patrol.control.horizon` (section 5).
 * loop delay: the measured pose is predicted D ahead along the velocities the robot
   delivers for the commands already sent (:mod:`chaos_patrol.control.delay`: a Smith
   predictor with an online fit of delivered per commanded velocities);
-* saturation: u is scaled, direction kept, into |v| <= U along the heading and d_p |w| <=
+* saturation: u is clipped to |v| <= U along the heading and, on its own, to d_p |w| <=
   d_p w_max across it (:func:`saturate_in_heading_frame`), in the applied control and in
   BBO's candidates alike; METHOD's per-channel "saturate u at U" (``saturate_in_robot_frame:
   false``) cut v whenever the robot turned;
@@ -163,8 +163,8 @@ class FPCConfig:
                                        'false: with the commanded ones')
     saturate_in_robot_frame: bool = param(True, 'saturate u in the robot frame: |v| <= U '
                                           'along the heading, d_p |w| <= d_p w_max across '
-                                          'it, direction kept (false: at U per world axis, '
-                                          'x and y)')
+                                          'it, each clipped on its own (false: at U per '
+                                          'world axis, x and y)')
     offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
@@ -536,20 +536,27 @@ class FuzzyPredictiveController:
 
 def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.0
                               ) -> np.ndarray:
-    """Scale the channel control nu (2, ...) (u / U, world x and y; columns are candidates)
-    into |along the heading| <= 1 and |across it| <= ``across``, keeping its direction.
+    """Clip the channel control nu (2, ...) (u / U, world x and y; columns are candidates)
+    to |along the heading| <= 1 and |across it| <= ``across``, each part on its own.
 
     The along part of P's velocity is v itself (section 6: v = cos(phi) u_x + sin(phi)
     u_y) and the across part d_p w, so this box is the limits' own shape (``across`` = d_p
-    w_max / U). A box on the world axes, METHOD's "saturate u at U" per channel, cut v by the
+    w_max / U), and clipping each part is the nearest point of it: v and w are separate
+    actuators. A box on the world axes, METHOD's "saturate u at U" per channel, cut v by the
     cosine of the angle between the heading and P's velocity, which a turning robot has (P
     moves d_p w sideways): with a weak wheel the robot turns against its bias all the time
-    and never reached v_max.
+    and never reached v_max. Scaling the demand as a whole onto the box (direction kept, the
+    previous rule) cut the turn whenever v saturated: a robot lagging behind on a curve, or
+    one whose weak wheel needs a hard turn, drifted to the outside while it sped up (the
+    held-out check, docs/evaluation.md).
     """
     c, s = math.cos(heading), math.sin(heading)
-    # along and across / across in one product, then the larger of the two per column
-    size = np.abs(np.array([[c, s], [-s / across, c / across]]) @ nu).max(axis=0)
-    return nu / np.maximum(size, 1.0)
+    along = c * nu[0] + s * nu[1]
+    side = c * nu[1] - s * nu[0]
+    # the clipped amounts, exactly 0 inside the box (so nu is returned unchanged there)
+    d_along = np.clip(along, -1.0, 1.0) - along
+    d_side = np.clip(side, -across, across) - side
+    return np.stack([nu[0] + c * d_along - s * d_side, nu[1] + s * d_along + c * d_side])
 
 
 def shift_preview(preview: np.ndarray, shift_rows: float, n_rows: int) -> np.ndarray:
