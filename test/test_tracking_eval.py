@@ -141,6 +141,25 @@ def test_the_shipped_tracking_scenarios():
                                               't3fpc_no_delay_prediction',
                                               't3fpc_commanded_prediction'}
     assert load_scenario(SCENARIOS / 'tracking_npc.yaml').controllers == ('t3fpc', 'npc')
+    held = load_scenario(SCENARIOS / 'tracking_heldout.yaml')
+    assert {r.config.kind for r in held.references if r.is_curve} == {'ellipse', 'lissajous',
+                                                                      'polygon'}
+    assert not {r.name for r in held.references} & {r.name for r in sc.references}
+    assert held.first_seed >= sc.first_seed + sc.seeds   # other paths, other robots
+
+
+def test_t3fpc_keeps_turning_when_a_weak_wheel_saturates_its_speed():
+    # the held-out cell that showed it (3:2 lissajous, the left wheel at 50 % from 6 s,
+    # seed 100): the robot needs a hard turn against the wheel while it lags at v_max.
+    # Scaling the demand onto the box as a whole cut the turn with the speed, the robot
+    # drifted outwards without bound (120.8 mm, growing to 200); clipping along and across
+    # each on its own keeps the turn (71.2 mm, pure pursuit 87.3)
+    held = load_scenario(SCENARIOS / 'tracking_heldout.yaml')
+    sc = held.at({c.name: c for c in held.condition_list}['weak_left'])
+    ref = {r.name: r for r in sc.references}['lissajous32_large']
+    run = run_closed_loop(sc, ref, 100, 0.0, 't3fpc')
+    out = metrics.run_metrics(run, sc.settle_s, sc.divergence_error_m)
+    assert out['rmse_m'] < 0.095 and out['max_error_m'] < 0.15, out
 
 
 @pytest.mark.parametrize('stack', [['sim.yaml'], ['robot.yaml'], ['sim.yaml', 'example1.yaml'],
