@@ -551,12 +551,24 @@ def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.
     held-out check, docs/evaluation.md).
     """
     c, s = math.cos(heading), math.sin(heading)
-    along = c * nu[0] + s * nu[1]
-    side = c * nu[1] - s * nu[0]
-    # the clipped amounts, exactly 0 inside the box (so nu is returned unchanged there)
-    d_along = np.clip(along, -1.0, 1.0) - along
-    d_side = np.clip(side, -across, across) - side
-    return np.stack([nu[0] + c * d_along - s * d_side, nu[1] + s * d_along + c * d_side])
+    rot = np.array([[c, s], [-s, c]])
+    frame = rot @ nu                                # along, across
+    high = _box(float(across), np.ndim(nu))
+    clipped = np.minimum(frame, high)
+    np.maximum(clipped, -high, out=clipped)
+    clipped -= frame            # what the clip removed: exactly 0 inside the box, so nu
+    out = rot.T @ clipped       # is returned unchanged there
+    out += nu
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _box(across: float, ndim: int) -> np.ndarray:
+    """The upper corner [1, across] of :func:`saturate_in_heading_frame`'s box, shaped to
+    broadcast over the columns (cached, read-only)."""
+    high = np.array([1.0, across]).reshape((2,) + (1,) * (ndim - 1))
+    high.setflags(write=False)
+    return high
 
 
 def shift_preview(preview: np.ndarray, shift_rows: float, n_rows: int) -> np.ndarray:
