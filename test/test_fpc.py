@@ -530,3 +530,21 @@ def test_the_saturation_in_the_heading_frame_lets_v_reach_its_bound():
     normal = np.array([-heading[1], heading[0]])
     out = saturate_in_heading_frame(2.0 * heading + 0.8 * normal, phi, 1.5)
     assert normal @ out == pytest.approx(0.8) and heading @ out == pytest.approx(1.0)
+
+
+def test_without_reverse_the_saturation_never_drives_backwards():
+    """reverse=False clips the along part to [0, 1] (v >= 0) and nothing else: the across
+    part and every demand with a forward part inside the box are as with reverse."""
+    rng = np.random.default_rng(13)
+    phi = rng.uniform(-math.pi, math.pi)
+    c, s = math.cos(phi), math.sin(phi)
+    along, across = rng.uniform(-3, 3, (2, 500))
+    nu = np.stack([c * along - s * across, s * along + c * across])
+    both = saturate_in_heading_frame(nu, phi, 1.5)
+    out = saturate_in_heading_frame(nu, phi, 1.5, reverse=False)
+    a, b = c * out[0] + s * out[1], -s * out[0] + c * out[1]
+    np.testing.assert_allclose(a, np.clip(along, 0.0, 1.0), atol=1e-12)
+    np.testing.assert_allclose(b, np.clip(across, -1.5, 1.5), atol=1e-12)
+    np.testing.assert_array_equal(out[:, along >= 0], both[:, along >= 0])
+    np.testing.assert_allclose(saturate_in_heading_frame(nu[:, 3], phi, 1.5, False),
+                               out[:, 3])

@@ -162,6 +162,20 @@ def test_t3fpc_keeps_turning_when_a_weak_wheel_saturates_its_speed():
     assert out['rmse_m'] < 0.095 and out['max_error_m'] < 0.15, out
 
 
+def test_t3fpc_takes_a_sharp_corner_forwards():
+    # the held-out cell that showed it (triangle, 120 degree turns, 150 ms delay, seed 101):
+    # at the corner the lead of P swings round against the heading; with v < 0 allowed the
+    # robot reversed (v -0.19 m/s), lost the corner and lagged (51.2 mm, peak 149, the
+    # governor slowed the path to progress 0.89); forwards only it takes it (18.4 mm)
+    held = load_scenario(SCENARIOS / 'tracking_heldout.yaml')
+    sc = held.at({c.name: c for c in held.condition_list}['delay150'])
+    ref = {r.name: r for r in sc.references}['triangle']
+    run = run_closed_loop(sc, ref, 101, 0.0, 't3fpc')
+    out = metrics.run_metrics(run, sc.settle_s, sc.divergence_error_m)
+    assert out['rmse_m'] < 0.03 and out['progress'] > 0.95, out
+    assert np.nanmin(run.command[:, 0]) > -1e-12         # never backwards (to rounding)
+
+
 @pytest.mark.parametrize('stack', [['sim.yaml'], ['robot.yaml'], ['sim.yaml', 'example1.yaml'],
                                    ['sim.yaml', 'example2.yaml']])
 def test_the_shipped_controller_scales_its_inputs_to_the_reference_area(stack):

@@ -43,10 +43,10 @@ the BBO tuning are :mod:`chaos_patrol.control.horizon` (section 5).
 * loop delay: the measured pose is predicted D ahead along the velocities the robot
   delivers for the commands already sent (:mod:`chaos_patrol.control.delay`: a Smith
   predictor with an online fit of delivered per commanded velocities);
-* saturation: u is clipped to |v| <= U along the heading and, on its own, to d_p |w| <=
-  d_p w_max across it (:func:`saturate_in_heading_frame`), in the applied control and in
-  BBO's candidates alike; METHOD's per-channel "saturate u at U" (``saturate_in_robot_frame:
-  false``) cut v whenever the robot turned;
+* saturation: u is clipped to 0 <= v <= U along the heading (``reverse``: |v| <= U) and,
+  on its own, to d_p |w| <= d_p w_max across it (:func:`saturate_in_heading_frame`), in
+  the applied control and in BBO's candidates alike; METHOD's per-channel "saturate u at
+  U" (``saturate_in_robot_frame: false``) cut v whenever the robot turned;
 * mapping (section 6): [v, w] = M(phi)^-1 [u_x, u_y], then :func:`limit_command`.
 
 Pure numpy; no ROS.
@@ -165,6 +165,10 @@ class FPCConfig:
                                           'along the heading, d_p |w| <= d_p w_max across '
                                           'it, each clipped on its own (false: at U per '
                                           'world axis, x and y)')
+    reverse: bool = param(False, 'let u drive the robot backwards (v < 0); false: v >= 0, '
+                          'a path that moves forwards is followed forwards (at a sharp corner '
+                          'the lead of P swings round against the heading, and reversing '
+                          'there lost the corner)')
     offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
@@ -474,7 +478,8 @@ class FuzzyPredictiveController:
                 np.minimum(nu, g_bound, out=nu)
                 nu += nu_fixed[:, None]
                 if robot_frame:
-                    nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
+                    nu = saturate_in_heading_frame(nu, self._phi, self._across_bound,
+                                                   cfg.reverse)
                 else:
                     np.minimum(nu, 1.0, out=nu)
                     np.maximum(nu, -1.0, out=nu)
@@ -493,7 +498,7 @@ class FuzzyPredictiveController:
                                         -g_bound), g_bound)
         nu = u_p + nu_fixed
         if cfg.saturate_in_robot_frame:
-            nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
+            nu = saturate_in_heading_frame(nu, self._phi, self._across_bound, cfg.reverse)
         else:
             nu = np.minimum(np.maximum(nu, -1.0), 1.0)
         self.u_feed_forward = nu_ff * self.u_bound
@@ -534,10 +539,11 @@ class FuzzyPredictiveController:
         return cmd
 
 
-def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.0
-                              ) -> np.ndarray:
+def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.0,
+                              reverse: bool = True) -> np.ndarray:
     """Clip the channel control nu (2, ...) (u / U, world x and y; columns are candidates)
-    to |along the heading| <= 1 and |across it| <= ``across``, each part on its own.
+    to |along the heading| <= 1 (0 <= along <= 1 without ``reverse``) and |across it| <=
+    ``across``, each part on its own.
 
     The along part of P's velocity is v itself (section 6: v = cos(phi) u_x + sin(phi)
     u_y) and the across part d_p w, so this box is the limits' own shape (``across`` = d_p
@@ -547,15 +553,17 @@ def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.
     moves d_p w sideways): with a weak wheel the robot turns against its bias all the time
     and never reached v_max. Scaling the demand as a whole onto the box (direction kept, the
     previous rule) cut the turn whenever v saturated: a robot lagging behind on a curve, or
-    one whose weak wheel needs a hard turn, drifted to the outside while it sped up (the
-    held-out check, docs/evaluation.md).
+    one whose weak wheel needs a hard turn, drifted to the outside while it sped up. Without
+    ``reverse`` the robot never backs up: at a corner sharper than 90 degrees the lead of P
+    swings round against the heading, and with v < 0 the robot reversed out of the corner
+    and lagged behind it (the held-out check, docs/evaluation.md).
     """
     c, s = math.cos(heading), math.sin(heading)
     rot = np.array([[c, s], [-s, c]])
     frame = rot @ nu                                # along, across
-    high = _box(float(across), np.ndim(nu))
+    high, low = _box(float(across), bool(reverse), np.ndim(nu))
     clipped = np.minimum(frame, high)
-    np.maximum(clipped, -high, out=clipped)
+    np.maximum(clipped, low, out=clipped)
     clipped -= frame            # what the clip removed: exactly 0 inside the box, so nu
     out = rot.T @ clipped       # is returned unchanged there
     out += nu
@@ -563,12 +571,15 @@ def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.
 
 
 @functools.lru_cache(maxsize=16)
-def _box(across: float, ndim: int) -> np.ndarray:
-    """The upper corner [1, across] of :func:`saturate_in_heading_frame`'s box, shaped to
+def _box(across: float, reverse: bool, ndim: int) -> tuple[np.ndarray, np.ndarray]:
+    """The upper and lower corners of :func:`saturate_in_heading_frame`'s box, shaped to
     broadcast over the columns (cached, read-only)."""
-    high = np.array([1.0, across]).reshape((2,) + (1,) * (ndim - 1))
-    high.setflags(write=False)
-    return high
+    shape = (2,) + (1,) * (ndim - 1)
+    high = np.array([1.0, across]).reshape(shape)
+    low = np.array([-1.0 if reverse else 0.0, -across]).reshape(shape)
+    for corner in (high, low):
+        corner.setflags(write=False)
+    return high, low
 
 
 def shift_preview(preview: np.ndarray, shift_rows: float, n_rows: int) -> np.ndarray:
