@@ -43,17 +43,19 @@ the BBO tuning are :mod:`chaos_patrol.control.horizon` (section 5).
 * loop delay: the measured pose is predicted D ahead along the velocities the robot
   delivers for the commands already sent (:mod:`chaos_patrol.control.delay`: a Smith
   predictor with an online fit of delivered per commanded velocities);
-* saturation: u is scaled, direction kept, into |v| <= U along the heading and d_p |w| <=
-  d_p w_max across it (:func:`saturate_in_heading_frame`), in the applied control and in
-  BBO's candidates alike; METHOD's per-channel "saturate u at U" (``saturate_in_robot_frame:
-  false``) cut v whenever the robot turned;
-* forward only (``forward_only``, a deviation: METHOD's M(phi)^-1 gives any sign of v): a
-  demand with a part against the heading is turned across it, its size kept, to one side
-  held until the demand is ahead again (:func:`drop_backward`, :func:`backward_side`), in
-  the applied control and in BBO's candidates. Where the reference doubles back on itself
-  (the cusps of the paper's track law) P's lead swings behind the robot; reversing after
-  it, the robot settled driving backwards with P trailing, 2 d_p off the path (stable: the
-  mirror of the forward equilibrium), and never turned round. Now it turns on the spot;
+* saturation: u is clipped to 0 <= v <= U along the heading (``reverse``: |v| <= U) and,
+  on its own, to d_p |w| <= d_p w_max across it (:func:`saturate_in_heading_frame`), in
+  the applied control and in BBO's candidates alike; METHOD's per-channel "saturate u at
+  U" (``saturate_in_robot_frame: false``) cut v whenever the robot turned;
+* forward only (``reverse: false``, a deviation: METHOD's M(phi)^-1 gives any sign of v):
+  before the clip, a demand with a part against the heading is turned across it, its size
+  kept, to one side held until the demand is ahead again (:func:`drop_backward`,
+  :func:`backward_side`), in the applied control and in BBO's candidates. Where the
+  reference doubles back on itself (the cusps of the paper's track law) or turns by more
+  than 90 degrees, P's lead swings behind the robot; reversing there, the robot settled
+  driving backwards with P trailing, 2 d_p off the path (stable: the mirror of the forward
+  equilibrium), and never turned round. Clipping v at 0 alone leaves a demand straight
+  behind with nothing across: the robot stood still. Now it turns on the spot;
 * mapping (section 6): [v, w] = M(phi)^-1 [u_x, u_y], then :func:`limit_command`.
 
 Pure numpy; no ROS.
@@ -170,13 +172,12 @@ class FPCConfig:
                                        'false: with the commanded ones')
     saturate_in_robot_frame: bool = param(True, 'saturate u in the robot frame: |v| <= U '
                                           'along the heading, d_p |w| <= d_p w_max across '
-                                          'it, direction kept (false: at U per world axis, '
-                                          'x and y)')
-    forward_only: bool = param(True, 'never command a negative v: the part of P\'s velocity '
-                               'against the heading is dropped, so a reference that doubles '
-                               'back (a cusp of the track law) is met by turning in place, '
-                               'and the robot cannot settle driving backwards along the '
-                               'path (false: P\'s velocity in any direction)')
+                                          'it, each clipped on its own (false: at U per '
+                                          'world axis, x and y)')
+    reverse: bool = param(False, 'let u drive the robot backwards (v < 0); false: v >= 0, '
+                          'a demand behind the robot turns it on the spot (a reference that '
+                          'doubles back, a corner sharper than 90 degrees: reversing there '
+                          'lost the corner, or settled driving backwards along the path)')
     offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
@@ -331,7 +332,7 @@ class FuzzyPredictiveController:
         self._dt = cfg.nominal_period_s
         self.horizon.set_step(self._dt)
         self._prev_cmd = np.zeros(2)
-        self._turn_side = 0.0       # forward_only: the side a demand behind is turned to
+        self._turn_side = 0.0       # reverse off: the side a demand behind is turned to
         self._phi = None
         self._lookahead_rows = 0
         self._preview = None
@@ -481,7 +482,7 @@ class FuzzyPredictiveController:
             f_bound = cfg.theta_f_bound
 
             robot_frame = cfg.saturate_in_robot_frame
-            forward = cfg.forward_only
+            forward = not cfg.reverse
             side = self._turn_side
 
             def cost(g_values: np.ndarray) -> np.ndarray:
@@ -491,7 +492,8 @@ class FuzzyPredictiveController:
                 if forward:
                     nu = drop_backward(nu, self._phi, side)
                 if robot_frame:
-                    nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
+                    nu = saturate_in_heading_frame(nu, self._phi, self._across_bound,
+                                                   cfg.reverse)
                 else:
                     np.minimum(nu, 1.0, out=nu)
                     np.maximum(nu, -1.0, out=nu)
@@ -509,13 +511,13 @@ class FuzzyPredictiveController:
             u_p = np.minimum(np.maximum(np.einsum('cp,cp->c', self.population[:, 0], xi_g),
                                         -g_bound), g_bound)
         nu = u_p + nu_fixed
-        if cfg.forward_only:
+        if not cfg.reverse:
             # a demand behind the robot turns it on the spot, to one side until it is ahead
             # again (each step's own side would chatter where the demand is straight behind)
             self._turn_side = backward_side(nu, self._phi, self._turn_side)
             nu = drop_backward(nu, self._phi, self._turn_side)
         if cfg.saturate_in_robot_frame:
-            nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
+            nu = saturate_in_heading_frame(nu, self._phi, self._across_bound, cfg.reverse)
         else:
             nu = np.minimum(np.maximum(nu, -1.0), 1.0)
         self.u_feed_forward = nu_ff * self.u_bound
@@ -551,7 +553,7 @@ class FuzzyPredictiveController:
             c, s = math.cos(self._phi), math.sin(self._phi)
             d = self.config.offset_m
             v = c * u[0] + s * u[1]
-            if self.config.forward_only:
+            if not self.config.reverse:
                 v = max(v, 0.0)       # (u has no backward part: this is rounding only)
             raw = np.array([v, (-s * u[0] + c * u[1]) / d])
         cmd = limit_command(raw, self._prev_cmd, self.limits, h)
@@ -559,22 +561,47 @@ class FuzzyPredictiveController:
         return cmd
 
 
-def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.0
-                              ) -> np.ndarray:
-    """Scale the channel control nu (2, ...) (u / U, world x and y; columns are candidates)
-    into |along the heading| <= 1 and |across it| <= ``across``, keeping its direction.
+def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.0,
+                              reverse: bool = True) -> np.ndarray:
+    """Clip the channel control nu (2, ...) (u / U, world x and y; columns are candidates)
+    to |along the heading| <= 1 (0 <= along <= 1 without ``reverse``) and |across it| <=
+    ``across``, each part on its own.
 
     The along part of P's velocity is v itself (section 6: v = cos(phi) u_x + sin(phi)
     u_y) and the across part d_p w, so this box is the limits' own shape (``across`` = d_p
-    w_max / U). A box on the world axes, METHOD's "saturate u at U" per channel, cut v by the
+    w_max / U), and clipping each part is the nearest point of it: v and w are separate
+    actuators. A box on the world axes, METHOD's "saturate u at U" per channel, cut v by the
     cosine of the angle between the heading and P's velocity, which a turning robot has (P
     moves d_p w sideways): with a weak wheel the robot turns against its bias all the time
-    and never reached v_max.
+    and never reached v_max. Scaling the demand as a whole onto the box (direction kept, the
+    previous rule) cut the turn whenever v saturated: a robot lagging behind on a curve, or
+    one whose weak wheel needs a hard turn, drifted to the outside while it sped up. Without
+    ``reverse`` the robot never backs up: at a corner sharper than 90 degrees the lead of P
+    swings round against the heading, and with v < 0 the robot reversed out of the corner
+    and lagged behind it (the held-out check, docs/evaluation.md).
     """
     c, s = math.cos(heading), math.sin(heading)
-    # along and across / across in one product, then the larger of the two per column
-    size = np.abs(np.array([[c, s], [-s / across, c / across]]) @ nu).max(axis=0)
-    return nu / np.maximum(size, 1.0)
+    rot = np.array([[c, s], [-s, c]])
+    frame = rot @ nu                                # along, across
+    high, low = _box(float(across), bool(reverse), np.ndim(nu))
+    clipped = np.minimum(frame, high)
+    np.maximum(clipped, low, out=clipped)
+    clipped -= frame            # what the clip removed: exactly 0 inside the box, so nu
+    out = rot.T @ clipped       # is returned unchanged there
+    out += nu
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _box(across: float, reverse: bool, ndim: int) -> tuple[np.ndarray, np.ndarray]:
+    """The upper and lower corners of :func:`saturate_in_heading_frame`'s box, shaped to
+    broadcast over the columns (cached, read-only)."""
+    shape = (2,) + (1,) * (ndim - 1)
+    high = np.array([1.0, across]).reshape(shape)
+    low = np.array([-1.0 if reverse else 0.0, -across]).reshape(shape)
+    for corner in (high, low):
+        corner.setflags(write=False)
+    return high, low
 
 
 def drop_backward(nu: np.ndarray, heading: float, side: float = 0.0) -> np.ndarray:
