@@ -552,8 +552,6 @@ def test_without_reverse_the_saturation_never_drives_backwards():
                                out[:, 3])
 
 
-
-
 def test_a_demand_behind_the_robot_becomes_a_turn_towards_it_of_the_same_size():
     rng = np.random.default_rng(5)
     phi = rng.uniform(-math.pi, math.pi, 300)

@@ -152,7 +152,6 @@ def test_the_shipped_tracking_scenarios():
     assert held.first_seed >= sc.first_seed + sc.seeds   # other paths, other robots
 
 
-
 def test_t3fpc_keeps_turning_when_a_weak_wheel_saturates_its_speed():
     # the held-out cell that showed it (3:2 lissajous, the left wheel at 50 % from 6 s,
     # seed 100): the robot needs a hard turn against the wheel while it lags at v_max.
