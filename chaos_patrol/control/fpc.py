@@ -85,6 +85,12 @@ from chaos_patrol.control.horizon import HorizonPredictor, tune_population
 DEFAULT_AREA_M = (0.0, 0.0, 10.0, 10.0)
 
 
+#: Weight of the squared part of a BBO candidate's control that the limits cut off, added to
+#: its horizon cost (see FuzzyPredictiveController's cost): 1e-9 against costs of 1e-5 or
+#: more while tracking, and rounding of 1e-20.
+_CUT_WEIGHT = 1e-9
+
+
 @dataclass(frozen=True)
 class FPCConfig:
     """Tunables of the fuzzy fractional predictive controller (METHOD.md sections 3-6)."""
@@ -501,7 +507,17 @@ class FuzzyPredictiveController:
                 err = Y[1:]
                 err -= target[:, :, None]
                 err *= err
-                return err.sum(axis=0)
+                # what the limits cut off, weighted far below any tracking difference:
+                # candidates the limits make equal (v clipped at 0, a demand behind turned,
+                # a box edge) would tie to rounding, and the choice among them then turned
+                # on the last bit of the prediction; this prefers the one asking least
+                # beyond the limits (no wind-up), identical wherever nothing is cut
+                cut = g_values + nu_fixed[:, None]
+                cut -= nu
+                cut *= cut
+                cut *= _CUT_WEIGHT
+                cut += err.sum(axis=0)
+                return cut
 
             self.population, _ = tune_population(self.bbo, self.population, xi_g, cost,
                                                  cfg.generations)
