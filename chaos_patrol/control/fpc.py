@@ -75,6 +75,12 @@ from chaos_patrol.control.horizon import HorizonPredictor, tune_population
 #: (the default ReferenceConfig area) [x_min, y_min, x_max, y_max] [m].
 DEFAULT_AREA_M = (0.0, 0.0, 10.0, 10.0)
 
+#: Weight of the BBO cost's tie-break: the squared demand beyond the limits (the g bound and
+#: the saturation), in channel units. Clipped candidates that apply the same control cost
+#: the same, and which of them survives then hung on rounding (numpy against compiled sums);
+#: this weight is far below any cost difference that moves the control.
+TIE_BREAK = 1e-6
+
 
 @dataclass(frozen=True)
 class FPCConfig:
@@ -487,7 +493,15 @@ class FuzzyPredictiveController:
                 err = Y[1:]
                 err -= target[:, :, None]
                 err *= err
-                return err.sum(axis=0)
+                total = err.sum(axis=0)
+                # candidates that differ only beyond the limits apply the same control and
+                # tie; the least demand beyond them wins (0 inside, so ties only move)
+                beyond = g_values + nu_fixed[:, None]
+                beyond -= nu
+                beyond *= beyond
+                beyond *= TIE_BREAK
+                total += beyond
+                return total
 
             self.population, _ = tune_population(self.bbo, self.population, xi_g, cost,
                                                  cfg.generations)
