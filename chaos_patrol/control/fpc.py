@@ -84,11 +84,11 @@ from chaos_patrol.control.horizon import HorizonPredictor, tune_population
 #: (the default ReferenceConfig area) [x_min, y_min, x_max, y_max] [m].
 DEFAULT_AREA_M = (0.0, 0.0, 10.0, 10.0)
 
-
-#: Weight of the squared part of a BBO candidate's control that the limits cut off, added to
-#: its horizon cost (see FuzzyPredictiveController's cost): 1e-9 against costs of 1e-5 or
-#: more while tracking, and rounding of 1e-20.
-_CUT_WEIGHT = 1e-9
+#: Weight of the BBO cost's tie-break: the squared demand beyond the limits (the g bound and
+#: the saturation), in channel units. Clipped candidates that apply the same control cost
+#: the same, and which of them survives then hung on rounding (numpy against compiled sums);
+#: this weight is far below any cost difference that moves the control.
+TIE_BREAK = 1e-6
 
 
 @dataclass(frozen=True)
@@ -507,17 +507,15 @@ class FuzzyPredictiveController:
                 err = Y[1:]
                 err -= target[:, :, None]
                 err *= err
-                # what the limits cut off, weighted far below any tracking difference:
-                # candidates the limits make equal (v clipped at 0, a demand behind turned,
-                # a box edge) would tie to rounding, and the choice among them then turned
-                # on the last bit of the prediction; this prefers the one asking least
-                # beyond the limits (no wind-up), identical wherever nothing is cut
-                cut = g_values + nu_fixed[:, None]
-                cut -= nu
-                cut *= cut
-                cut *= _CUT_WEIGHT
-                cut += err.sum(axis=0)
-                return cut
+                total = err.sum(axis=0)
+                # candidates that differ only beyond the limits apply the same control and
+                # tie; the least demand beyond them wins (0 inside, so ties only move)
+                beyond = g_values + nu_fixed[:, None]
+                beyond -= nu
+                beyond *= beyond
+                beyond *= TIE_BREAK
+                total += beyond
+                return total
 
             self.population, _ = tune_population(self.bbo, self.population, xi_g, cost,
                                                  cfg.generations)
