@@ -11,8 +11,10 @@ from chaos_patrol.control import reference_impl as ref
 from chaos_patrol.control.base import Limits, lead_reference, limit_command
 from chaos_patrol.control.bbo import BBO, sort_population
 from chaos_patrol.control.estimator import FractionalEstimator, regressor_from_memberships
+from chaos_patrol.control import fpc
 from chaos_patrol.control.fpc import (FPCConfig, FuzzyPredictiveController,
-                                      lead_reference_centred, saturate_in_heading_frame)
+                                      backward_side, drop_backward, lead_reference_centred,
+                                      saturate_in_heading_frame)
 from chaos_patrol.control.horizon import HorizonPredictor, tune_population
 from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import IntervalType2FLS, IntervalType3FLS
@@ -262,8 +264,8 @@ def test_controller_step_matches_oracle_for_the_predictive_part():
                                cfg.mutation_rate, twin.mutation_sigma, -1.0, 1.0)
     np.testing.assert_allclose(ctrl.population, slow_pop, rtol=1e-12, atol=1e-14)
     assert not np.allclose(ctrl.population, pop0)            # the step did tune something
-    # the oracle saturates each channel alone (METHOD); the controller scales both in the
-    # robot frame (saturate_in_heading_frame). They agree because nothing saturates here:
+    # the oracle saturates each channel alone (METHOD); the controller clips along and across
+    # the heading (saturate_in_heading_frame). They agree because nothing saturates here:
     nu = (ctrl.u_feed_forward + ctrl.u_predictive + ctrl.u_compensator) / ctrl.u_bound
     assert np.all(np.abs(nu) < 1.0), nu
     np.testing.assert_array_equal(saturate_in_heading_frame(nu, poses[-1][2],
@@ -505,9 +507,10 @@ def test_the_centred_lead_shrinks_its_chord_symmetrically_at_the_end_of_the_prev
 
 
 def test_the_saturation_in_the_heading_frame_lets_v_reach_its_bound():
-    """Inside the box |along| <= 1, |across| <= b nothing changes; outside, the demand is
-    scaled as a whole onto the box's edge (direction kept), column by column. So v = U for
-    a large forward demand whatever the heading, where the world-axis box can cut v."""
+    """Inside the box |along| <= 1, |across| <= b nothing changes; outside, each part is
+    clipped on its own (the nearest point of the box: v and w are separate actuators),
+    column by column. So v = U for a large forward demand whatever the heading, where the
+    world-axis box can cut v, and the turn is kept when v saturates."""
     rng = np.random.default_rng(12)
     phi = rng.uniform(-math.pi, math.pi)
     c, s = math.cos(phi), math.sin(phi)
@@ -518,8 +521,13 @@ def test_the_saturation_in_the_heading_frame_lets_v_reach_its_bound():
     size = np.maximum(np.abs(along), np.abs(across) / 1.5)
     inside = size <= 1.0
     np.testing.assert_allclose(out[:, inside], nu[:, inside], atol=1e-12)
-    np.testing.assert_allclose(np.maximum(np.abs(a), np.abs(b) / 1.5)[~inside], 1.0)
-    np.testing.assert_allclose(a * across, b * along, atol=1e-12)        # direction kept
+    np.testing.assert_allclose(a, np.clip(along, -1, 1), atol=1e-12)
+    np.testing.assert_allclose(b, np.clip(across, -1.5, 1.5), atol=1e-12)
+    # the nearest point of the box: no point of it on a grid is nearer
+    grid_a, grid_b = np.meshgrid(np.linspace(-1, 1, 41), np.linspace(-1.5, 1.5, 61))
+    for k in range(0, 500, 50):
+        dist = np.hypot(grid_a - along[k], grid_b - across[k]).min()
+        assert math.hypot(a[k] - along[k], b[k] - across[k]) <= dist + 1e-12
     np.testing.assert_allclose(saturate_in_heading_frame(nu[:, 7], phi, 1.5), out[:, 7])
     # P's velocity along the world x axis (the path), the heading 25 degrees off it (the
     # robot turns, P moves d_p w sideways): the world box gives v = cos(25 deg) U
@@ -528,3 +536,112 @@ def test_the_saturation_in_the_heading_frame_lets_v_reach_its_bound():
     demand = np.array([2.0, 0.0])
     assert heading @ saturate_in_heading_frame(demand, phi, 1.5) == pytest.approx(1.0)
     assert heading @ np.clip(demand, -1, 1) == pytest.approx(math.cos(phi))
+    # a robot that lags on a curve: twice the speed along, a turn across that fits; the turn
+    # is kept whole (scaling the demand onto the box halved it)
+    normal = np.array([-heading[1], heading[0]])
+    out = saturate_in_heading_frame(2.0 * heading + 0.8 * normal, phi, 1.5)
+    assert normal @ out == pytest.approx(0.8) and heading @ out == pytest.approx(1.0)
+
+
+def test_without_reverse_the_saturation_never_drives_backwards():
+    """reverse=False clips the along part to [0, 1] (v >= 0) and nothing else: the across
+    part and every demand with a forward part inside the box are as with reverse."""
+    rng = np.random.default_rng(13)
+    phi = rng.uniform(-math.pi, math.pi)
+    c, s = math.cos(phi), math.sin(phi)
+    along, across = rng.uniform(-3, 3, (2, 500))
+    nu = np.stack([c * along - s * across, s * along + c * across])
+    both = saturate_in_heading_frame(nu, phi, 1.5)
+    out = saturate_in_heading_frame(nu, phi, 1.5, reverse=False)
+    a, b = c * out[0] + s * out[1], -s * out[0] + c * out[1]
+    np.testing.assert_allclose(a, np.clip(along, 0.0, 1.0), atol=1e-12)
+    np.testing.assert_allclose(b, np.clip(across, -1.5, 1.5), atol=1e-12)
+    np.testing.assert_array_equal(out[:, along >= 0], both[:, along >= 0])
+    np.testing.assert_allclose(saturate_in_heading_frame(nu[:, 3], phi, 1.5, False),
+                               out[:, 3])
+
+
+def test_a_demand_behind_the_robot_becomes_a_turn_towards_it_of_the_same_size():
+    rng = np.random.default_rng(5)
+    phi = rng.uniform(-math.pi, math.pi, 300)
+    nu = rng.uniform(-3, 3, (2, 300))
+    nu[:, 0] = [-1.0, 0.0]                             # straight behind (phi[0] set to 0)
+    phi[0] = 0.0
+    for k in range(300):
+        c, s = math.cos(phi[k]), math.sin(phi[k])
+        out = drop_backward(nu[:, k], phi[k])
+        along, across = c * nu[0, k] + s * nu[1, k], -s * nu[0, k] + c * nu[1, k]
+        out_along, out_across = c * out[0] + s * out[1], -s * out[0] + c * out[1]
+        if along >= 0.0:
+            np.testing.assert_array_equal(out, nu[:, k])
+        else:
+            assert out_along == pytest.approx(0.0, abs=1e-12)
+            assert out_across == pytest.approx(math.copysign(math.hypot(along, across),
+                                                             across if across else 1.0))
+        sat = saturate_in_heading_frame(drop_backward(nu[:, k:k + 1], phi[k]), phi[k], 1.5)
+        assert c * sat[0, 0] + s * sat[1, 0] >= -1e-12
+        np.testing.assert_allclose(sat[:, 0], saturate_in_heading_frame(out, phi[k], 1.5),
+                                   atol=1e-12)
+    # the batch form (the BBO's candidates as columns) agrees column by column
+    batch = drop_backward(nu, 0.7)
+    for k in (0, 5, 77):
+        np.testing.assert_allclose(batch[:, k], drop_backward(nu[:, k], 0.7), atol=1e-15)
+
+
+def test_the_turn_side_holds_while_the_demand_stays_behind():
+    """Straight behind, tiny lateral parts of alternating sign (BBO noise) must not flip the
+    turn every step: the side chosen first holds until the demand is ahead again."""
+    side = 0.0
+    sides = []
+    for k in range(20):
+        nu = np.array([-0.5, 1e-4 * (-1) ** k])     # heading 0: behind, wobbling sideways
+        side = backward_side(nu, 0.0, side)
+        sides.append(side)
+    assert sides == [1.0] * 20                       # left (the first wobble was +)
+    assert backward_side(np.array([0.3, -0.2]), 0.0, side) == 0.0     # ahead: released
+    assert backward_side(np.array([-0.3, -0.2]), 0.0, 0.0) == -1.0    # its own side
+    assert backward_side(np.array([-0.3, 0.0]), 0.0, 0.0) == 1.0      # straight: left
+
+
+def _cusp(t):
+    """East at 0.2 m/s for 6 s, then back west along the same line: a reference that
+    doubles back on itself (the track law of Example 1 has such cusps)."""
+    t = np.asarray(t, dtype=float)
+    s = np.where(t < 6.0, 0.2 * t, 1.2 - 0.1 * (t - 6.0))
+    return np.stack([2.0 + s, 3.0 + 0.0 * s], axis=-1)
+
+
+@pytest.mark.parametrize('mode', ['forward', 'reverse', 'clip_only'])
+def test_at_a_cusp_the_robot_turns_in_place_instead_of_settling_backwards(mode, monkeypatch):
+    """The point P ahead of the axle cannot follow a reference that turns back: its lead
+    swings behind the robot. Forwards only (the default), the robot turns in place and
+    follows the path nose first. Allowed to reverse, it backs along the path with P
+    trailing, a stable wrong equilibrium 2 d_p off the path (what the robot of
+    test_integration_fpc hit). With v merely clipped at 0, a demand straight behind has
+    nothing across the heading: the robot stands still."""
+    limits = Limits()
+    cfg = dataclasses.replace(FPCConfig(), reverse=mode == 'reverse')
+    if mode == 'clip_only':
+        monkeypatch.setattr(fpc, 'drop_backward', lambda nu, heading, side=0.0: nu)
+    ctrl = FuzzyPredictiveController(cfg, limits)
+    commands = []
+    original = ctrl._command
+
+    def record(u, h):
+        cmd = original(u, h)
+        commands.append(cmd.copy())
+        return cmd
+
+    ctrl._command = record
+    errors, pose = simulate(ctrl, _cusp, np.array([2.0, 3.0, 0.0]), 1000, limits)
+    late = np.sqrt(np.mean(errors[-250:] ** 2))          # the last 5 s, heading west
+    facing_west = math.cos(pose[2]) < -0.9
+    if mode == 'forward':
+        assert min(c[0] for c in commands) >= 0.0
+        assert late < 0.03 and facing_west, (late, pose)
+    elif mode == 'reverse':
+        assert min(c[0] for c in commands) < -0.05
+        assert late > 0.1 and not facing_west, (late, pose)
+    else:
+        assert min(c[0] for c in commands) >= 0.0
+        assert late > 0.5 and not facing_west, (late, pose)

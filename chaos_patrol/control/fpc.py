@@ -43,10 +43,19 @@ the BBO tuning are :mod:`chaos_patrol.control.horizon` (section 5).
 * loop delay: the measured pose is predicted D ahead along the velocities the robot
   delivers for the commands already sent (:mod:`chaos_patrol.control.delay`: a Smith
   predictor with an online fit of delivered per commanded velocities);
-* saturation: u is scaled, direction kept, into |v| <= U along the heading and d_p |w| <=
-  d_p w_max across it (:func:`saturate_in_heading_frame`), in the applied control and in
-  BBO's candidates alike; METHOD's per-channel "saturate u at U" (``saturate_in_robot_frame:
-  false``) cut v whenever the robot turned;
+* saturation: u is clipped to 0 <= v <= U along the heading (``reverse``: |v| <= U) and,
+  on its own, to d_p |w| <= d_p w_max across it (:func:`saturate_in_heading_frame`), in
+  the applied control and in BBO's candidates alike; METHOD's per-channel "saturate u at
+  U" (``saturate_in_robot_frame: false``) cut v whenever the robot turned;
+* forward only (``reverse: false``, a deviation: METHOD's M(phi)^-1 gives any sign of v):
+  before the clip, a demand with a part against the heading is turned across it, its size
+  kept, to one side held until the demand is ahead again (:func:`drop_backward`,
+  :func:`backward_side`), in the applied control and in BBO's candidates. Where the
+  reference doubles back on itself (the cusps of the paper's track law) or turns by more
+  than 90 degrees, P's lead swings behind the robot; reversing there, the robot settled
+  driving backwards with P trailing, 2 d_p off the path (stable: the mirror of the forward
+  equilibrium), and never turned round. Clipping v at 0 alone leaves a demand straight
+  behind with nothing across: the robot stood still. Now it turns on the spot;
 * mapping (section 6): [v, w] = M(phi)^-1 [u_x, u_y], then :func:`limit_command`.
 
 Pure numpy; no ROS.
@@ -74,6 +83,12 @@ from chaos_patrol.control.horizon import HorizonPredictor, tune_population
 #: The patrol area assumed when neither the caller nor the configuration gives one
 #: (the default ReferenceConfig area) [x_min, y_min, x_max, y_max] [m].
 DEFAULT_AREA_M = (0.0, 0.0, 10.0, 10.0)
+
+#: Weight of the BBO cost's tie-break: the squared demand beyond the limits (the g bound and
+#: the saturation), in channel units. Clipped candidates that apply the same control cost
+#: the same, and which of them survives then hung on rounding (numpy against compiled sums);
+#: this weight is far below any cost difference that moves the control.
+TIE_BREAK = 1e-6
 
 
 @dataclass(frozen=True)
@@ -163,8 +178,12 @@ class FPCConfig:
                                        'false: with the commanded ones')
     saturate_in_robot_frame: bool = param(True, 'saturate u in the robot frame: |v| <= U '
                                           'along the heading, d_p |w| <= d_p w_max across '
-                                          'it, direction kept (false: at U per world axis, '
-                                          'x and y)')
+                                          'it, each clipped on its own (false: at U per '
+                                          'world axis, x and y)')
+    reverse: bool = param(False, 'let u drive the robot backwards (v < 0); false: v >= 0, '
+                          'a demand behind the robot turns it on the spot (a reference that '
+                          'doubles back, a corner sharper than 90 degrees: reversing there '
+                          'lost the corner, or settled driving backwards along the path)')
     offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
@@ -319,6 +338,7 @@ class FuzzyPredictiveController:
         self._dt = cfg.nominal_period_s
         self.horizon.set_step(self._dt)
         self._prev_cmd = np.zeros(2)
+        self._turn_side = 0.0       # reverse off: the side a demand behind is turned to
         self._phi = None
         self._lookahead_rows = 0
         self._preview = None
@@ -468,13 +488,18 @@ class FuzzyPredictiveController:
             f_bound = cfg.theta_f_bound
 
             robot_frame = cfg.saturate_in_robot_frame
+            forward = not cfg.reverse
+            side = self._turn_side
 
             def cost(g_values: np.ndarray) -> np.ndarray:
                 nu = np.maximum(g_values, -g_bound)    # np.clip without its overhead
                 np.minimum(nu, g_bound, out=nu)
                 nu += nu_fixed[:, None]
+                if forward:
+                    nu = drop_backward(nu, self._phi, side)
                 if robot_frame:
-                    nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
+                    nu = saturate_in_heading_frame(nu, self._phi, self._across_bound,
+                                                   cfg.reverse)
                 else:
                     np.minimum(nu, 1.0, out=nu)
                     np.maximum(nu, -1.0, out=nu)
@@ -482,7 +507,15 @@ class FuzzyPredictiveController:
                 err = Y[1:]
                 err -= target[:, :, None]
                 err *= err
-                return err.sum(axis=0)
+                total = err.sum(axis=0)
+                # candidates that differ only beyond the limits apply the same control and
+                # tie; the least demand beyond them wins (0 inside, so ties only move)
+                beyond = g_values + nu_fixed[:, None]
+                beyond -= nu
+                beyond *= beyond
+                beyond *= TIE_BREAK
+                total += beyond
+                return total
 
             self.population, _ = tune_population(self.bbo, self.population, xi_g, cost,
                                                  cfg.generations)
@@ -492,8 +525,13 @@ class FuzzyPredictiveController:
             u_p = np.minimum(np.maximum(np.einsum('cp,cp->c', self.population[:, 0], xi_g),
                                         -g_bound), g_bound)
         nu = u_p + nu_fixed
+        if not cfg.reverse:
+            # a demand behind the robot turns it on the spot, to one side until it is ahead
+            # again (each step's own side would chatter where the demand is straight behind)
+            self._turn_side = backward_side(nu, self._phi, self._turn_side)
+            nu = drop_backward(nu, self._phi, self._turn_side)
         if cfg.saturate_in_robot_frame:
-            nu = saturate_in_heading_frame(nu, self._phi, self._across_bound)
+            nu = saturate_in_heading_frame(nu, self._phi, self._across_bound, cfg.reverse)
         else:
             nu = np.minimum(np.maximum(nu, -1.0), 1.0)
         self.u_feed_forward = nu_ff * self.u_bound
@@ -528,28 +566,92 @@ class FuzzyPredictiveController:
         else:
             c, s = math.cos(self._phi), math.sin(self._phi)
             d = self.config.offset_m
-            raw = np.array([c * u[0] + s * u[1], (-s * u[0] + c * u[1]) / d])
+            v = c * u[0] + s * u[1]
+            if not self.config.reverse:
+                v = max(v, 0.0)       # (u has no backward part: this is rounding only)
+            raw = np.array([v, (-s * u[0] + c * u[1]) / d])
         cmd = limit_command(raw, self._prev_cmd, self.limits, h)
         self._prev_cmd = cmd
         return cmd
 
 
-def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.0
-                              ) -> np.ndarray:
-    """Scale the channel control nu (2, ...) (u / U, world x and y; columns are candidates)
-    into |along the heading| <= 1 and |across it| <= ``across``, keeping its direction.
+def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.0,
+                              reverse: bool = True) -> np.ndarray:
+    """Clip the channel control nu (2, ...) (u / U, world x and y; columns are candidates)
+    to |along the heading| <= 1 (0 <= along <= 1 without ``reverse``) and |across it| <=
+    ``across``, each part on its own.
 
     The along part of P's velocity is v itself (section 6: v = cos(phi) u_x + sin(phi)
     u_y) and the across part d_p w, so this box is the limits' own shape (``across`` = d_p
-    w_max / U). A box on the world axes, METHOD's "saturate u at U" per channel, cut v by the
+    w_max / U), and clipping each part is the nearest point of it: v and w are separate
+    actuators. A box on the world axes, METHOD's "saturate u at U" per channel, cut v by the
     cosine of the angle between the heading and P's velocity, which a turning robot has (P
     moves d_p w sideways): with a weak wheel the robot turns against its bias all the time
-    and never reached v_max.
+    and never reached v_max. Scaling the demand as a whole onto the box (direction kept, the
+    previous rule) cut the turn whenever v saturated: a robot lagging behind on a curve, or
+    one whose weak wheel needs a hard turn, drifted to the outside while it sped up. Without
+    ``reverse`` the robot never backs up: at a corner sharper than 90 degrees the lead of P
+    swings round against the heading, and with v < 0 the robot reversed out of the corner
+    and lagged behind it (the held-out check, docs/evaluation.md).
     """
     c, s = math.cos(heading), math.sin(heading)
-    # along and across / across in one product, then the larger of the two per column
-    size = np.abs(np.array([[c, s], [-s / across, c / across]]) @ nu).max(axis=0)
-    return nu / np.maximum(size, 1.0)
+    rot = np.array([[c, s], [-s, c]])
+    frame = rot @ nu                                # along, across
+    high, low = _box(float(across), bool(reverse), np.ndim(nu))
+    clipped = np.minimum(frame, high)
+    np.maximum(clipped, low, out=clipped)
+    clipped -= frame            # what the clip removed: exactly 0 inside the box, so nu
+    out = rot.T @ clipped       # is returned unchanged there
+    out += nu
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _box(across: float, reverse: bool, ndim: int) -> tuple[np.ndarray, np.ndarray]:
+    """The upper and lower corners of :func:`saturate_in_heading_frame`'s box, shaped to
+    broadcast over the columns (cached, read-only)."""
+    shape = (2,) + (1,) * (ndim - 1)
+    high = np.array([1.0, across]).reshape(shape)
+    low = np.array([-1.0 if reverse else 0.0, -across]).reshape(shape)
+    for corner in (high, low):
+        corner.setflags(write=False)
+    return high, low
+
+
+def drop_backward(nu: np.ndarray, heading: float, side: float = 0.0) -> np.ndarray:
+    """The channel control nu (2, ...) turned so that it has no part against the heading.
+
+    P's velocity along the heading is v and across it d_p w (section 6). A demand with a
+    backward part (v < 0) is turned across the heading, keeping its size: to ``side`` (+1
+    left, -1 right), or with ``side`` 0 to the side it lies on (left when straight behind).
+    The robot then turns towards it on the spot instead of reversing. A unicycle steered by
+    a point ahead of its axle is stable driving forwards; driving backwards the point
+    trails and the robot settles facing the wrong way, a second equilibrium that a
+    reference doubling back on itself leads into.
+    """
+    c, s = math.cos(heading), math.sin(heading)
+    along = c * nu[0] + s * nu[1]
+    if np.ndim(along) == 0 and along >= 0.0:
+        return nu
+    across = -s * nu[0] + c * nu[1]
+    back = along < 0.0
+    sign = side if side else np.where(across >= 0.0, 1.0, -1.0)
+    turned = sign * np.hypot(along, across)
+    along = np.where(back, 0.0, along)
+    across = np.where(back, turned, across)
+    return np.stack([c * along - s * across, s * along + c * across])
+
+
+def backward_side(nu: np.ndarray, heading: float, side: float) -> float:
+    """The side (+1 left, -1 right; 0 none) a demand nu (2,) behind the robot is turned to:
+    ``side`` while the demand stays behind, else its own side (left when straight behind);
+    0 once it is not behind."""
+    c, s = math.cos(heading), math.sin(heading)
+    if c * nu[0] + s * nu[1] >= 0.0:
+        return 0.0
+    if side:
+        return side
+    return 1.0 if -s * nu[0] + c * nu[1] >= 0.0 else -1.0
 
 
 def shift_preview(preview: np.ndarray, shift_rows: float, n_rows: int) -> np.ndarray:
@@ -683,5 +785,6 @@ def _chord_rows(past_rows: int, n_rows: int, last: int) -> tuple[np.ndarray, np.
 
 
 __all__ = ['DEFAULT_AREA_M', 'FPCConfig', 'FuzzyPredictiveController',
-           'lead_reference_centred', 'position_inputs', 'saturate_in_heading_frame',
+           'backward_side', 'drop_backward', 'lead_reference_centred', 'position_inputs',
+           'saturate_in_heading_frame',
            'shift_preview']
