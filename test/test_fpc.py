@@ -544,8 +544,9 @@ def test_the_saturation_in_the_heading_frame_lets_v_reach_its_bound():
 
 
 def test_without_reverse_the_saturation_never_drives_backwards():
-    """reverse=False clips the along part to [0, 1] (v >= 0) and nothing else: the across
-    part and every demand with a forward part inside the box are as with reverse."""
+    """reverse=False: a demand with a forward part is clipped as with reverse (exactly); one
+    with a backward part is turned across the heading (its size kept, to its own side), then
+    clipped: along 0, across the clipped turned size."""
     rng = np.random.default_rng(13)
     phi = rng.uniform(-math.pi, math.pi)
     c, s = math.cos(phi), math.sin(phi)
@@ -554,8 +555,10 @@ def test_without_reverse_the_saturation_never_drives_backwards():
     both = saturate_in_heading_frame(nu, phi, 1.5)
     out = saturate_in_heading_frame(nu, phi, 1.5, reverse=False)
     a, b = c * out[0] + s * out[1], -s * out[0] + c * out[1]
+    turned = np.where(across >= 0, 1.0, -1.0) * np.hypot(along, across)
     np.testing.assert_allclose(a, np.clip(along, 0.0, 1.0), atol=1e-12)
-    np.testing.assert_allclose(b, np.clip(across, -1.5, 1.5), atol=1e-12)
+    np.testing.assert_allclose(b, np.clip(np.where(along < 0, turned, across), -1.5, 1.5),
+                               atol=1e-12)
     np.testing.assert_array_equal(out[:, along >= 0], both[:, along >= 0])
     np.testing.assert_allclose(saturate_in_heading_frame(nu[:, 3], phi, 1.5, False),
                                out[:, 3])
@@ -586,6 +589,19 @@ def test_a_demand_behind_the_robot_becomes_a_turn_towards_it_of_the_same_size():
     batch = drop_backward(nu, 0.7)
     for k in (0, 5, 77):
         np.testing.assert_allclose(batch[:, k], drop_backward(nu[:, k], 0.7), atol=1e-15)
+
+
+def test_the_heading_frame_clip_turns_a_demand_behind_as_drop_backward_does():
+    rng = np.random.default_rng(21)
+    for trial in range(50):
+        phi = float(rng.uniform(-math.pi, math.pi))
+        nu = rng.uniform(-3, 3, (2, 40))
+        side = [0.0, 1.0, -1.0][trial % 3]
+        got = saturate_in_heading_frame(nu, phi, 1.5, False, side)
+        want = saturate_in_heading_frame(drop_backward(nu, phi, side), phi, 1.5, False)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(saturate_in_heading_frame(nu[:, 5], phi, 1.5, False, side),
+                                   got[:, 5], rtol=1e-12, atol=1e-14)
 
 
 def test_the_turn_side_holds_while_the_demand_stays_behind():
@@ -621,8 +637,13 @@ def test_at_a_cusp_the_robot_turns_in_place_instead_of_settling_backwards(mode, 
     nothing across the heading: the robot stands still."""
     limits = Limits()
     cfg = dataclasses.replace(FPCConfig(), reverse=mode == 'reverse')
-    if mode == 'clip_only':
-        monkeypatch.setattr(fpc, 'drop_backward', lambda nu, heading, side=0.0: nu)
+    if mode == 'clip_only':            # v clipped at 0, nothing turned
+        def clip_only(nu, heading, across=1.0, reverse=True, side=0.0):
+            c, s = math.cos(heading), math.sin(heading)
+            a = np.clip(c * nu[0] + s * nu[1], 0.0, 1.0)
+            b = np.clip(-s * nu[0] + c * nu[1], -across, across)
+            return np.stack([c * a - s * b, s * a + c * b])
+        monkeypatch.setattr(fpc, 'saturate_in_heading_frame', clip_only)
     ctrl = FuzzyPredictiveController(cfg, limits)
     commands = []
     original = ctrl._command

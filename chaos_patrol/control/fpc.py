@@ -495,12 +495,12 @@ class FuzzyPredictiveController:
                 nu = np.maximum(g_values, -g_bound)    # np.clip without its overhead
                 np.minimum(nu, g_bound, out=nu)
                 nu += nu_fixed[:, None]
-                if forward:
-                    nu = drop_backward(nu, self._phi, side)
-                if robot_frame:
+                if robot_frame:      # (turns a demand behind as drop_backward does)
                     nu = saturate_in_heading_frame(nu, self._phi, self._across_bound,
-                                                   cfg.reverse)
+                                                   cfg.reverse, side)
                 else:
+                    if forward:
+                        nu = drop_backward(nu, self._phi, side)
                     np.minimum(nu, 1.0, out=nu)
                     np.maximum(nu, -1.0, out=nu)
                 Y = self.horizon.predict(xi_hat, f0, nu, f_bound)
@@ -529,10 +529,12 @@ class FuzzyPredictiveController:
             # a demand behind the robot turns it on the spot, to one side until it is ahead
             # again (each step's own side would chatter where the demand is straight behind)
             self._turn_side = backward_side(nu, self._phi, self._turn_side)
-            nu = drop_backward(nu, self._phi, self._turn_side)
         if cfg.saturate_in_robot_frame:
-            nu = saturate_in_heading_frame(nu, self._phi, self._across_bound, cfg.reverse)
+            nu = saturate_in_heading_frame(nu, self._phi, self._across_bound, cfg.reverse,
+                                           self._turn_side)
         else:
+            if not cfg.reverse:
+                nu = drop_backward(nu, self._phi, self._turn_side)
             nu = np.minimum(np.maximum(nu, -1.0), 1.0)
         self.u_feed_forward = nu_ff * self.u_bound
         self.u_predictive = u_p * self.u_bound
@@ -576,7 +578,7 @@ class FuzzyPredictiveController:
 
 
 def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.0,
-                              reverse: bool = True) -> np.ndarray:
+                              reverse: bool = True, side: float = 0.0) -> np.ndarray:
     """Clip the channel control nu (2, ...) (u / U, world x and y; columns are candidates)
     to |along the heading| <= 1 (0 <= along <= 1 without ``reverse``) and |across it| <=
     ``across``, each part on its own.
@@ -592,13 +594,22 @@ def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.
     one whose weak wheel needs a hard turn, drifted to the outside while it sped up. Without
     ``reverse`` the robot never backs up: at a corner sharper than 90 degrees the lead of P
     swings round against the heading, and with v < 0 the robot reversed out of the corner
-    and lagged behind it (the held-out check, docs/evaluation.md).
+    and lagged behind it (the held-out check, docs/evaluation.md). Without ``reverse`` a
+    demand with a backward part is first turned across the heading to ``side``, as
+    :func:`drop_backward` does (here in the heading frame, one rotation for both).
     """
     c, s = math.cos(heading), math.sin(heading)
     rot = np.array([[c, s], [-s, c]])
     frame = rot @ nu                                # along, across
     high, low = _box(float(across), bool(reverse), np.ndim(nu))
-    clipped = np.minimum(frame, high)
+    target = frame
+    if not reverse and frame[0].min() < 0.0:
+        along, lateral = frame
+        back = along < 0.0
+        sign = side if side else np.where(lateral >= 0.0, 1.0, -1.0)
+        target = np.stack([np.where(back, 0.0, along),
+                           np.where(back, sign * np.hypot(along, lateral), lateral)])
+    clipped = np.minimum(target, high)
     np.maximum(clipped, low, out=clipped)
     clipped -= frame            # what the clip removed: exactly 0 inside the box, so nu
     out = rot.T @ clipped       # is returned unchanged there
@@ -631,7 +642,7 @@ def drop_backward(nu: np.ndarray, heading: float, side: float = 0.0) -> np.ndarr
     """
     c, s = math.cos(heading), math.sin(heading)
     along = c * nu[0] + s * nu[1]
-    if np.ndim(along) == 0 and along >= 0.0:
+    if along.min() >= 0.0:          # nothing behind (one reduction: the usual case)
         return nu
     across = -s * nu[0] + c * nu[1]
     back = along < 0.0
