@@ -152,17 +152,22 @@ def test_the_shipped_tracking_scenarios():
     assert held.first_seed >= sc.first_seed + sc.seeds   # other paths, other robots
 
 
+def _heldout_cell(condition: str, reference: str, seed: int):
+    """One noise-free t3fpc run of a held-out cell: the run and its metrics."""
+    held = load_scenario(SCENARIOS / 'tracking_heldout.yaml')
+    sc = held.at({c.name: c for c in held.condition_list}[condition])
+    ref = {r.name: r for r in sc.references}[reference]
+    run = run_closed_loop(sc, ref, seed, 0.0, 't3fpc')
+    return run, metrics.run_metrics(run, sc.settle_s, sc.divergence_error_m)
+
+
 def test_t3fpc_keeps_turning_when_a_weak_wheel_saturates_its_speed():
     # the held-out cell that showed it (3:2 lissajous, the left wheel at 50 % from 6 s,
     # seed 100): the robot needs a hard turn against the wheel while it lags at v_max.
     # Scaling the demand onto the box as a whole cut the turn with the speed, the robot
     # drifted outwards without bound (120.8 mm, growing to 200); clipping along and across
     # each on its own keeps the turn (71.2 mm, pure pursuit 87.3)
-    held = load_scenario(SCENARIOS / 'tracking_heldout.yaml')
-    sc = held.at({c.name: c for c in held.condition_list}['weak_left'])
-    ref = {r.name: r for r in sc.references}['lissajous32_large']
-    run = run_closed_loop(sc, ref, 100, 0.0, 't3fpc')
-    out = metrics.run_metrics(run, sc.settle_s, sc.divergence_error_m)
+    run, out = _heldout_cell('weak_left', 'lissajous32_large', 100)
     assert out['rmse_m'] < 0.095 and out['max_error_m'] < 0.15, out
 
 
@@ -171,11 +176,7 @@ def test_t3fpc_takes_a_sharp_corner_forwards():
     # at the corner the lead of P swings round against the heading; with v < 0 allowed the
     # robot reversed (v -0.19 m/s), lost the corner and lagged (51.2 mm, peak 149, the
     # governor slowed the path to progress 0.89); forwards only it takes it (18.4 mm)
-    held = load_scenario(SCENARIOS / 'tracking_heldout.yaml')
-    sc = held.at({c.name: c for c in held.condition_list}['delay150'])
-    ref = {r.name: r for r in sc.references}['triangle']
-    run = run_closed_loop(sc, ref, 101, 0.0, 't3fpc')
-    out = metrics.run_metrics(run, sc.settle_s, sc.divergence_error_m)
+    run, out = _heldout_cell('delay150', 'triangle', 101)
     assert out['rmse_m'] < 0.03 and out['progress'] > 0.95, out
     assert np.nanmin(run.command[:, 0]) > -1e-12         # never backwards (to rounding)
 

@@ -570,7 +570,7 @@ class FuzzyPredictiveController:
             d = self.config.offset_m
             v = c * u[0] + s * u[1]
             if not self.config.reverse:
-                v = max(v, 0.0)       # (u has no backward part: this is rounding only)
+                v = max(v, 0.0)       # (rounding; the world-axis box can leave a bit)
             raw = np.array([v, (-s * u[0] + c * u[1]) / d])
         cmd = limit_command(raw, self._prev_cmd, self.limits, h)
         self._prev_cmd = cmd
@@ -604,11 +604,7 @@ def saturate_in_heading_frame(nu: np.ndarray, heading: float, across: float = 1.
     high, low = _box(float(across), bool(reverse), np.ndim(nu))
     target = frame
     if not reverse and frame[0].min() < 0.0:
-        along, lateral = frame
-        back = along < 0.0
-        sign = side if side else np.where(lateral >= 0.0, 1.0, -1.0)
-        target = np.stack([np.where(back, 0.0, along),
-                           np.where(back, sign * np.hypot(along, lateral), lateral)])
+        target = np.stack(_turn_backward(frame[0], frame[1], side))
     clipped = np.minimum(target, high)
     np.maximum(clipped, low, out=clipped)
     clipped -= frame            # what the clip removed: exactly 0 inside the box, so nu
@@ -644,13 +640,17 @@ def drop_backward(nu: np.ndarray, heading: float, side: float = 0.0) -> np.ndarr
     along = c * nu[0] + s * nu[1]
     if along.min() >= 0.0:          # nothing behind (one reduction: the usual case)
         return nu
-    across = -s * nu[0] + c * nu[1]
+    along, across = _turn_backward(along, -s * nu[0] + c * nu[1], side)
+    return np.stack([c * along - s * across, s * along + c * across])
+
+
+def _turn_backward(along, across, side: float):
+    """Heading-frame parts (along, across) with every backward demand turned across the
+    heading, its size kept, to ``side`` (0: its own side, left when straight behind)."""
     back = along < 0.0
     sign = side if side else np.where(across >= 0.0, 1.0, -1.0)
-    turned = sign * np.hypot(along, across)
-    along = np.where(back, 0.0, along)
-    across = np.where(back, turned, across)
-    return np.stack([c * along - s * across, s * along + c * across])
+    return (np.where(back, 0.0, along),
+            np.where(back, sign * np.hypot(along, across), across))
 
 
 def backward_side(nu: np.ndarray, heading: float, side: float) -> float:
