@@ -233,7 +233,9 @@ def test_the_controller_steps_as_with_the_previous_implementation(monkeypatch, f
             meas[:] = np.nan
         cmd = new.step(meas, preview, DT)
         with monkeypatch.context() as patch:
-            patch.setattr(fpc, 'tune_population', old_tune_population)
+            # (the controller's cost may skip the padding columns: the oracle scores all)
+            patch.setattr(fpc, 'tune_population',
+                          lambda *args, partial_cost=False: old_tune_population(*args))
             patch.setattr(fpc, 'lead_reference_centred', old_lead_reference_centred)
             patch.setattr(fpc, 'shift_preview', old_shift_preview)
             expected = old.step(meas, preview, DT)

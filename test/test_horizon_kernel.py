@@ -92,6 +92,77 @@ def test_the_kernel_predicts_what_the_numpy_path_predicts(kind, n, delay, half_w
         assert seen == {True}            # MFs narrower than 2 always clip
 
 
+@pytest.mark.parametrize('kind', ['t3', 't2'])
+def test_the_kernel_cost_is_the_numpy_cost_and_skips_only_the_unused_rows(kind):
+    """tracking_cost: the kernel's costs against the numpy path's (the same expression on
+    the numpy prediction), and with ``used`` the rows it keeps are the full batch's to the
+    bit while the rest cost 0 (the prediction's rows beyond it hold y0)."""
+    rng = np.random.default_rng(19)
+    fls = IntervalType3FLS() if kind == 't3' else IntervalType2FLS()
+    fast, oracle = twins(fls, 0.95, 10, 5, DT, np.array([0.2, -0.3]), 1.2)
+    worst = 0.0
+    for trial in range(8):
+        theta = rng.uniform(-1.0, 1.0, (2, fls.n_params))
+        hist = np.array([0.2, -0.3])[:, None] + rng.uniform(-1.5, 1.5, (2, 16))
+        memb = oracle.memberships(hist)
+        for model in (fast, oracle):
+            model.prepare(theta, memb)
+        M = (1, 5, 23, 40)[trial % 4]
+        demand = rng.uniform(-1.5, 1.5, (2, M))
+        nu = np.clip(demand, -1.0, 1.0)
+        target = rng.uniform(-1.0, 1.0, (10, 2))
+        f0 = rng.uniform(-0.5, 0.5, 2)
+        for f_bound in (math.inf, 0.05):
+            args = (hist[:, 0], f0, nu, target, f_bound, demand, 1e-3)
+            got = fast.tracking_cost(*args)
+            want = oracle.tracking_cost(*args)
+            Y = oracle.predict(hist[:, 0], f0, nu, f_bound)
+            by_hand = ((Y[1:] - target[:, :, None]) ** 2).sum(axis=0) + 1e-3 * (demand - nu) ** 2
+            np.testing.assert_allclose(want, by_hand, rtol=1e-13)
+            worst = max(worst, float(np.max(np.abs(got - want) / (1.0 + np.abs(want)))))
+            used = np.array([M, rng.integers(0, M + 1)])
+            part = fast.tracking_cost(*args, used)
+            for c in range(2):
+                np.testing.assert_array_equal(part[c, :used[c]], got[c, :used[c]])
+                np.testing.assert_array_equal(part[c, used[c]:], 0.0)
+            Yp = fast.predict(hist[:, 0], f0, nu, f_bound, used)
+            Yf = fast.predict(hist[:, 0], f0, nu, f_bound)
+            np.testing.assert_array_equal(Yp[:, 1, :used[1]], Yf[:, 1, :used[1]])
+            np.testing.assert_array_equal(Yp[:, 1, used[1]:], hist[1, 0])
+            np.testing.assert_array_equal(Yp[:, 0], Yf[:, 0])
+    assert worst < 1e-12
+
+
+def test_a_partial_cost_is_never_read_beyond_the_used_columns():
+    """tune_population(partial_cost=True): a cost that is cheapest in the padding columns
+    it was told are unused gives the tuning of the full cost, exactly."""
+    rng = np.random.default_rng(23)
+    C, N, P = 2, 20, 64
+    population = rng.uniform(-0.5, 0.5, (C, N, P))
+    xi_g = rng.dirichlet(np.ones(P), size=C)
+    target = rng.uniform(-0.2, 0.2, (C, 1))
+    calls = []
+
+    def cost(g, used=None):
+        out = (g - target) ** 2
+        if used is not None:
+            calls.append(used.copy())
+            for c in range(C):
+                out[c, used[c]:] = -1.0                 # would win if it were read
+        return out
+
+    def run(partial):
+        bbo = BBO(N, -1.0, 1.0, 0.5, 0.2, 0.3, np.random.default_rng(5))
+        return tune_population(bbo, population, xi_g, cost, 3, partial_cost=partial)
+
+    want = run(False)
+    got = run(True)
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+    assert len(calls) == 3 and np.all(calls[0] > N)
+    assert any(np.any(used < max(used)) for used in calls)     # some padding was skipped
+
+
 def test_a_non_finite_control_spoils_only_its_own_channel_and_row():
     """The numpy path's block-diagonal products also spread a NaN of one channel's control
     to the other channel's prediction of that row (0 times NaN); the kernel keeps the

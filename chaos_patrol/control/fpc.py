@@ -491,7 +491,7 @@ class FuzzyPredictiveController:
             forward = not cfg.reverse
             side = self._turn_side
 
-            def cost(g_values: np.ndarray) -> np.ndarray:
+            def cost(g_values: np.ndarray, used=None) -> np.ndarray:
                 nu = np.maximum(g_values, -g_bound)    # np.clip without its overhead
                 np.minimum(nu, g_bound, out=nu)
                 nu += nu_fixed[:, None]
@@ -503,22 +503,14 @@ class FuzzyPredictiveController:
                         nu = drop_backward(nu, self._phi, side)
                     np.minimum(nu, 1.0, out=nu)
                     np.maximum(nu, -1.0, out=nu)
-                Y = self.horizon.predict(xi_hat, f0, nu, f_bound)
-                err = Y[1:]
-                err -= target[:, :, None]
-                err *= err
-                total = err.sum(axis=0)
                 # candidates that differ only beyond the limits apply the same control and
                 # tie; the least demand beyond them wins (0 inside, so ties only move)
-                beyond = g_values + nu_fixed[:, None]
-                beyond -= nu
-                beyond *= beyond
-                beyond *= TIE_BREAK
-                total += beyond
-                return total
+                return self.horizon.tracking_cost(xi_hat, f0, nu, target, f_bound,
+                                                  g_values + nu_fixed[:, None], TIE_BREAK,
+                                                  used)
 
             self.population, _ = tune_population(self.bbo, self.population, xi_g, cost,
-                                                 cfg.generations)
+                                                 cfg.generations, partial_cost=True)
         if cfg.predictive_part == 'off':
             u_p = np.zeros(2)
         else:

@@ -144,6 +144,8 @@ class HorizonPredictor:
             self.prepare(np.zeros((C, fls.n_params)),
                          np.zeros((C, (N_INPUTS - 1) * self.delay + 1, 2, K_full)))
             self.predict(np.zeros(C), np.zeros(C), np.zeros((C, 1)))
+            self.tracking_cost(np.zeros(C), np.zeros(C), np.zeros((C, 1)),
+                               np.zeros((n, C)), demand=np.zeros((C, 1)))
 
     def set_step(self, h: float) -> None:
         """Set the step h [s] of the ABM tables."""
@@ -295,7 +297,7 @@ class HorizonPredictor:
         return plan
 
     def predict(self, y0: np.ndarray, f0: np.ndarray, nu: np.ndarray,
-                f_bound: float = math.inf) -> np.ndarray:
+                f_bound: float = math.inf, used=None) -> np.ndarray:
         """Predicted xi_hat over the horizon for every held control.
 
         Parameters
@@ -307,27 +309,92 @@ class HorizonPredictor:
         f_bound : float
             A bound of |f| (e.g. the projection bound of theta_f); lets the prediction skip
             input clipping when no predicted value can leave the input range.
+        used : ndarray of int, shape (C,), optional
+            Only the first ``used[c]`` rows of channel c are needed: the compiled kernel
+            leaves the others at y0 (the numpy path predicts every row).
 
         Returns
         -------
         ndarray, shape (pi + 1, C, M); row 0 = y0.
         """
         C, M = nu.shape
-        # no clipping needed when no predicted value can leave the inputs' range (a NaN
-        # reach fails every comparison, so it clips)
-        reach = (f_bound + float(np.abs(nu).max())) * self._reach
-        clip = not (self.fls.mf_half_width >= 2.0
-                    and all(lo < y - reach and y + reach < hi
-                            for y, lo, hi in zip(y0.tolist(), self._ylo, self._yhi)))
+        clip = self._clip(y0, nu, f_bound)
         if self._kernel is not None:
             out = np.empty((self.n_steps + 1, C, M))
-            as_rows = np.ascontiguousarray
-            self._kernel.predict_rows(
-                self._pred, self._corr, self._kernel_gain, self.offset,
+            self._kernel.predict_rows(*self._kernel_args(clip, y0, f0, nu), out,
+                                      self._used(used, C, M))
+            return out
+        return self._predict_numpy(y0, f0, nu, clip)
+
+    def tracking_cost(self, y0: np.ndarray, f0: np.ndarray, nu: np.ndarray,
+                      target: np.ndarray, f_bound: float = math.inf, demand=None,
+                      tie: float = 0.0, used=None) -> np.ndarray:
+        """The BBO cost of every held control: the squared error of the prediction against
+        ``target`` summed over the horizon, plus ``tie (demand - nu)^2``.
+
+        Parameters
+        ----------
+        y0, f0, nu, f_bound, used
+            As :meth:`predict`; rows that ``used`` leaves out cost 0 (compiled kernel).
+        target : ndarray, shape (pi, C)
+            The reference of steps 1..pi.
+        demand : ndarray, shape (C, M), optional
+            The control each row asks for before it was saturated to ``nu`` (a tie-break
+            between rows that apply the same control); None adds nothing.
+        tie : float
+            Weight of the squared demand beyond the saturation.
+
+        Returns
+        -------
+        ndarray, shape (C, M)
+        """
+        C, M = nu.shape
+        clip = self._clip(y0, nu, f_bound)
+        if self._kernel is not None:
+            cost = np.empty((C, M))
+            self._kernel.score_rows(*self._kernel_args(clip, y0, f0, nu),
+                                    self._used(used, C, M),
+                                    np.ascontiguousarray(target, dtype=float),
+                                    np.ascontiguousarray(nu if demand is None else demand,
+                                                         dtype=float),
+                                    float(tie) if demand is not None else 0.0, cost)
+            return cost
+        err = self._predict_numpy(y0, f0, nu, clip)[1:]
+        err -= target[:, :, None]
+        err *= err
+        total = err.sum(axis=0)
+        if demand is not None:
+            beyond = demand - nu
+            beyond *= beyond
+            beyond *= tie
+            total += beyond
+        return total
+
+    def _clip(self, y0: np.ndarray, nu: np.ndarray, f_bound: float) -> bool:
+        """Whether the inputs must be clipped: no clipping is needed when no predicted value
+        can leave the inputs' range (a NaN reach fails every comparison, so it clips)."""
+        reach = (f_bound + float(np.abs(nu).max())) * self._reach
+        return not (self.fls.mf_half_width >= 2.0
+                    and all(lo < y - reach and y + reach < hi
+                            for y, lo, hi in zip(y0.tolist(), self._ylo, self._yhi)))
+
+    def _kernel_args(self, clip: bool, y0, f0, nu) -> tuple:
+        as_rows = np.ascontiguousarray
+        return (self._pred, self._corr, self._kernel_gain, self.offset,
                 self._kernel_exponents, _TINY, self.fls._d_max, clip, self._kernel_vary,
                 self.delay, self._kernel_num, self._kernel_den, as_rows(y0, dtype=float),
-                as_rows(f0, dtype=float), as_rows(nu, dtype=float), out)
-            return out
+                as_rows(f0, dtype=float), as_rows(nu, dtype=float))
+
+    @staticmethod
+    def _used(used, C: int, M: int) -> np.ndarray:
+        if used is None:
+            return np.full(C, M, dtype=np.int64)
+        return np.ascontiguousarray(used, dtype=np.int64)
+
+    def _predict_numpy(self, y0: np.ndarray, f0: np.ndarray, nu: np.ndarray,
+                       clip: bool) -> np.ndarray:
+        """The numpy path of :meth:`predict` (the kernels' oracle)."""
+        C, M = nu.shape
         S = (self.n_steps + 1) * self.n_values
         ext, flat, R, passes, lv, lv_num, lv_den, last_rows = self._plan(M)
         ext[:, :S] = 0.0
@@ -383,7 +450,8 @@ _KERNEL = None
 
 
 def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
-                    generations: int) -> tuple[np.ndarray, np.ndarray]:
+                    generations: int, partial_cost: bool = False
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """Warm-started BBO of one control step (METHOD.md section 5).
 
     The stored population is sorted best first from the previous step, so the rates of the
@@ -400,20 +468,26 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
         Regressor of g at X_g(t): a row's output is ``P_j @ xi_g``.
     cost : callable, g values (C, M) -> costs (C, M)
     generations : int
+    partial_cost : bool
+        The cost takes a second argument, ``used`` (C,) ints: only the first ``used[c]``
+        columns of channel c are read (the padding after them may cost anything finite).
+        The compiled path passes it; the numpy path calls ``cost(values)``.
 
     Returns
     -------
     population (sorted best first) and its costs (C, N).
     """
-    xi = xi_g[:, :, None]
-    values = (population @ xi)[..., 0]                              # (C, N)
     if generations == 0:
+        values = (population @ xi_g[:, :, None])[..., 0]            # (C, N)
         return sort_population(population, _finite(cost(values)))
-    C, N = values.shape
+    C, N = population.shape[:2]
     quantum = -(-N // 8)
     kernels = load_kernels()[0]
     if kernels is not None:
-        return _tune_compiled(kernels, bbo, population, xi_g, cost, generations, quantum)
+        return _tune_compiled(kernels, bbo, population, xi_g, cost, generations, quantum,
+                              partial_cost)
+    xi = xi_g[:, :, None]
+    values = (population @ xi)[..., 0]                              # (C, N)
     channel = _row_index(C)
     pop, pcost = population, None
     for _ in range(generations):
@@ -443,7 +517,8 @@ def tune_population(bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
 
 
 def _tune_compiled(kernels, bbo: BBO, population: np.ndarray, xi_g: np.ndarray, cost,
-                   generations: int, quantum: int) -> tuple[np.ndarray, np.ndarray]:
+                   generations: int, quantum: int, partial_cost: bool
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """The generations of :func:`tune_population` with the candidates, the choice of the
     rows to score and the selection compiled (the random draws and the cost stay here).
 
@@ -456,11 +531,15 @@ def _tune_compiled(kernels, bbo: BBO, population: np.ndarray, xi_g: np.ndarray, 
     xi = np.ascontiguousarray(xi_g, dtype=float)
     values = np.empty((C, N))
     kernels.g_values(pop, xi, values)
-    sigma = np.array(np.broadcast_to(bbo.mutation_sigma, (D,)), dtype=float)   # writable
+    sigma = bbo.mutation_sigma
+    if not (isinstance(sigma, np.ndarray) and sigma.shape == (D,) and sigma.dtype == float
+            and sigma.flags.c_contiguous and sigma.flags.writeable):
+        sigma = np.array(np.broadcast_to(sigma, (D,)), dtype=float)     # (writable)
     cand = np.empty_like(pop)
     changed = np.empty((C, N), dtype=bool)
     rows = np.empty((C, N), dtype=np.int64)
     cand_values = np.empty((C, N))
+    counts = np.empty(C, dtype=np.int64)
     pcost = None
     for _ in range(generations):
         draws = bbo.draws(pop.shape)
@@ -468,12 +547,16 @@ def _tune_compiled(kernels, bbo: BBO, population: np.ndarray, xi_g: np.ndarray, 
                                    np.ascontiguousarray(draws.noise, dtype=float),
                                    bbo.immigration, bbo.cdf, bbo.eta, bbo.mutation_rate,
                                    sigma, bbo.low, bbo.high, xi, quantum, cand, changed,
-                                   rows, cand_values)
+                                   rows, cand_values, counts)
         if pcost is None:
-            c = _finite(cost(np.concatenate([values, cand_values[:, :k]], axis=1)))
+            both = np.concatenate([values, cand_values[:, :k]], axis=1)
+            c = _finite(cost(both, counts + N) if partial_cost else cost(both))
             pcost, scored = c[:, :N], c[:, N:]
+        elif k:
+            batch = cand_values[:, :k].copy()
+            scored = _finite(cost(batch, counts) if partial_cost else cost(batch))
         else:
-            scored = _finite(cost(cand_values[:, :k].copy())) if k else cand_values[:, :0]
+            scored = cand_values[:, :0]
         new_pop, new_cost = np.empty_like(pop), np.empty((C, N))
         kernels.bbo_select(pop, np.ascontiguousarray(pcost), cand, changed,
                            np.ascontiguousarray(rows[:, :k]), np.ascontiguousarray(scored),

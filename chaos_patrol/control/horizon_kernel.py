@@ -35,12 +35,12 @@ _f8_3 = numba.float64[:, :, ::1]
 _f8_5 = numba.float64[:, :, :, :, ::1]
 _SIGNATURE = numba.void(_f8_2, _f8_2, _f8_1, _f8_2, _f8_1, numba.float64, numba.float64,
                         numba.boolean, numba.int64[::1], numba.int64, _f8_5, _f8_5,
-                        _f8_1, _f8_1, _f8_2, _f8_3)
+                        _f8_1, _f8_1, _f8_2, _f8_3, numba.int64[::1])
 
 
 @numba.njit(_SIGNATURE, cache=True, error_model='numpy', nogil=True)
 def predict_rows(pred, corr, gain, offset, exponents, tiny, d_max, clip, n_vary, delay,
-                 num, den, y0, f0, nu, out):  # pragma: no cover - compiled
+                 num, den, y0, f0, nu, out, used):  # pragma: no cover - compiled
     """ABM prediction of ``D^q y = f[X_f] + nu`` over the horizon for every channel and row.
 
     Parameters
@@ -69,6 +69,9 @@ def predict_rows(pred, corr, gain, offset, exponents, tiny, d_max, clip, n_vary,
     nu : ndarray, shape (C, M)
     out : ndarray, shape (n + 1, C, M)
         Receives the predicted values; row 0 = y0.
+    used : ndarray of int, shape (C,)
+        Only the first ``used[c]`` rows of channel c are predicted; the others hold y0 (a
+        BBO batch pads a channel with rows whose scores are not read).
     """
     n = pred.shape[0] - 1
     C, M = nu.shape
@@ -81,7 +84,10 @@ def predict_rows(pred, corr, gain, offset, exponents, tiny, d_max, clip, n_vary,
     for c in range(C):
         g0, g1 = gain[0], gain[1]
         o0, o1 = offset[c, 0], offset[c, 1]
-        for r in range(M):
+        for r in range(used[c], M):
+            for x in range(n + 1):
+                out[x, c, r] = y0[c]
+        for r in range(min(used[c], M)):
             nu_r = nu[c, r]
             y_start = y0[c]
             out[0, c, r] = y_start
@@ -143,6 +149,51 @@ def predict_rows(pred, corr, gain, offset, exponents, tiny, d_max, clip, n_vary,
                     F[x] = f + nu_r
 
 
+_SCORE_SIGNATURE = numba.void(_f8_2, _f8_2, _f8_1, _f8_2, _f8_1, numba.float64, numba.float64,
+                              numba.boolean, numba.int64[::1], numba.int64, _f8_5, _f8_5,
+                              _f8_1, _f8_1, _f8_2, numba.int64[::1], _f8_2, _f8_2,
+                              numba.float64, _f8_2)
+
+
+@numba.njit(_SCORE_SIGNATURE, cache=True, error_model='numpy', nogil=True)
+def score_rows(pred, corr, gain, offset, exponents, tiny, d_max, clip, n_vary, delay, num,
+               den, y0, f0, nu, used, target, demand, tie, cost):  # pragma: no cover
+    """The tracking cost of every row: :func:`predict_rows`, then ``sum_x (y(x) -
+    target[x - 1])^2 + tie (demand - nu)^2``, in the order of the numpy expression of
+    :meth:`chaos_patrol.control.horizon.HorizonPredictor.tracking_cost` (the squared errors
+    summed from x = 1 on, then the tie term added), so the costs are the same to the bit.
+
+    Parameters
+    ----------
+    pred ... used
+        As :func:`predict_rows` (its ``out`` is allocated here).
+    target : ndarray, shape (n, C)
+    demand : ndarray, shape (C, M)
+        The control each row asks for before its saturation to ``nu``.
+    cost : ndarray, shape (C, M)
+        Receives the costs; 0 in the rows that ``used`` leaves out.
+    """
+    n = pred.shape[0] - 1
+    C, M = nu.shape
+    out = np.empty((n + 1, C, M))
+    predict_rows(pred, corr, gain, offset, exponents, tiny, d_max, clip, n_vary, delay,
+                 num, den, y0, f0, nu, out, used)
+    for c in range(C):
+        for r in range(M):
+            if r >= used[c]:
+                cost[c, r] = 0.0
+                continue
+            e = out[1, c, r] - target[0, c]
+            s = e * e
+            for x in range(2, n + 1):
+                e = out[x, c, r] - target[x - 1, c]
+                s += e * e
+            b = demand[c, r] - nu[c, r]
+            b *= b
+            b *= tie
+            cost[c, r] = s + b
+
+
 _PREPARE_SIGNATURE = numba.void(_f8_3, numba.float64[:, :, :, ::1], numba.int64[::1],
                                 numba.int64, _f8_5, _f8_5)
 
@@ -197,13 +248,14 @@ def contract_history(merged, memb, n_vary, delay, num, den):  # pragma: no cover
 _CANDIDATES_SIGNATURE = numba.int64(_f8_3, _f8_2, _f8_2, _f8_2, _f8_2, _f8_1, _f8_2,
                                     numba.float64, numba.float64, _f8_1, numba.float64,
                                     numba.float64, _f8_2, numba.int64, _f8_3,
-                                    numba.boolean[:, ::1], numba.int64[:, ::1], _f8_2)
+                                    numba.boolean[:, ::1], numba.int64[:, ::1], _f8_2,
+                                    numba.int64[::1])
 
 
 @numba.njit(_CANDIDATES_SIGNATURE, cache=True, error_model='numpy', nogil=True)
 def bbo_candidates(pop, u_migrate, u_partner, u_mutate, noise, immigration, cdf, eta,
                    mutation_rate, sigma, low, high, xi, quantum, cand, changed, rows,
-                   values):  # pragma: no cover - compiled
+                   values, counts):  # pragma: no cover - compiled
     """One BBO generation's candidates and the rows to score (:func:`horizon.tune_population`).
 
     The arithmetic of :meth:`chaos_patrol.control.bbo.BBO.candidates` row by row: a row
@@ -262,6 +314,7 @@ def bbo_candidates(pop, u_migrate, u_partner, u_mutate, noise, immigration, cdf,
                 n_mut += 1
             changed[c, j] = migrate or mutate
             count += changed[c, j]
+        counts[c] = count
         most = max(most, count)
     k = min(N, -(-most // quantum) * quantum)
     for c in range(C):
