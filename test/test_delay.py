@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from chaos_patrol.control.delay import (DeliveredMotionFit, LoopDelayEstimator,
-                                        LoopDelayPredictor, unicycle_arc)
+                                        LoopDelayPredictor, MotionHistory, unicycle_arc)
 from chaos_patrol.control.fpc import shift_preview
 
 DT = 0.02
@@ -180,3 +180,43 @@ def test_the_delivered_motion_fit_stays_at_the_identity_on_a_nominal_robot():
     for bad in (dict(period_s=0.0, max_delay_s=0.1), dict(period_s=DT, max_delay_s=-1.0)):
         with pytest.raises(ValueError, match=next(iter(k for k in bad if bad[k] <= 0.0))):
             DeliveredMotionFit(**bad)
+
+
+def test_a_shared_record_gives_what_the_readers_find_on_their_own_records():
+    """The estimator and the fit reading one MotionHistory (as the controller runs them)
+    against each with its own record, over 1500 periods with gaps (the shared buffer moves
+    to its front several times): the same estimates, costs and gains to the bit."""
+    rng = np.random.default_rng(5)
+    shared = MotionHistory(DT)
+    est_s = LoopDelayEstimator(0.05, 0.25, DT, history=shared)
+    fit_s = DeliveredMotionFit(DT, 0.25, history=shared)
+    est_o, fit_o = LoopDelayEstimator(0.05, 0.25, DT), DeliveredMotionFit(DT, 0.25)
+    a_true = _weak_wheel_gain(0.7, 0.08)
+    pose, sent = np.array([0.0, 0.0, 3.0]), []
+    moved = 0
+    for n in range(1500):
+        t = n * DT
+        cmd = np.array([0.15 + 0.08 * np.sin(0.7 * t),
+                        0.9 * np.sin(0.45 * t) + 0.5 * np.cos(1.9 * t)])
+        measured = pose + 0.002 * rng.normal(size=3)
+        if n % 211 == 100:
+            measured[1] = math.nan                      # a gap
+        shared.observe(measured)
+        delay_s = est_s.update()
+        gain = fit_s.update(delay_s)
+        shared.push(cmd)
+        assert est_o.push(cmd, measured[2] if np.all(np.isfinite(measured)) else None) \
+            == delay_s
+        np.testing.assert_array_equal(fit_o.push(cmd, measured, delay_s), gain)
+        np.testing.assert_array_equal(est_o.costs, est_s.costs)
+        moved += shared._newest == shared.n_sums - 1
+        sent.append(cmd)
+        c = sent[n - 5] if n >= 5 else np.zeros(2)
+        pose = np.array(unicycle_arc(*pose, *(a_true @ c), DT))
+    assert moved >= 3
+    assert not np.allclose(fit_s.gain, np.eye(2), atol=0.05)    # the fit did move
+    assert np.ptp(est_s.costs) > 0.0
+    with pytest.raises(ValueError, match='period'):
+        LoopDelayEstimator(0.05, 0.25, 2 * DT, history=shared)
+    with pytest.raises(RuntimeError, match='recording'):
+        DeliveredMotionFit(DT, 0.5, history=shared)

@@ -34,6 +34,10 @@ from the measured poses (the distance along the heading and the heading change o
 window, against the commands one delay earlier), shrunk towards A = I, and the predictor
 integrates ``A [v, w]``: what the robot delivers.
 
+Both read the same record, :class:`MotionHistory` (the cumulative distance and turn of the
+commands sent, and the measured poses since the last gap with the heading unwrapped); a
+controller keeps one and hands it to both, so each command and pose is recorded once.
+
 Pure numpy; no ROS.
 """
 
@@ -121,6 +125,100 @@ class LoopDelayPredictor:
         return np.array([x, y, phi])
 
 
+class MotionHistory:
+    """The commands sent and the poses measured, recorded once for the estimators reading them.
+
+    Keeps the cumulative sums of ``w h`` and ``v h`` of the commands (``sums``: row 0 the
+    turn, row 1 the distance; the newest last), the count of commands pushed, and the
+    poses measured since the last gap (x, y and the heading unwrapped onto a continuous
+    line), the newest last. How much of each it keeps is what the readers ask for
+    (:meth:`require`, before the first record).
+
+    Use, each period: :meth:`observe` with the pose measured now, then the readers' updates
+    (:meth:`LoopDelayEstimator.update`, :meth:`DeliveredMotionFit.update`), then
+    :meth:`push` with the command sent now.
+
+    Parameters
+    ----------
+    period_s : float
+        The control period h [s] (each command is held for it).
+    """
+
+    #: Records between two moves of the sums to the front of their buffer.
+    _SPARE = 256
+
+    def __init__(self, period_s: float):
+        period_s = float(period_s)
+        if not (math.isfinite(period_s) and period_s > 0.0):
+            raise ValueError(f'period_s: expected a finite period > 0, got {period_s!r}')
+        self.period_s = period_s
+        self.n_sums = 1
+        self.n_poses = 1
+        self.reset()
+
+    def require(self, n_sums: int, n_poses: int) -> None:
+        """Keep at least ``n_sums`` cumulative sums and ``n_poses`` poses (before any
+        record)."""
+        if self.pushed or self.poses:
+            raise RuntimeError('MotionHistory.require: already recording')
+        self.n_sums = max(self.n_sums, int(n_sums))
+        self.n_poses = max(self.n_poses, int(n_poses))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (the sums start at 0)."""
+        self._buf = np.zeros((2, self.n_sums + self._SPARE))
+        self._newest = self.n_sums - 1                 # the slots before it hold the zeros
+        self._last = [0.0, 0.0]
+        self.pushed = 0
+        self.poses: deque = deque(maxlen=self.n_poses)
+
+    def observe(self, pose) -> None:
+        """Record the pose measured now (None or non-finite: missing, the poses restart)."""
+        if pose is None or len(pose) != 3 or not all(map(math.isfinite, pose)):
+            self.poses.clear()
+            return
+        x, y, phi = (float(p) for p in pose)
+        if self.poses:
+            last = self.poses[-1][2]
+            phi = last + math.remainder(phi - last, 2.0 * math.pi)
+        self.poses.append((x, y, phi))
+
+    def push(self, cmd) -> None:
+        """Record the command [v, w] sent now (non-finite: 0, 0)."""
+        v, w = float(cmd[0]), float(cmd[1])
+        if not (math.isfinite(v) and math.isfinite(w)):
+            v = w = 0.0
+        h = self.period_s
+        k = self._newest + 1
+        buf = self._buf
+        if k == buf.shape[1]:                      # full: the newest n_sums - 1 to the front
+            buf[:, :self.n_sums - 1] = buf[:, k - self.n_sums + 1:]
+            k = self.n_sums - 1
+        turn, dist = self._last
+        turn = turn + w * h
+        dist = dist + v * h
+        buf[0, k] = turn
+        buf[1, k] = dist
+        self._last = [turn, dist]
+        self._newest = k
+        self.pushed += 1
+
+    def sums(self, n: int) -> np.ndarray:
+        """The newest ``n`` (<= ``n_sums``) cumulative sums, (2, n), oldest first (a view)."""
+        k = self._newest
+        return self._buf[:, k - n + 1:k + 1]
+
+    def increments(self, window: int, n_ends: int) -> np.ndarray:
+        """Turn and distance of the commands over ``window`` periods ending d = 0..n_ends-1
+        periods before the newest: (2, n_ends), column d (needs window + n_ends <= n_sums)."""
+        k = self._newest
+        buf = self._buf
+        ahead = buf[:, k - n_ends + 1:k + 1]
+        behind = buf[:, k - n_ends + 1 - window:k + 1 - window]
+        return (ahead - behind)[:, ::-1]
+
+
 class LoopDelayEstimator:
     """Online estimate of the loop delay from the commands and the measured heading.
 
@@ -139,10 +237,15 @@ class LoopDelayEstimator:
     contrast : float
         Fraction of its own residual by which the best candidate must beat the prior before
         the estimate leaves it.
+    history : MotionHistory, optional
+        The record to read, shared with other readers (its period must be ``period_s``);
+        then the owner records into it and calls :meth:`update`. Default: an own record,
+        fed by :meth:`push`.
     """
 
     def __init__(self, prior_s: float, max_s: float, period_s: float, window: int = 10,
-                 memory_s: float = 6.0, contrast: float = 0.5):
+                 memory_s: float = 6.0, contrast: float = 0.5,
+                 history: MotionHistory | None = None):
         for name, value in (('prior_s', prior_s), ('max_s', max_s), ('period_s', period_s),
                             ('memory_s', memory_s)):
             if not (math.isfinite(value) and value >= 0.0):
@@ -155,55 +258,46 @@ class LoopDelayEstimator:
         self.window = int(window)
         self.forget = math.exp(-period_s / memory_s) if memory_s > 0.0 else 0.0
         self.contrast = float(contrast)
+        self._own = history is None
+        self.history = _attach(history, self.period_s, self.window + self.n_candidates + 1,
+                               self.window + 1)
         self.reset()
 
     def reset(self) -> None:
-        """Forget everything; the estimate is the prior."""
-        n = self.window + self.n_candidates + 1
-        self._turn = np.zeros(n)      # cumulative sum of w h of the commands, newest last
-        self._dist = np.zeros(n)
-        self._heading = []            # the last window + 1 measured headings (unwrapped)
+        """Forget everything; the estimate is the prior (and the record, if it is our own)."""
+        if self._own:
+            self.history.reset()
         self._sxx = np.zeros((3, self.n_candidates))    # sums of x0 x0, x0 x1, x1 x1
         self._sxy = np.zeros((2, self.n_candidates))    # sums of x0 y, x1 y
         self._syy = 0.0
-        self._pushed = 0
-        self._end = len(self._turn) - 1 - np.arange(self.n_candidates)
         self.estimate_s = self.prior_s
         self.costs = np.zeros(self.n_candidates)
 
     def push(self, cmd, heading: float | None) -> float:
-        """Take the heading measured now (None: missing) and the command sent now [v, w].
+        """Take the heading measured now (None: missing) and the command sent now [v, w]
+        (into the estimator's own record: :meth:`update` between its observe and push).
 
         Returns the delay estimate [s].
         """
-        if heading is not None and math.isfinite(heading):
-            if self._heading:
-                last = self._heading[-1]
-                heading = last + math.remainder(heading - last, 2.0 * math.pi)
-            self._heading.append(float(heading))
-            if len(self._heading) > self.window + 1:
-                del self._heading[0]
-        else:
-            self._heading.clear()      # a gap: the window restarts
-        if len(self._heading) == self.window + 1 and self._pushed >= len(self._turn):
-            self._update(self._heading[-1] - self._heading[0])
-        v, w = float(cmd[0]), float(cmd[1])
-        if not (math.isfinite(v) and math.isfinite(w)):
-            v = w = 0.0
-        h = self.period_s
-        self._turn[:-1] = self._turn[1:]
-        self._turn[-1] = self._turn[-2] + w * h
-        self._dist[:-1] = self._dist[1:]
-        self._dist[-1] = self._dist[-2] + v * h
-        self._pushed += 1
+        ok = heading is not None and math.isfinite(heading)
+        self.history.observe((0.0, 0.0, heading) if ok else None)
+        self.update()
+        self.history.push(cmd)
+        return self.estimate_s
+
+    def update(self) -> float:
+        """Update from the record (the pose of now observed, the command of now not yet
+        pushed); returns the delay estimate [s]."""
+        record = self.history
+        W = self.window
+        if len(record.poses) > W and record.pushed >= W + self.n_candidates + 1:
+            self._update(record.poses[-1][2] - record.poses[-1 - W][2])
         return self.estimate_s
 
     def _update(self, measured: float) -> None:
         # the heading now minus window periods ago, against the commands sent over the
-        # window periods ending d periods ago (index -1: the last command, sent one period ago)
-        W, end = self.window, self._end
-        turn = self._turn[end] - self._turn[end - W]
-        dist = self._dist[end] - self._dist[end - W]
+        # window periods ending d periods ago (d = 0: the last command, sent one period ago)
+        turn, dist = self.history.increments(self.window, self.n_candidates)
         lam = self.forget
         sxx, sxy = self._sxx, self._sxy
         sxx *= lam
@@ -263,10 +357,14 @@ class DeliveredMotionFit:
         Time constant of the forgetting [s].
     shrink : float
         Ridge towards A = I, as a fraction of each regressor's excitation.
+    history : MotionHistory, optional
+        The record to read, shared with other readers (as for
+        :class:`LoopDelayEstimator`); default an own record, fed by :meth:`push`.
     """
 
     def __init__(self, period_s: float, max_delay_s: float, window: int = 25,
-                 memory_s: float = 4.0, shrink: float = 0.01):
+                 memory_s: float = 4.0, shrink: float = 0.01,
+                 history: MotionHistory | None = None):
         for name, value in (('period_s', period_s), ('max_delay_s', max_delay_s),
                             ('memory_s', memory_s), ('shrink', shrink)):
             if not (math.isfinite(value) and value >= 0.0):
@@ -280,53 +378,46 @@ class DeliveredMotionFit:
         self.n_delays = int(math.floor(max_delay_s / period_s + 1e-9)) + 1
         self.forget = math.exp(-period_s / memory_s) if memory_s > 0.0 else 0.0
         self.shrink = float(shrink)
+        self._own = history is None
+        self.history = _attach(history, self.period_s, self.window + self.n_delays + 1,
+                               self.window + 1)
         self.reset()
 
     def reset(self) -> None:
-        """Forget everything; A = I."""
-        n = self.window + self.n_delays + 1
-        self._dist = np.zeros(n)      # cumulative sums of v h and w h of the commands
-        self._turn = np.zeros(n)
-        self._poses: deque = deque(maxlen=self.window + 1)
+        """Forget everything; A = I (and the record, if it is our own)."""
+        if self._own:
+            self.history.reset()
         # forgotten sums of x0 x0, x0 x1, x1 x1, x0 r_v, x1 r_v, x0 r_w, x1 r_w
         self._sums = [0.0] * 7
-        self._pushed = 0
         self.gain = np.eye(2)
 
     def push(self, cmd, pose, delay_s: float) -> np.ndarray:
         """Take the pose measured now (None or non-finite: missing), the delay estimate
-        [s] and the command sent now [v, w]; returns A (2, 2)."""
-        ok = pose is not None and len(pose) == 3 and all(map(math.isfinite, pose))
-        if ok:
-            x, y, phi = (float(p) for p in pose)
-            if self._poses:
-                last = self._poses[-1][2]
-                phi = last + math.remainder(phi - last, 2.0 * math.pi)
-            self._poses.append((x, y, phi))
-        else:
-            self._poses.clear()        # a gap: the window restarts
-        if len(self._poses) == self.window + 1 and self._pushed >= len(self._turn):
+        [s] and the command sent now [v, w] (into the fit's own record: :meth:`update`
+        between its observe and push); returns A (2, 2)."""
+        self.history.observe(pose)
+        self.update(delay_s)
+        self.history.push(cmd)
+        return self.gain
+
+    def update(self, delay_s: float) -> np.ndarray:
+        """Update from the record (the pose of now observed, the command of now not yet
+        pushed) with the delay estimate [s]; returns A (2, 2)."""
+        record = self.history
+        if len(record.poses) > self.window and \
+                record.pushed >= self.window + self.n_delays + 1:
             d = min(max(int(round(delay_s / self.period_s)), 0), self.n_delays - 1)
             self._update(d)
-        v, w = float(cmd[0]), float(cmd[1])
-        if not (math.isfinite(v) and math.isfinite(w)):
-            v = w = 0.0
-        h = self.period_s
-        self._dist[:-1] = self._dist[1:]
-        self._dist[-1] = self._dist[-2] + v * h
-        self._turn[:-1] = self._turn[1:]
-        self._turn[-1] = self._turn[-2] + w * h
-        self._pushed += 1
         return self.gain
 
     def _update(self, d: int) -> None:
-        # the commands of the window periods ending d periods ago (index -1: the last one)
-        end = len(self._turn) - 1 - d
-        start = end - self.window
-        x0d = float(self._dist[end] - self._dist[start])
-        x1d = float(self._turn[end] - self._turn[start])
-        x0, y0, phi0 = self._poses[0]
-        x1, y1, phi1 = self._poses[-1]
+        # the commands of the window periods ending d periods ago (d = 0: the last one)
+        sums = self.history.sums(d + self.window + 1)
+        x0d = float(sums[1, -1 - d] - sums[1, 0])
+        x1d = float(sums[0, -1 - d] - sums[0, 0])
+        poses = self.history.poses
+        x0, y0, phi0 = poses[-1 - self.window]
+        x1, y1, phi1 = poses[-1]
         dphi = phi1 - phi0
         mid = 0.5 * (phi0 + phi1)
         chord = (x1 - x0) * math.cos(mid) + (y1 - y0) * math.sin(mid)
@@ -358,6 +449,18 @@ class DeliveredMotionFit:
             self.gain = np.array(gain)
 
 
+def _attach(history: MotionHistory | None, period_s: float, n_sums: int,
+            n_poses: int) -> MotionHistory:
+    """The reader's record: a new one, or ``history`` (checked) asked to keep enough."""
+    if history is None:
+        history = MotionHistory(period_s)
+    elif history.period_s != period_s:
+        raise ValueError(f'history: its period {history.period_s} s is not the reader\'s '
+                         f'{period_s} s')
+    history.require(n_sums, n_poses)
+    return history
+
+
 def unicycle_arc(x: float, y: float, phi: float, v: float, w: float, t: float
                  ) -> tuple[float, float, float]:
     """Exact unicycle motion over t [s] at constant v [m/s] and w [rad/s]."""
@@ -371,4 +474,5 @@ def unicycle_arc(x: float, y: float, phi: float, v: float, w: float, t: float
             y - r * (math.cos(phi + dphi) - math.cos(phi)), phi + dphi)
 
 
-__all__ = ['DeliveredMotionFit', 'LoopDelayEstimator', 'LoopDelayPredictor', 'unicycle_arc']
+__all__ = ['DeliveredMotionFit', 'LoopDelayEstimator', 'LoopDelayPredictor', 'MotionHistory',
+           'unicycle_arc']

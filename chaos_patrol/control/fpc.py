@@ -74,7 +74,7 @@ from chaos_patrol.config import ConfigError, param
 from chaos_patrol.control.base import Limits, PreviewSanitizer, limit_command
 from chaos_patrol.control.bbo import BBO
 from chaos_patrol.control.delay import (DeliveredMotionFit, LoopDelayEstimator,
-                                        LoopDelayPredictor)
+                                        LoopDelayPredictor, MotionHistory)
 from chaos_patrol.control.estimator import FractionalEstimator
 from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import N_INPUTS, make_fls
@@ -296,6 +296,7 @@ class FuzzyPredictiveController:
         self.delay = LoopDelayPredictor(cfg.loop_delay_s, self._max_delay_s)
         self.delay_estimator = None
         self.motion_fit = None
+        self.motion_history = None      # the commands and poses both of them read
         self.output_spread = output_spread(self.fls, cfg.t2_alpha, cfg.mf_half_width)
         self.reset()
 
@@ -326,6 +327,8 @@ class FuzzyPredictiveController:
         self.estimator.reset()
         self.delay.reset()
         self.delay.delay_s = cfg.loop_delay_s
+        if self.motion_history is not None:
+            self.motion_history.reset()
         if self.delay_estimator is not None:
             self.delay_estimator.reset()
         if self.motion_fit is not None:
@@ -355,14 +358,18 @@ class FuzzyPredictiveController:
         self.horizon.set_step(h)
         cfg = self.config
         rows = int(round(cfg.corner_lookahead_s / h))
-        if cfg.loop_delay_estimate and (self.delay_estimator is None
-                                        or self.delay_estimator.period_s != h):
-            self.delay_estimator = LoopDelayEstimator(cfg.loop_delay_s, cfg.loop_delay_max_s, h)
-            self.delay.delay_s = cfg.loop_delay_s
-        if (cfg.loop_delay_delivered and self._max_delay_s > 0.0
-                and (self.motion_fit is None or self.motion_fit.period_s != h)):
-            self.motion_fit = DeliveredMotionFit(h, self._max_delay_s)
-            self.delay.gain = np.eye(2)
+        fit = cfg.loop_delay_delivered and self._max_delay_s > 0.0
+        if (cfg.loop_delay_estimate or fit) and (self.motion_history is None
+                                                 or self.motion_history.period_s != h):
+            self.motion_history = MotionHistory(h)
+            if cfg.loop_delay_estimate:
+                self.delay_estimator = LoopDelayEstimator(
+                    cfg.loop_delay_s, cfg.loop_delay_max_s, h, history=self.motion_history)
+                self.delay.delay_s = cfg.loop_delay_s
+            if fit:
+                self.motion_fit = DeliveredMotionFit(h, self._max_delay_s,
+                                                     history=self.motion_history)
+                self.delay.gain = np.eye(2)
         # the horizon model moves a held nu by (x h)^q / Gamma(q + 1) in x steps, the
         # kinematics of P (dP/dt = u) by x h: the feed-forward's excess in the model
         q = self.config.fractional_order
@@ -378,12 +385,13 @@ class FuzzyPredictiveController:
         """Return the limited command [v, w] (see :meth:`_step`); records it for the delay."""
         cmd = self._step(pose, ref, dt)
         self.delay.push(cmd, self._dt)
-        if self.delay_estimator is not None:
-            heading = self._heading if self._pose_ok else None
-            self.delay.delay_s = self.delay_estimator.push(cmd, heading)
-        if self.motion_fit is not None:
-            self.delay.gain = self.motion_fit.push(
-                cmd, self._pose_values if self._pose_ok else None, self.delay.delay_s)
+        if self.motion_history is not None:
+            self.motion_history.observe(self._pose_values if self._pose_ok else None)
+            if self.delay_estimator is not None:
+                self.delay.delay_s = self.delay_estimator.update()
+            if self.motion_fit is not None:
+                self.delay.gain = self.motion_fit.update(self.delay.delay_s)
+            self.motion_history.push(cmd)
         return cmd
 
     def _step(self, pose, ref, dt: float) -> np.ndarray:
@@ -416,9 +424,7 @@ class FuzzyPredictiveController:
         pose_ok = len(values) == 3 and all(map(math.isfinite, values))
         self._pose_ok = pose_ok
         if pose_ok:
-            self._heading = values[2]
             self._pose_values = values
-        if pose_ok:
             d = cfg.offset_m
             measured = np.array([values[0] + d * math.cos(values[2]),
                                  values[1] + d * math.sin(values[2])])
