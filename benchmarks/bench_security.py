@@ -2,13 +2,17 @@
 
 The adversarial-patrolling view (Agmon, Kaminka and Kraus, JAIR 2011; the intruders of
 :mod:`chaos_patrol.evaluation.intruders`): on each map of config/maps/ (room, office,
-warehouse) the chaotic patrol (mapped guidance) and the obstacle-aware baselines (random
+warehouse) the chaotic patrol and the obstacle-aware baselines (random
 waypoints, random walk, lawnmower through the same planner, same speed 0.2 m/s, same start)
 are watched at 2 Hz with 0.1 m noise by intruders who go for the map's targets (detection
 radius 1.5 m, attacks of 60, 120 and 300 s), with the physical bounds no patrol of one robot
-can beat (:mod:`chaos_patrol.evaluation.reach`). 10 keys (baselines: 10 seeds), tracks at 10 Hz;
-the intruders learn on the first half of a 1 h (room) or 2 h (office, warehouse) track and
-attack in the second. Targets:
+can beat (:mod:`chaos_patrol.evaluation.reach`). The chaotic patrol is the design the
+simulation ships for the map, read from the parameter files as reference_node reads them:
+config/sim.yaml's reference section with the map's overlay (config/sim_office.yaml,
+config/sim_warehouse.yaml) layered on it, started from sim_base_node's dock
+(:func:`chaos_patrol.evaluation.security.design_files`). 10 keys (baselines: 10 seeds;
+``--keys``), tracks at 10 Hz; the intruders learn on the first half of a 1 h (room) or 2 h
+(office, warehouse) track and attack in the second. Targets:
 
 * weakest-target capture probability against the best intruder above random waypoints' (95 %
   Welch interval of the difference above 0), for every attack duration, on every map;
@@ -84,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
                         f'{",".join(MAP_SCENARIO["paths"])}); the baselines do not depend on '
                         'the chaotic design, so a design change needs only '
                         'chaotic,random_waypoints')
+    parser.add_argument('--keys', type=int, help='evaluation keys (baselines: seeds) per '
+                        f'map (default {MAP_SCENARIO["n_keys"]}); more narrow the intervals')
     parser.add_argument('--bounds', action='store_true',
                         help='print only the physical bounds of the maps (seconds)')
     parser.add_argument('--rectangle', action='store_true',
@@ -94,9 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     else:
         names = list(MAPS) if ns.map == 'all' else [ns.map]
         runs = {n: map_scenario(n, ns.quick) for n in names}
-        if ns.paths:
-            for settings in runs.values():
+        for settings in runs.values():
+            if ns.paths:
                 settings['paths'] = ns.paths.split(',')
+            if ns.keys:
+                settings['n_keys'] = ns.keys
     for name, settings in runs.items():
         cfg = sec.load_config(settings)
         if ns.bounds:

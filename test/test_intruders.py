@@ -1,6 +1,7 @@
 """Intruders and capture probabilities on tracks whose answer is known independently."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,19 +157,73 @@ def test_restart_check_tells_one_nonce_from_two_and_two_starts_from_two_keys():
     assert low < 0.0 < high
 
 
-def test_the_evaluated_chaotic_patrol_is_the_shipped_design(config_dir):
-    """One definition: the security evaluation's chaotic path on a map is config/sim.yaml's
-    reference design (guidance, chaos, waypoint and mapped sections alike)."""
-    from chaos_patrol.config import load_yaml, ros_section
+def _file_values(config_dir, files, node):
+    """The flat parameters ``files`` give ``node``, later files winning key by key (as rcl
+    layers --params-file), read without the evaluation's code."""
+    from chaos_patrol.config import _flatten, load_yaml, ros_section
+    out = {}
+    for f in files:
+        out.update(_flatten(ros_section(load_yaml(config_dir / f), node)))
+    return out
+
+
+def _bench():
+    """benchmarks/bench_security.py as a module."""
+    import importlib.util
+    root = Path(__file__).resolve().parent.parent
+    spec = importlib.util.spec_from_file_location('bench_security',
+                                                  root / 'benchmarks' / 'bench_security.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+#: what the evaluation sets itself: its sampling, the map file's full path, the dock
+_EVALUATION_OWN = ('sample_period_s', 'map.yaml_file', 'start_x_m', 'start_y_m')
+
+
+@pytest.mark.parametrize('name,files', [
+    ('room', ['sim.yaml']), ('office', ['sim.yaml', 'sim_office.yaml']),
+    ('warehouse', ['sim.yaml', 'sim_warehouse.yaml'])])
+def test_the_evaluated_chaotic_patrol_is_the_shipped_design(config_dir, name, files):
+    """One definition: on each shipped map the benchmark's chaotic path is the design the
+    simulation runs there, config/sim.yaml with the map's overlay layered on it (what
+    ``scripts/dev.sh demo --params config/sim.yaml --params config/sim_<map>.yaml`` gives
+    reference_node), started at sim_base_node's dock."""
+    from chaos_patrol.config import _flatten, to_dict
+    from chaos_patrol.guidance import WaypointConfig
     from chaos_patrol.reference import ReferenceConfig
-    section = ros_section(load_yaml(config_dir / 'sim.yaml'), 'reference_node')['reference']
-    shipped = build(ReferenceConfig, section, 'reference')
-    evaluated = sec.load_config({'map_file': str(config_dir / 'maps' / 'office.yaml'),
-                                 'observer_skill': False, 'paths': ['chaotic']}
-                                ).generator_config()
-    for name in ('systems', 'switching_signal', 'mode_thresholds', 'mode_x_signals',
-                 'mode_y_signals', 'switching_period_s', 'mapping', 'randomize_table',
-                 'randomize_thresholds', 'threshold_jitter', 'chaos_step', 'time_scale',
-                 'guidance', 'max_speed_mps', 'waypoint', 'mapped'):
-        assert getattr(evaluated, name) == getattr(shipped, name), name
-    assert evaluated.mapped.target_fraction > 0.0
+    bench = _bench().map_scenario(name, quick=False)
+    cfg = sec.load_config(bench)
+    evaluated = _flatten(to_dict(cfg.generator_config()))
+    given = {k[len('reference.'):]: v for k, v in
+             _file_values(config_dir, files, 'reference_node').items()
+             if k.startswith('reference.') and k[len('reference.'):] not in _EVALUATION_OWN}
+    assert len(given) > 20
+    for k, v in given.items():
+        got = evaluated[k]
+        assert (list(got) if isinstance(got, tuple) else got) == v, k
+    defaults = _flatten(to_dict(ReferenceConfig()))
+    for k, v in evaluated.items():   # and nothing the files leave out differs from the code
+        if k not in given and k not in _EVALUATION_OWN:
+            assert v == defaults[k], k
+    assert Path(cfg.map_file).name == f'{name}.yaml'
+    sim = _file_values(config_dir, files, 'sim_base_node')
+    np.testing.assert_allclose(cfg.start(), [sim['initial_x_m'], sim['initial_y_m']])
+    assert cfg.generator_config().guidance == 'mapped'
+    assert cfg.generator_config().mapped.target_fraction > 0.0
+    if name != 'room':   # the overlay's legs, not the room's 2-6 m
+        assert cfg.generator_config().waypoint.min_distance_m > 2.0
+    # the issue-5 rectangle: sim.yaml's chaos and waypoint sections, straight legs, no map
+    rect = sec.secure_patrol_reference()
+    assert rect.guidance == 'waypoint' and rect.map.yaml_file == '' and rect.margin_m == 0.25
+    room = {k[len('reference.'):]: v for k, v in
+            _file_values(config_dir, ['sim.yaml'], 'reference_node').items()
+            if k.startswith('reference.')}
+    for f in ('systems', 'mode_x_signals', 'mode_y_signals', 'mode_thresholds',
+              'switching_signal', 'chaos_step', 'max_speed_mps', 'mapping'):
+        got = getattr(rect, f)
+        assert (list(got) if isinstance(got, tuple) else got) == room[f], f
+    assert rect.waypoint == build(WaypointConfig, {k.split('.', 1)[1]: v for k, v in
+                                                   room.items() if k.startswith('waypoint.')},
+                                  'waypoint')

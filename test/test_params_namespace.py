@@ -155,3 +155,50 @@ def test_ros_section_matches_node_keys_as_rcl_does(tmp_path, rclpy_context, name
         node.destroy_node()
     assert cfg.ros_section(data, name, namespace) == from_rcl
     assert from_rcl  # every case matches at least the /** block
+
+
+def test_the_security_benchmark_evaluates_what_reference_node_runs(config_dir, tmp_path):
+    """The chaotic patrol benchmarks/bench_security.py evaluates on the office is the one
+    reference_node runs with config/sim.yaml and config/sim_office.yaml (the demo's files),
+    read back from the running node, and it starts at sim_base_node's dock."""
+    import dataclasses
+    import importlib.util
+
+    from chaos_patrol.evaluation import security as sec
+    from chaos_patrol.reference import ReferenceConfig
+    spec = importlib.util.spec_from_file_location(
+        'bench_security', config_dir.parent / 'benchmarks' / 'bench_security.py')
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    evaluation = sec.load_config(bench.map_scenario('office', quick=False))
+
+    files = [config_dir / 'sim.yaml', config_dir / 'sim_office.yaml']
+    nodes = ['reference_node', 'sim_base_node']
+    # every parameter of the reference section but the empty polygon lists, which the node
+    # leaves undeclared (an empty ROS array has no type); the evaluation has none either
+    empty = {k for k, v in flat(cfg.to_dict(ReferenceConfig())).items() if v == []}
+    assert empty == {'map.keep_out', 'map.patrol_zones'}
+    names = {'reference_node': sorted('reference.' + k
+                                      for k in flat(cfg.to_dict(ReferenceConfig()))
+                                      if k not in empty),
+             'sim_base_node': ['initial_x_m', 'initial_y_m']}
+    domain = free_domain_id(2)
+    procs = NodeProcesses(nodes, files, domain, namespace=NS, log_dir=tmp_path)
+    procs.start()
+    try:
+        got = read_back(domain, nodes, names)
+    finally:
+        procs.stop()
+    running = cfg.build(ReferenceConfig, cfg.nest(
+        {k[len('reference.'):]: v for k, v in got['reference_node'].items()}), 'reference')
+    evaluated = evaluation.generator_config()
+    assert not evaluated.map.keep_out and not evaluated.map.patrol_zones
+    assert running.waypoint.min_distance_m == 3.0   # the overlay's legs reached the node
+    # the evaluation's own: its sample spacing, the map file's full path, the dock
+    assert dataclasses.replace(
+        evaluated, sample_period_s=running.sample_period_s,
+        map=dataclasses.replace(evaluated.map, yaml_file=running.map.yaml_file),
+        start_x_m=running.start_x_m, start_y_m=running.start_y_m) == running
+    assert evaluation.map_file.endswith('office.yaml') and running.map.yaml_file == 'office.yaml'
+    assert list(evaluation.start()) == [got['sim_base_node']['initial_x_m'],
+                                        got['sim_base_node']['initial_y_m']]

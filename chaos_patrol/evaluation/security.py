@@ -22,45 +22,83 @@ import dataclasses
 import functools
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, TextIO
 
 import numpy as np
 
 from chaos_patrol import keys
-from chaos_patrol.config import ConfigError, build, merge, param, to_dict
+from chaos_patrol.config import ConfigError, build, load_yaml, merge, param, ros_section, to_dict
 from chaos_patrol.evaluation import baselines as bl
 from chaos_patrol.evaluation import coverage as cov
 from chaos_patrol.evaluation import intruders as itr
 from chaos_patrol.evaluation import observers as obs
 from chaos_patrol.evaluation import reach
+from chaos_patrol.maps import resolve_map_file, shipped_map_dirs
 from chaos_patrol.reference import ReferenceConfig, SecureReference
 
 CHAOTIC = 'chaotic'
 
 
-#: The generator design tuned for the issue-5 targets: Example 2 of the paper (hyperchaotic
-#: Lorenz and Chen, thresholds -10, 0, 10 on zeta_11) with the quantile map, key-derived table
-#: and thresholds, and waypoint guidance. A ``reference`` section overrides single keys.
-SECURE_PATROL: dict[str, Any] = {
-    'systems': ['hyper_lorenz', 'hyper_chen'], 'switching_signal': '1.1',
-    'mode_thresholds': [-10.0, 0.0, 10.0],
-    'mode_x_signals': ['1.4', '2.3', '2.2', '2.1'],
-    'mode_y_signals': ['2.1', '1.3', '2.3', '2.2'],
-    'mapping': 'quantile', 'guidance': 'waypoint', 'randomize_table': True,
-    'randomize_thresholds': True, 'margin_m': 0.25, 'max_speed_mps': 0.2,
-    'chaos_step': 0.025, 'track': {'speed_cap_mps': 0.25},
-    'waypoint': {'min_distance_m': 2.0, 'max_distance_m': 6.0, 'stale_fraction': 0.2,
-                 'retarget_on_switch': False, 'chaos_time_per_switch': 1.0,
-                 'long_fraction': 0.2},
-}
+#: What the issue-5 rectangle scenario changes in the shipped design (config/sim.yaml's
+#: reference section): straight legs in the rectangle instead of planned ones on a map, and a
+#: margin of half a footprint. Everything else (chaos, switching, waypoint section) is the
+#: shipped design's.
+RECTANGLE_CHANGES: dict[str, Any] = {'guidance': 'waypoint', 'margin_m': 0.25}
+
+
+def shipped_file(name: str) -> Path | None:
+    """The package's parameter file ``name`` (config/ next to the shipped maps), or None."""
+    for folder in shipped_map_dirs():
+        if (folder.parent / name).is_file():
+            return folder.parent / name
+    return None
+
+
+def design_files(map_file: str = '') -> list[str]:
+    """The parameter files whose reference_node section is the shipped design on
+    ``map_file``: config/sim.yaml, and the overlay config/sim_<map>.yaml that a shipped map
+    has (``scripts/dev.sh demo --params config/sim.yaml --params config/sim_office.yaml``)
+    when its ``reference.map.yaml_file`` is that same map."""
+    base = shipped_file('sim.yaml')
+    if base is None:
+        raise ConfigError('config/sim.yaml: not found next to the shipped maps '
+                          f'{[str(d) for d in shipped_map_dirs()]}')
+    files = [str(base)]
+    if map_file:
+        overlay = shipped_file(f'sim_{Path(map_file).stem}.yaml')
+        if overlay is not None:
+            named = ros_section(load_yaml(overlay), 'reference_node').get(
+                'reference', {}).get('map', {}).get('yaml_file', '')
+            if named and resolve_map_file(named).resolve() == \
+                    resolve_map_file(map_file).resolve():
+                files.append(str(overlay))
+    return files
+
+
+def shipped_design(files) -> tuple[dict[str, Any], tuple[float, float]]:
+    """The reference section that reference_node gets from the ROS parameter ``files``
+    (later files win, merged as rcl does: :func:`~chaos_patrol.evaluation.patrol.load_setup`)
+    and the start, sim_base_node's initial pose."""
+    from chaos_patrol.evaluation.patrol import load_setup
+    setup = load_setup(files)
+    return to_dict(setup.reference), (float(setup.start[0]), float(setup.start[1]))
+
+
+def rectangle_design() -> dict[str, Any]:
+    """The issue-5 rectangle design: config/sim.yaml's reference section without its map,
+    with :data:`RECTANGLE_CHANGES`."""
+    design, _ = shipped_design(design_files())
+    design.pop('map')
+    return merge(design, RECTANGLE_CHANGES)
 
 
 def secure_patrol_reference(**changes: Any) -> ReferenceConfig:
-    """The tuned generator configuration (:data:`SECURE_PATROL`) with ``changes``.
+    """The rectangle design (:func:`rectangle_design`) with ``changes``.
 
     A change of a nested section (``waypoint={...}``) updates single keys of it.
     """
-    return build(ReferenceConfig, merge(SECURE_PATROL, changes), 'reference')
+    return build(ReferenceConfig, merge(rectangle_design(), changes), 'reference')
 
 
 @dataclass(frozen=True)
@@ -69,7 +107,13 @@ class SecurityConfig:
 
     map_file: str = param('', 'Nav2 map_server YAML: every path patrols its reachable free '
                           'space (the chaotic one with mapped guidance) and the intruders go '
-                          'for its targets; empty = the area rectangle')
+                          'for its targets; empty = the map of params, else the area '
+                          'rectangle')
+    params: tuple = param([], 'ROS parameter files (later ones win) whose reference_node '
+                          'section is the chaotic design and whose sim_base_node pose is the '
+                          'start; empty = config/sim.yaml with the map\'s shipped overlay '
+                          '(config/sim_<map>.yaml) on a map, the rectangle design without',
+                          kind=str)
     area_width_m: float = param(10.0, 'patrol area extent along x [m]', low=0.5, high=1000.0)
     area_height_m: float = param(10.0, 'patrol area extent along y [m]', low=0.5, high=1000.0)
     speed_mps: float = param(0.2, 'patrol speed of every path [m/s]', low=0.001, high=10.0)
@@ -210,7 +254,12 @@ def _map_space(map_file: str, keep_out: tuple, zones: tuple, inflation_m: float,
 
 
 def load_config(mapping: dict[str, Any] | None) -> SecurityConfig:
-    """Build a :class:`SecurityConfig`; its ``reference`` section starts from SECURE_PATROL.
+    """Build a :class:`SecurityConfig`; its ``reference`` section overrides the shipped design.
+
+    On a map (``map_file``, or ``params`` whose reference names one) the design is the
+    reference_node section of ``params`` (default :func:`design_files`: sim.yaml and the
+    map's overlay), the start sim_base_node's initial pose; on the rectangle it is
+    :func:`rectangle_design`.
 
     Raises
     ------
@@ -221,7 +270,24 @@ def load_config(mapping: dict[str, Any] | None) -> SecurityConfig:
     reference = mapping.get('reference', {})
     if not isinstance(reference, dict):
         raise ConfigError(f'security.reference: expected a mapping, got {reference!r}')
-    mapping['reference'] = merge(SECURE_PATROL, reference)
+    files = mapping.get('params') or []
+    if isinstance(files, str):
+        files = [files]
+    map_file = mapping.get('map_file') or ''
+    if files or map_file:
+        files = [str(f) for f in files] or design_files(str(map_file))
+        design, start = shipped_design(files)
+        design['start_x_m'], design['start_y_m'] = start
+        if not map_file:
+            named = design['map']['yaml_file']
+            if not named:
+                raise ConfigError(f'security.params: {files} name no map '
+                                  '(reference.map.yaml_file); give map_file')
+            mapping['map_file'] = str(resolve_map_file(named))
+        mapping['params'] = files
+    else:
+        design = rectangle_design()
+    mapping['reference'] = merge(design, reference)
     return build(SecurityConfig, mapping, 'security')
 
 

@@ -5,6 +5,10 @@ Examples::
     chaos_patrol_security_eval --out report/security            # the issue-5 scenario
     chaos_patrol_security_eval --quick --out /tmp/sec           # a smoke run in ~1 minute
     chaos_patrol_security_eval --set area_width_m=20.0 --set observer.noise_m=0.3
+    chaos_patrol_security_eval --set map_file=config/maps/office.yaml --set observer_skill=false \
+        --set 'paths=[chaotic,random_waypoints]'  # sim.yaml + sim_office.yaml's design
+    chaos_patrol_security_eval --params my_sim.yaml --params my_overlay.yaml \
+        --set observer_skill=false --set 'paths=[chaotic]'   # another design, its map
     chaos_patrol_security_eval --config eval.yaml --key-file ~/.chaos_patrol/key
 
 Writes ``security.json``, ``security.md`` and (unless ``--no-plots``) ``capture.png``,
@@ -52,9 +56,10 @@ def _set(mapping: dict[str, Any], assignment: str) -> None:
     node[parts[-1]] = value
 
 
-def build_config(config_file: str | None, assignments: list[str], quick: bool
-                 ) -> sec.SecurityConfig:
-    """Merge ``--quick``, the config file and ``--set`` (in that order) and validate."""
+def build_config(config_file: str | None, assignments: list[str], quick: bool,
+                 params: list[str] | None = None) -> sec.SecurityConfig:
+    """Merge ``--quick``, the config file, ``--params`` and ``--set`` (in that order) and
+    validate."""
     mapping: dict[str, Any] = dict(QUICK) if quick else {}
     if config_file:
         data = load_yaml(config_file)
@@ -66,6 +71,8 @@ def build_config(config_file: str | None, assignments: list[str], quick: bool
                 mapping[k] = {**mapping[k], **v}
             else:
                 mapping[k] = v
+    if params:
+        mapping['params'] = list(params)
     for a in assignments:
         _set(mapping, a)
     return sec.load_config(mapping)
@@ -145,6 +152,11 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                         help='override one setting, e.g. n_keys=30, observer.noise_m=0.2, '
                              'reference.waypoint.max_distance_m=8.0 (repeatable)')
+    parser.add_argument('--params', action='append', default=[], metavar='FILE',
+                        help='ROS parameter file whose reference_node section is the chaotic '
+                             'design (repeatable, later files win, as in scripts/dev.sh demo); '
+                             'default: config/sim.yaml and, on a shipped map, its overlay '
+                             'config/sim_<map>.yaml')
     parser.add_argument('--quick', action='store_true',
                         help=f'short smoke run: {QUICK} (figures indicative only)')
     parser.add_argument('--out', default='report/security', help='output directory')
@@ -156,7 +168,7 @@ def main(args: list[str] | None = None) -> int:
                         help='exit with status 1 if a target is missed')
     ns = parser.parse_args(args)
     try:
-        cfg = build_config(ns.config, ns.set, ns.quick)
+        cfg = build_config(ns.config, ns.set, ns.quick, ns.params)
     except ConfigError as exc:
         print(f'chaos_patrol_security_eval: {exc}', file=sys.stderr)
         return 2
