@@ -220,3 +220,23 @@ def test_a_shared_record_gives_what_the_readers_find_on_their_own_records():
         LoopDelayEstimator(0.05, 0.25, 2 * DT, history=shared)
     with pytest.raises(RuntimeError, match='recording'):
         DeliveredMotionFit(DT, 0.5, history=shared)
+
+
+def test_the_compiled_least_squares_gives_the_numpy_residuals_to_the_bit():
+    """LoopDelayEstimator with the compiled kernel (numba) against its numpy path, on a
+    delayed, lagged, noisy heading: every period's residuals and estimate equal."""
+    pytest.importorskip('numba', reason='the kernel is optional: numba is not installed')
+    fast = LoopDelayEstimator(0.05, 0.25, DT)
+    slow = LoopDelayEstimator(0.05, 0.25, DT, compiled=False)
+    assert fast._kernel is not None and slow._kernel is None
+    rng = np.random.default_rng(9)
+    phi, sent = 0.4, []
+    for n in range(900):
+        w = 0.8 * math.sin(0.9 * n * DT) + 0.4 * math.sin(2.3 * n * DT)
+        cmd = (0.2, w)
+        heading = phi + 0.005 * rng.normal() if n % 173 != 90 else None
+        assert fast.push(cmd, heading) == slow.push(cmd, heading)
+        np.testing.assert_array_equal(fast.costs, slow.costs)
+        sent.append(w)
+        phi += DT * 1.2 * (sent[n - 6] if n >= 6 else 0.0)
+    assert fast.estimate_s != 0.05 and np.ptp(fast.costs) > 0.0      # it found a delay

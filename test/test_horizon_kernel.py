@@ -274,3 +274,19 @@ def test_without_numba_the_numpy_path_runs(monkeypatch):
     assert ctrl.horizon.backend == 'numpy'
     assert np.all(np.isfinite(ctrl.step(np.array([5.0, 5.0, 0.0]),
                                         np.full((31, 2), 5.2), DT)))
+
+
+def test_the_compiled_rule_firing_is_the_numpy_products_to_the_bit(monkeypatch):
+    """fuzzy.rule_firing with the kernel against its numpy products, for the shapes the
+    controller and the estimator use (and a batch of several leading axes)."""
+    from chaos_patrol.control import fuzzy
+    rng = np.random.default_rng(29)
+    assert fuzzy._kernels() is not None
+    for shape in [(2, 4, 2, 8), (2, 4, 2, 2), (3, 5, 4, 2, 6), (4, 2, 1)]:
+        memb = rng.uniform(0.0, 1.0, shape)
+        got = fuzzy.rule_firing(memb)
+        with monkeypatch.context() as patch:
+            patch.setattr(fuzzy, '_KERNELS', [None])
+            want = fuzzy.rule_firing(memb)
+        assert got.shape == want.shape == shape[:-3] + (16, shape[-1])
+        np.testing.assert_array_equal(got, want)

@@ -241,11 +241,15 @@ class LoopDelayEstimator:
         The record to read, shared with other readers (its period must be ``period_s``);
         then the owner records into it and calls :meth:`update`. Default: an own record,
         fed by :meth:`push`.
+    compiled : bool or None
+        Run the least squares as the compiled kernel
+        (:func:`chaos_patrol.control.horizon_kernel.delay_costs`, the same numbers): None
+        (default) when numba is available, False never.
     """
 
     def __init__(self, prior_s: float, max_s: float, period_s: float, window: int = 10,
                  memory_s: float = 6.0, contrast: float = 0.5,
-                 history: MotionHistory | None = None):
+                 history: MotionHistory | None = None, compiled: bool | None = None):
         for name, value in (('prior_s', prior_s), ('max_s', max_s), ('period_s', period_s),
                             ('memory_s', memory_s)):
             if not (math.isfinite(value) and value >= 0.0):
@@ -261,6 +265,10 @@ class LoopDelayEstimator:
         self._own = history is None
         self.history = _attach(history, self.period_s, self.window + self.n_candidates + 1,
                                self.window + 1)
+        self._kernel = None
+        if compiled is not False:
+            from chaos_patrol.control.horizon import load_kernels   # (numba, if installed)
+            self._kernel = load_kernels()[0]
         self.reset()
 
     def reset(self) -> None:
@@ -297,8 +305,17 @@ class LoopDelayEstimator:
     def _update(self, measured: float) -> None:
         # the heading now minus window periods ago, against the commands sent over the
         # window periods ending d periods ago (d = 0: the last command, sent one period ago)
-        turn, dist = self.history.increments(self.window, self.n_candidates)
         lam = self.forget
+        if self._kernel is not None:
+            self._syy = lam * self._syy + measured * measured
+            costs = np.empty(self.n_candidates)
+            record = self.history
+            self._kernel.delay_costs(record._buf, record._newest, self.window, measured, lam,
+                                     self._sxx, self._sxy, self._syy, costs)
+            self.costs = costs
+            self._choose()
+            return
+        turn, dist = self.history.increments(self.window, self.n_candidates)
         sxx, sxy = self._sxx, self._sxy
         sxx *= lam
         sxx[0] += turn * turn

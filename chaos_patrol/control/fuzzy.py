@@ -26,7 +26,7 @@ membership, 1 = lower membership). Type-3 with n_alpha slices: 16 * 2 n_alpha * 
 n_alpha consequents (4 numbers per rule per slice); type-2: 32.
 
 Inputs are expected normalised (the caller scales them); they are clipped to [-1, 1].
-Pure numpy.
+Numpy; :func:`rule_firing` runs its products as a compiled kernel where numba is installed.
 """
 
 from __future__ import annotations
@@ -182,10 +182,27 @@ def rule_firing(memb: np.ndarray) -> np.ndarray:
     """
     lead, K = memb.shape[:-3], memb.shape[-1]
     m = memb.reshape(-1, N_INPUTS, N_MFS, K)
+    kernel = _kernels()
+    if kernel is not None:        # the same products, compiled (one call instead of eight)
+        fire = np.empty((m.shape[0], N_RULES, K))
+        kernel.firing_products(np.ascontiguousarray(m, dtype=float), fire)
+        return fire.reshape(lead + (N_RULES, K))
     fire = m[:, 0, :, None, :] * m[:, 1, None, :, :]                   # (B, 2, 2, K)
     for k in range(2, N_INPUTS):
         fire = fire.reshape(m.shape[0], -1, 1, K) * m[:, k, None, :, :]
     return fire.reshape(lead + (N_RULES, K))
+
+
+def _kernels():
+    """The compiled kernels' module (:func:`chaos_patrol.control.horizon.load_kernels`) or
+    None; looked up when first needed (horizon imports this module)."""
+    if not _KERNELS:
+        from chaos_patrol.control.horizon import load_kernels
+        _KERNELS.append(load_kernels()[0])
+    return _KERNELS[0]
+
+
+_KERNELS: list = []
 
 
 class IntervalType3FLS(LevelFLS):

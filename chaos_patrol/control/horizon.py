@@ -205,8 +205,8 @@ class HorizonPredictor:
         self.gain = np.broadcast_to(fls._d_gain / scale, (self.n_channels, 2)).copy()
         self.offset = fls._d_offset - fls._d_gain * centre[:, None] / scale
         self._kernel_gain = fls._d_gain / scale
-        self._ylo = (centre - scale).tolist()
-        self._yhi = (centre + scale).tolist()
+        self._y_low, self._y_high = centre - scale, centre + scale
+        self._ylo, self._yhi = self._y_low.tolist(), self._y_high.tolist()
         self._build_rows()
 
     def memberships(self, y: np.ndarray) -> np.ndarray:
@@ -349,17 +349,17 @@ class HorizonPredictor:
         ndarray, shape (C, M)
         """
         C, M = nu.shape
-        clip = self._clip(y0, nu, f_bound)
-        if self._kernel is not None:
+        if self._kernel is not None:        # (it decides the clipping as _clip does)
             cost = np.empty((C, M))
-            self._kernel.score_rows(*self._kernel_args(clip, y0, f0, nu),
-                                    self._used(used, C, M),
-                                    np.ascontiguousarray(target, dtype=float),
-                                    np.ascontiguousarray(nu if demand is None else demand,
-                                                         dtype=float),
-                                    float(tie) if demand is not None else 0.0, cost)
+            as_rows = np.ascontiguousarray
+            self._kernel.score_rows(
+                *self._kernel_args(self.fls.mf_half_width >= 2.0, y0, f0, nu),
+                self._used(used, C, M), float(f_bound), self._reach, self._y_low,
+                self._y_high, as_rows(target, dtype=float),
+                as_rows(nu if demand is None else demand, dtype=float),
+                float(tie) if demand is not None else 0.0, cost)
             return cost
-        err = self._predict_numpy(y0, f0, nu, clip)[1:]
+        err = self._predict_numpy(y0, f0, nu, self._clip(y0, nu, f_bound))[1:]
         err -= target[:, :, None]
         err *= err
         total = err.sum(axis=0)

@@ -15,7 +15,11 @@ the two agree to rounding (``test/test_horizon_kernel.py``). :func:`contract_his
 the contraction of :meth:`~chaos_patrol.control.horizon.HorizonPredictor.prepare`;
 :func:`bbo_candidates`, :func:`bbo_select` and :func:`g_values` are the bookkeeping of a BBO
 generation in :func:`~chaos_patrol.control.horizon.tune_population` (its random draws and
-the cost stay in Python).
+the cost stay in Python); :func:`score_rows` adds the BBO cost to the prediction.
+:func:`firing_products` is the products of :func:`chaos_patrol.control.fuzzy.rule_firing`
+and :func:`delay_costs` the per-candidate least squares of
+:class:`chaos_patrol.control.delay.LoopDelayEstimator`: elementwise arithmetic only, so the
+same numbers as their numpy code to the bit.
 
 Importing this module imports numba and compiles (or loads from numba's cache) the kernels;
 :mod:`chaos_patrol.control.horizon` imports it only when a predictor is built or a
@@ -151,22 +155,32 @@ def predict_rows(pred, corr, gain, offset, exponents, tiny, d_max, clip, n_vary,
 
 _SCORE_SIGNATURE = numba.void(_f8_2, _f8_2, _f8_1, _f8_2, _f8_1, numba.float64, numba.float64,
                               numba.boolean, numba.int64[::1], numba.int64, _f8_5, _f8_5,
-                              _f8_1, _f8_1, _f8_2, numba.int64[::1], _f8_2, _f8_2,
-                              numba.float64, _f8_2)
+                              _f8_1, _f8_1, _f8_2, numba.int64[::1], numba.float64,
+                              numba.float64, _f8_1, _f8_1, _f8_2, _f8_2, numba.float64, _f8_2)
 
 
 @numba.njit(_SCORE_SIGNATURE, cache=True, error_model='numpy', nogil=True)
-def score_rows(pred, corr, gain, offset, exponents, tiny, d_max, clip, n_vary, delay, num,
-               den, y0, f0, nu, used, target, demand, tie, cost):  # pragma: no cover
+def score_rows(pred, corr, gain, offset, exponents, tiny, d_max, wide, n_vary, delay, num,
+               den, y0, f0, nu, used, f_bound, reach, y_low, y_high, target, demand, tie,
+               cost):  # pragma: no cover - compiled
     """The tracking cost of every row: :func:`predict_rows`, then ``sum_x (y(x) -
     target[x - 1])^2 + tie (demand - nu)^2``, in the order of the numpy expression of
     :meth:`chaos_patrol.control.horizon.HorizonPredictor.tracking_cost` (the squared errors
     summed from x = 1 on, then the tie term added), so the costs are the same to the bit.
 
+    The inputs are clipped unless ``wide`` (MFs at least a partition wide) and no
+    predicted value can leave them: ``y0 -+ (f_bound + max |nu|) reach`` inside (y_low,
+    y_high) in every channel (the test of
+    :meth:`~chaos_patrol.control.horizon.HorizonPredictor.predict`; a NaN clips).
+
     Parameters
     ----------
     pred ... used
-        As :func:`predict_rows` (its ``out`` is allocated here).
+        As :func:`predict_rows` (its ``out`` is allocated here), ``wide`` in place of clip.
+    f_bound, reach : float
+        A bound of |f| and the largest move of the ABM sums per unit of f + nu.
+    y_low, y_high : ndarray, shape (C,)
+        The input range of each channel.
     target : ndarray, shape (n, C)
     demand : ndarray, shape (C, M)
         The control each row asks for before its saturation to ``nu``.
@@ -175,9 +189,20 @@ def score_rows(pred, corr, gain, offset, exponents, tiny, d_max, clip, n_vary, d
     """
     n = pred.shape[0] - 1
     C, M = nu.shape
+    largest = 0.0
+    for c in range(C):
+        for r in range(M):
+            a = abs(nu[c, r])
+            if a > largest or a != a:        # (a NaN stays: numpy's max propagates it)
+                largest = a
+    span = (f_bound + largest) * reach
+    inside = wide
+    for c in range(C):
+        if not (y_low[c] < y0[c] - span and y0[c] + span < y_high[c]):
+            inside = False
     out = np.empty((n + 1, C, M))
-    predict_rows(pred, corr, gain, offset, exponents, tiny, d_max, clip, n_vary, delay,
-                 num, den, y0, f0, nu, out, used)
+    predict_rows(pred, corr, gain, offset, exponents, tiny, d_max, not inside, n_vary,
+                 delay, num, den, y0, f0, nu, out, used)
     for c in range(C):
         for r in range(M):
             if r >= used[c]:
@@ -383,3 +408,64 @@ def g_values(pop, xi, out):  # pragma: no cover - compiled
             for d in range(D):
                 s += pop[c, j, d] * xi[c, d]
             out[c, j] = s
+
+
+_DELAY_SIGNATURE = numba.void(_f8_2, numba.int64, numba.int64, numba.float64, numba.float64,
+                              _f8_2, _f8_2, numba.float64, _f8_1)
+
+
+@numba.njit(_DELAY_SIGNATURE, cache=True, error_model='numpy', nogil=True)
+def delay_costs(sums, newest, window, measured, lam, sxx, sxy, syy, cost
+                ):  # pragma: no cover - compiled
+    """One period of :meth:`chaos_patrol.control.delay.LoopDelayEstimator._update`: the
+    forgotten sums and the least-squares residual of every candidate delay d.
+
+    Parameters
+    ----------
+    sums : ndarray, shape (2, S)
+        Cumulative turn (row 0) and distance (row 1) of the commands, the newest in column
+        ``newest`` (:class:`~chaos_patrol.control.delay.MotionHistory`).
+    window : int
+        Periods per increment; candidate d reads the increment ending d periods before the
+        newest.
+    measured, lam, syy : float
+        The measured heading change, the forgetting factor, the (updated) sum of squares of
+        the measurements.
+    sxx, sxy : ndarray, shapes (3, D), (2, D)
+        Updated in place (as the numpy path: ``s * lam + x * y``).
+    cost : ndarray, shape (D,)
+        Receives the residuals.
+    """
+    for d in range(cost.shape[0]):
+        end = newest - d
+        turn = sums[0, end] - sums[0, end - window]
+        dist = sums[1, end] - sums[1, end - window]
+        sxx[0, d] = sxx[0, d] * lam + turn * turn
+        sxx[1, d] = sxx[1, d] * lam + turn * dist
+        sxx[2, d] = sxx[2, d] * lam + dist * dist
+        sxy[0, d] = sxy[0, d] * lam + turn * measured
+        sxy[1, d] = sxy[1, d] * lam + dist * measured
+        reg = 1e-9 + 1e-6 * (sxx[0, d] + sxx[2, d])
+        a00 = sxx[0, d] + reg
+        a01 = sxx[1, d]
+        a11 = sxx[2, d] + reg
+        det = a00 * a11 - a01 * a01
+        beta0 = (a11 * sxy[0, d] - a01 * sxy[1, d]) / det
+        beta1 = (a00 * sxy[1, d] - a01 * sxy[0, d]) / det
+        cost[d] = syy - (beta0 * sxy[0, d] + beta1 * sxy[1, d])
+
+
+@numba.njit(numba.void(numba.float64[:, :, :, ::1], _f8_3), cache=True, nogil=True)
+def firing_products(memb, fire):  # pragma: no cover - compiled
+    """The rules' firing ``((m_1 m_2) m_3) m_4`` of :func:`chaos_patrol.control.fuzzy.
+    rule_firing`: memb (B, 4, 2, K) -> fire (B, 16, K), rule 8 a_1 + 4 a_2 + 2 a_3 + a_4."""
+    B, _, _, K = memb.shape
+    for b in range(B):
+        for a1 in range(2):
+            for a2 in range(2):
+                for a3 in range(2):
+                    for a4 in range(2):
+                        r = 8 * a1 + 4 * a2 + 2 * a3 + a4
+                        for k in range(K):
+                            fire[b, r, k] = (memb[b, 0, a1, k] * memb[b, 1, a2, k]
+                                             * memb[b, 2, a3, k]) * memb[b, 3, a4, k]
