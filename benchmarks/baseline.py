@@ -84,6 +84,8 @@ def report(name: str, rev: str, times: np.ndarray) -> str:
         return f'p10 {np.percentile(t, 10):.3f} p50 {np.median(t):.3f} p99 ' \
                f'{np.percentile(t, 99):.3f} ms'
 
+    ratio = after / before
+    q25, q75 = np.percentile(ratio, [25, 75])
     return (f'[paired] {name}: {rev}: {pct(before)} | this tree: {pct(after)} | median of '
-            f'paired ratios this/{rev} {np.median(after / before):.3f} '
-            f'({times.shape[1]} pairs)')
+            f'paired ratios this/{rev} {np.median(ratio):.3f} (quartiles {q25:.3f}-{q75:.3f}, '
+            f'{times.shape[1]} pairs)')

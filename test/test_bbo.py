@@ -119,3 +119,19 @@ def test_bad_arguments_are_rejected():
         BBO(5, -1, 1, mutation_scale=[0.1, -0.1])
     with pytest.raises(ValueError, match='primary_dims'):
         BBO(5, -1, 1, primary_dims=0)
+
+
+@pytest.mark.parametrize('primary', [None, 3, 9])
+def test_draws_split_are_the_draws_in_two_blocks(primary):
+    """BBO.draws_split (the compiled tuning's) against BBO.draws of a twin: the same numbers
+    in the same order, generation after generation; the two noise blocks side by side are
+    the noise rows."""
+    twins = [BBO(12, -1.0, 1.0, 0.5, 0.4, 0.2, np.random.default_rng(8), primary_dims=primary,
+                 extra_seed=np.random.default_rng(9)) for _ in range(2)]
+    for _ in range(5):
+        want = twins[0].draws((2, 12, 9))
+        migrate, partner, mutate, noise, extra = twins[1].draws_split((2, 12, 9))
+        for a, b in ((migrate, want.migrate), (partner, want.partner), (mutate, want.mutate)):
+            np.testing.assert_array_equal(a, b)
+        assert noise.shape[1] + extra.shape[1] == 9
+        np.testing.assert_array_equal(np.concatenate([noise, extra], axis=1), want.noise)

@@ -132,6 +132,22 @@ class BBO:
             (n_mut, D - self.primary_dims))
         return Draws(migrate, partner, mutate, noise)
 
+    def draws_split(self, shape: tuple) -> tuple:
+        """The numbers of :meth:`draws`, drawn in the same order, with the mutation noise in
+        two blocks instead of one array: (migrate, partner, mutate, primary (n_mut, P),
+        extra (n_mut, D - P)), P = ``primary_dims`` (or D, and ``extra`` empty). Saves the
+        assembly of the noise rows for the compiled tuning, which reads both blocks."""
+        lead = shape[:-1]
+        migrate, partner, mutate = self.rng.random((3,) + tuple(lead))
+        n_mut = int(np.count_nonzero(mutate < self.mutation_rate))
+        D = shape[-1]
+        if self.primary_dims is None or self.primary_dims >= D:
+            return (migrate, partner, mutate, self.rng.standard_normal((n_mut, D)),
+                    np.empty((n_mut, 0)))
+        return (migrate, partner, mutate,
+                self.rng.standard_normal((n_mut, self.primary_dims)),
+                self.extra_rng.standard_normal((n_mut, D - self.primary_dims)))
+
     def candidates(self, pop: np.ndarray, draws: Draws) -> tuple[np.ndarray, np.ndarray]:
         """Migrated/mutated candidates of a sorted population.
 

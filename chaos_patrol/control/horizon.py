@@ -118,6 +118,7 @@ class HorizonPredictor:
             self._kernel_den = np.zeros((n + 1, C, L, 2 ** N_INPUTS, 2))
             self._kernel_vary = np.ascontiguousarray(self.n_vary, dtype=np.int64)
             self._kernel_exponents = np.ascontiguousarray(exponents)
+            self._kernel_bounds = np.ascontiguousarray(self._representative, dtype=np.int64)
         for v in np.unique(self.n_vary):
             v = int(v)
             steps = np.nonzero(self.n_vary == v)[0] + 1
@@ -233,11 +234,12 @@ class HorizonPredictor:
         C, L, K = self.n_channels, self.n_values, self.n_bounds
         # consequents of equal levels merged (weighted) first: (C, 16, K)
         merged = theta.reshape(C, 2 ** N_INPUTS, -1) @ self._merge
-        memb = hist_memb[..., self._representative]                # (C, 3 tau + 1, 2, K)
-        if self._kernel is not None:
-            self._kernel.contract_history(merged, np.ascontiguousarray(memb), self._kernel_vary,
-                                          self.delay, self._kernel_num, self._kernel_den)
+        if self._kernel is not None:          # (it picks the representative bounds itself)
+            self._kernel.contract_history(merged, np.ascontiguousarray(hist_memb, dtype=float),
+                                          self._kernel_bounds, self._kernel_vary, self.delay,
+                                          self._kernel_num, self._kernel_den)
             return
+        memb = hist_memb[..., self._representative]                # (C, 3 tau + 1, 2, K)
         for v, hist_index, num, den in self._groups:
             G = hist_index.shape[1]
             th = merged.reshape(C, 2 ** v, 2 ** (N_INPUTS - v), K)
@@ -542,9 +544,8 @@ def _tune_compiled(kernels, bbo: BBO, population: np.ndarray, xi_g: np.ndarray, 
     counts = np.empty(C, dtype=np.int64)
     pcost = None
     for _ in range(generations):
-        draws = bbo.draws(pop.shape)
-        k = kernels.bbo_candidates(pop, draws.migrate, draws.partner, draws.mutate,
-                                   np.ascontiguousarray(draws.noise, dtype=float),
+        migrate, partner, mutate, noise, extra = bbo.draws_split(pop.shape)
+        k = kernels.bbo_candidates(pop, migrate, partner, mutate, noise, extra,
                                    bbo.immigration, bbo.cdf, bbo.eta, bbo.mutation_rate,
                                    sigma, bbo.low, bbo.high, xi, quantum, cand, changed,
                                    rows, cand_values, counts)

@@ -220,11 +220,12 @@ def score_rows(pred, corr, gain, offset, exponents, tiny, d_max, wide, n_vary, d
 
 
 _PREPARE_SIGNATURE = numba.void(_f8_3, numba.float64[:, :, :, ::1], numba.int64[::1],
-                                numba.int64, _f8_5, _f8_5)
+                                numba.int64[::1], numba.int64, _f8_5, _f8_5)
 
 
 @numba.njit(_PREPARE_SIGNATURE, cache=True, error_model='numpy', nogil=True)
-def contract_history(merged, memb, n_vary, delay, num, den):  # pragma: no cover - compiled
+def contract_history(merged, memb, bounds, n_vary, delay, num,
+                     den):  # pragma: no cover - compiled
     """The level weights ``num``, ``den`` of :func:`predict_rows` from the history inputs.
 
     At step x the inputs k >= v = ``n_vary[x - 1]`` of X_f are the history values
@@ -236,8 +237,10 @@ def contract_history(merged, memb, n_vary, delay, num, den):  # pragma: no cover
     merged : ndarray, shape (C, 16, K)
         Consequents with the level weights folded in (equal levels merged), rule index
         ``a 2^(4-v) + f`` for varying combination a and fixed combination f.
-    memb : ndarray, shape (C, 3 tau + 1, 2, K)
-        Memberships of xi_hat(t - j).
+    memb : ndarray, shape (C, 3 tau + 1, 2, K_all)
+        Memberships of xi_hat(t - j) at every level and bound.
+    bounds : ndarray of int, shape (K,)
+        The column of ``memb`` of each bound k of the distinct levels.
     num, den : ndarray, shape (n + 1, C, L, 16, 2)
         Written for x = 1..n and the first ``2 ** n_vary[x - 1]`` combinations.
     """
@@ -256,8 +259,8 @@ def contract_history(merged, memb, n_vary, delay, num, den):  # pragma: no cover
                 for inp in range(v, 4):
                     j = inp * delay - x
                     for f in range(width - 1, -1, -1):     # (1 m is m exactly)
-                        w[2 * f + 1] = w[f] * memb[c, j, 1, k]
-                        w[2 * f] = w[f] * memb[c, j, 0, k]
+                        w[2 * f + 1] = w[f] * memb[c, j, 1, bounds[k]]
+                        w[2 * f] = w[f] * memb[c, j, 0, bounds[k]]
                     width *= 2
                 total = 0.0
                 for f in range(n_fixed):
@@ -270,7 +273,7 @@ def contract_history(merged, memb, n_vary, delay, num, den):  # pragma: no cover
                     den[x, c, lev, a, b] = total
 
 
-_CANDIDATES_SIGNATURE = numba.int64(_f8_3, _f8_2, _f8_2, _f8_2, _f8_2, _f8_1, _f8_2,
+_CANDIDATES_SIGNATURE = numba.int64(_f8_3, _f8_2, _f8_2, _f8_2, _f8_2, _f8_2, _f8_1, _f8_2,
                                     numba.float64, numba.float64, _f8_1, numba.float64,
                                     numba.float64, _f8_2, numba.int64, _f8_3,
                                     numba.boolean[:, ::1], numba.int64[:, ::1], _f8_2,
@@ -278,7 +281,7 @@ _CANDIDATES_SIGNATURE = numba.int64(_f8_3, _f8_2, _f8_2, _f8_2, _f8_2, _f8_1, _f
 
 
 @numba.njit(_CANDIDATES_SIGNATURE, cache=True, error_model='numpy', nogil=True)
-def bbo_candidates(pop, u_migrate, u_partner, u_mutate, noise, immigration, cdf, eta,
+def bbo_candidates(pop, u_migrate, u_partner, u_mutate, noise, extra, immigration, cdf, eta,
                    mutation_rate, sigma, low, high, xi, quantum, cand, changed, rows,
                    values, counts):  # pragma: no cover - compiled
     """One BBO generation's candidates and the rows to score (:func:`horizon.tune_population`).
@@ -293,7 +296,9 @@ def bbo_candidates(pop, u_migrate, u_partner, u_mutate, noise, immigration, cdf,
     pop : ndarray, shape (C, N, D)
         Sorted best first.
     u_migrate, u_partner, u_mutate : ndarray, shape (C, N)
-    noise : ndarray, shape (n_mutated, D)
+    noise, extra : ndarray, shapes (n_mutated, P), (n_mutated, D - P)
+        The mutation noise of each mutated row: variables below P from ``noise``, the
+        others from ``extra`` (:meth:`chaos_patrol.control.bbo.BBO.draws_split`).
     immigration : ndarray, shape (N,)
     cdf : ndarray, shape (N, N)
     sigma : ndarray, shape (D,)
@@ -314,6 +319,7 @@ def bbo_candidates(pop, u_migrate, u_partner, u_mutate, noise, immigration, cdf,
     k
     """
     C, N, D = pop.shape
+    P = noise.shape[1]
     n_mut = 0
     most = 0
     for c in range(C):
@@ -333,7 +339,8 @@ def bbo_candidates(pop, u_migrate, u_partner, u_mutate, noise, immigration, cdf,
             mutate = u_mutate[c, j] < mutation_rate
             if mutate:
                 for d in range(D):
-                    moved = sigma[d] * noise[n_mut, d] + cand[c, j, d]
+                    z = noise[n_mut, d] if d < P else extra[n_mut, d - P]
+                    moved = sigma[d] * z + cand[c, j, d]
                     moved = low if moved < low else moved
                     cand[c, j, d] = high if moved > high else moved
                 n_mut += 1
