@@ -11,7 +11,8 @@ Prints figures, asserts nothing:
    minute, and the resident memory (RSS) and traced Python allocations at both ends;
 4. with ``--baseline REV``: the step of this tree against the same controller at git
    revision REV, in one process, alternating step by step on the same inputs (the figure
-   is the median of the paired ratios, which the machine's load changes little).
+   is the median of the paired ratios, which the machine's load changes little), and at
+   how many steps the two computed the same commands and populations to the bit.
 
 Usage::
 
@@ -303,7 +304,11 @@ def bench_paired(fuzzy_type: str, rev: str, steps: int) -> None:
             return ctrl.step(inputs['meas'], inputs['preview'], DT)
         return step
 
+    same = []
+
     def advance(n, cmds):                  # the plant follows this tree's command
+        same.append(np.array_equal(cmds[0], cmds[1])
+                    and np.array_equal(old.population, new.population))
         cmd = limit_command(cmds[1], loop.prev, loop.limits, DT)
         loop.prev = cmd
         p = loop.pose
@@ -313,6 +318,8 @@ def bench_paired(fuzzy_type: str, rev: str, steps: int) -> None:
 
     times = baseline.paired_times([stepper(old), stepper(new)], steps, after=advance)
     print(baseline.report(new.name, rev, times))
+    print(f'[paired] commands and populations bit-identical to {rev} at {sum(same)} of '
+          f'{len(same)} steps (warm-up included)')
 
 
 def main(argv=None) -> int:
