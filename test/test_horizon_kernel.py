@@ -286,7 +286,7 @@ def test_the_compiled_rule_firing_is_the_numpy_products_to_the_bit(monkeypatch):
         memb = rng.uniform(0.0, 1.0, shape)
         got = fuzzy.rule_firing(memb)
         with monkeypatch.context() as patch:
-            patch.setattr(fuzzy, '_KERNELS', [None])
+            patch.setattr(horizon, '_KERNEL', (None, 'numpy path asked for'))
             want = fuzzy.rule_firing(memb)
         assert got.shape == want.shape == shape[:-3] + (16, shape[-1])
         np.testing.assert_array_equal(got, want)

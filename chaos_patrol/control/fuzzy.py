@@ -194,15 +194,15 @@ def rule_firing(memb: np.ndarray) -> np.ndarray:
 
 
 def _kernels():
-    """The compiled kernels' module (:func:`chaos_patrol.control.horizon.load_kernels`) or
-    None; looked up when first needed (horizon imports this module)."""
-    if not _KERNELS:
-        from chaos_patrol.control.horizon import load_kernels
-        _KERNELS.append(load_kernels()[0])
-    return _KERNELS[0]
+    """The compiled kernels' module (:func:`chaos_patrol.control.horizon.load_kernels`,
+    asked each time, so a numpy-only run stays one) or None."""
+    if not _HORIZON:          # (horizon imports this module: look it up when first needed)
+        from chaos_patrol.control import horizon
+        _HORIZON.append(horizon)
+    return _HORIZON[0].load_kernels()[0]
 
 
-_KERNELS: list = []
+_HORIZON: list = []
 
 
 class IntervalType3FLS(LevelFLS):
