@@ -10,7 +10,8 @@ from chaos_patrol.config import ConfigError, build
 from chaos_patrol.control import reference_impl as ref
 from chaos_patrol.control.base import Limits, lead_reference, limit_command
 from chaos_patrol.control.bbo import BBO, sort_population
-from chaos_patrol.control.estimator import FractionalEstimator, regressor_from_memberships
+from chaos_patrol.control.estimator import (FractionalEstimator, InnovationBandwidth,
+                                            regressor_from_memberships)
 from chaos_patrol.control import fpc
 from chaos_patrol.control.fpc import (FPCConfig, FuzzyPredictiveController,
                                       backward_side, drop_backward, lead_reference_centred,
@@ -73,6 +74,10 @@ def test_config_defaults_and_strict_loader():
         FPCConfig(position_center_m=(1.0,))
     with pytest.raises(ConfigError, match='eps_m'):
         FPCConfig(eps_m=math.inf)
+    with pytest.raises(ConfigError, match='bandwidth_min'):
+        build(FPCConfig, {'bandwidth_min': 0.0})
+    with pytest.raises(ConfigError, match='colour_window_s'):
+        build(FPCConfig, {'colour_window_s': -1.0})
     with pytest.raises(ConfigError, match='fuzzy_type'):
         FuzzyPredictiveController(FPCConfig(), Limits(), 't1')
 
@@ -320,6 +325,109 @@ def test_estimator_converges_on_a_known_plant(q):
     assert errs[-250:].max() < 0.1 * errs[:100].max()
     assert errs[-250:].max() < 0.1 * errs0[-250:].max()      # the adaptation does the work
     np.testing.assert_allclose(f, bias, atol=0.01)
+
+
+# --------------------------------------------------------------------------- noise-adaptive
+def _bandwidth(**kw):
+    cfg = FPCConfig(**kw)
+    return InnovationBandwidth(cfg.noise_window_s, cfg.colour_window_s, cfg.colour_ratio,
+                               cfg.bandwidth_min, cfg.bandwidth_rate_s, 0.002 / 0.3)
+
+
+@pytest.mark.parametrize('sigma', [0.01, 0.03, 0.1])
+def test_the_noise_level_is_estimated_from_the_second_differences(sigma):
+    """White noise of a known sigma on a circle at 0.2 m/s (channel units of 0.3 m)."""
+    rng = np.random.default_rng(3)
+    band = _bandwidth()
+    t = DT * np.arange(1000)
+    path = circle(t, radius=1.5, omega=0.2 / 1.5) / 0.3
+    meas = path + sigma * rng.standard_normal(path.shape)
+    for x in meas:
+        band.update(x, np.zeros(2), DT)
+    assert band.noise_sigma == pytest.approx(sigma, rel=0.1)
+    quiet = _bandwidth()
+    for x in path:
+        quiet.update(x, np.zeros(2), DT)
+    assert quiet.noise_sigma < 0.01 * 0.002 / 0.3 and quiet.scale == 1.0   # the path: 3 um
+
+
+def test_an_innovation_that_follows_the_noise_lowers_the_bandwidth_a_coloured_one_raises_it():
+    """An estimate that follows the noise (a 4 rad/s filter of it, as the fixed gains) leaves
+    an innovation with too little low frequency (s < 1): lambda falls to its bound. A slow
+    model error in it (s > 1) brings lambda back to 1. A white innovation has s ~ 1: the
+    whiteness at which lambda holds (``colour_ratio`` 1) is that of an optimal gain."""
+    rng = np.random.default_rng(4)
+    sigma = 0.1                                   # 30 mm in channel units of 0.3 m
+    white, followed, coloured = _bandwidth(), _bandwidth(), _bandwidth()
+    lam_f, lam_c = [], []
+    follow = np.zeros(2)
+    for n in range(600):
+        noise = sigma * rng.standard_normal(2)
+        x = np.array([10.0, 10.0]) + noise
+        follow += 4.0 * DT * (noise - follow)
+        white.update(x, noise, DT)
+        lam_f.append(followed.update(x, noise - follow, DT))
+        # from 6 s a model error the estimate misses: a slow innovation of 0.3 sigma
+        bias = 0.3 * sigma * (n >= 300) * np.array([math.cos(0.2 * n * DT), 1.0])
+        lam_c.append(coloured.update(x, noise - follow + bias, DT))
+    assert white.colour == pytest.approx(1.0, abs=0.5)
+    assert followed.colour < 0.5
+    assert max(lam_f[50:]) == followed.lambda_min == 0.3
+    # a model error of 0.3 sigma (9 mm) takes 3-4 s to tell from the noise: up by 10.5 s
+    assert lam_c[299] == 0.3 and min(lam_c[525:]) == 1.0
+
+
+def test_without_noise_the_noise_adaptive_gains_are_the_configured_ones():
+    """Noise-free, the controller is the fixed-gain one to the bit."""
+    path = lambda t: circle(t, radius=1.5, omega=0.12)     # noqa: E731
+    pose = np.array([6.5, 5.0, math.pi / 2])
+    runs = []
+    for adaptive in (True, False):
+        ctrl = FuzzyPredictiveController(FPCConfig(noise_adaptive=adaptive), Limits(), 't3')
+        runs.append(simulate(ctrl, path, pose.copy(), 300)[0])
+        assert ctrl.estimator.scale == 1.0
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def _noisy_plant_run(adaptive, sigma, steps=2000, q=0.95):
+    """The estimator on the plant D^q xi = b(t) + nu measured with white noise of sigma,
+    the bias b turning round at 20 s; returns the estimation error xi_hat - xi and f."""
+    fls = IntervalType3FLS()
+    model = HorizonPredictor(fls, q, 10, 5)
+    model.set_inputs(np.array([16.0, 16.0]), 20.0)
+    est = FractionalEstimator(fls, model.memberships, 2, q, 50, 5, 2.5, 4.0, 1.0,
+                              _bandwidth() if adaptive else None)
+    plant = GLOperator(q, 50, (2,))
+    rng = np.random.default_rng(5)
+    x = np.array([14.0, 17.0])
+    plant.push(x)
+    est.start(x)
+    err, f = [], []
+    for n in range(steps):
+        bias = np.array([0.2, -0.15]) * (1.0 if n * DT < 20.0 else -1.0)
+        nu = 0.5 * np.array([np.sin(0.5 * n * DT), np.cos(0.3 * n * DT)])
+        e_hat = est.correct(x + sigma * rng.standard_normal(2), DT)
+        err.append(est.xi_hat - x)
+        f.append(est.f0.copy())
+        est.advance(nu, e_hat, DT)
+        x = plant.solve(bias + nu, DT)
+    return np.array(err), np.array(f)
+
+
+def test_the_noise_adaptive_estimator_filters_noise_and_still_learns_a_model_error():
+    """On a known plant with 30 mm of noise (0.1 channel units of 0.3 m) and a bias of 60 mm/s
+    that turns round at 20 s. Fixed gains pass ~0.2 sigma into the estimate; the adaptive
+    bandwidth cuts that once the bias is learnt, learns the reversed bias and comes back
+    to the fixed gains' error within 3 s of it (in the first 3 s it lags: 0.10 against
+    0.057, the price of the lower gain when a model error appears)."""
+    err_a, f_a = _noisy_plant_run(True, 0.1)
+    err_f, f_f = _noisy_plant_run(False, 0.1)
+    rms = lambda e: float(np.sqrt(np.mean(e ** 2)))        # noqa: E731
+    quiet, after, late = slice(600, 1000), slice(1150, 1400), slice(1600, 2000)
+    assert rms(err_a[quiet]) < 0.7 * rms(err_f[quiet])     # 12-20 s (0.56)
+    assert rms(err_a[after]) < 1.1 * rms(err_f[after])     # 23-28 s (1.02)
+    np.testing.assert_allclose(f_a[1400:1600].mean(axis=0), [-0.2, 0.15], atol=0.02)
+    assert rms(err_a[late]) < 0.9 * rms(err_f[late])       # 32-40 s (0.77)
 
 
 # --------------------------------------------------------------------------- robustness

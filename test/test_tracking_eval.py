@@ -1,5 +1,6 @@
 """The tracking evaluation: geometric paths, conditions, variants, jump recoveries, governor."""
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 
 from chaos_patrol.config import ConfigError, build
+from chaos_patrol.control.fpc import FuzzyPredictiveController
 from chaos_patrol.evaluation import metrics
 from chaos_patrol.evaluation.closed_loop import build_controller, run_closed_loop
 from chaos_patrol.evaluation.paths import CurveConfig, curve_samples, outline
@@ -152,12 +154,19 @@ def test_the_shipped_tracking_scenarios():
     assert held.first_seed >= sc.first_seed + sc.seeds   # other paths, other robots
 
 
-def _heldout_cell(condition: str, reference: str, seed: int):
-    """One noise-free t3fpc run of a held-out cell: the run and its metrics."""
+def _heldout_cell(condition: str, reference: str, seed: int, **fpc_changes):
+    """One t3fpc run of a held-out cell at the condition's (largest) noise, the fpc
+    configuration changed by ``fpc_changes``: the run and its metrics."""
     held = load_scenario(SCENARIOS / 'tracking_heldout.yaml')
     sc = held.at({c.name: c for c in held.condition_list}[condition])
     ref = {r.name: r for r in sc.references}[reference]
-    run = run_closed_loop(sc, ref, seed, 0.0, 't3fpc')
+    controller = build_controller(sc, 't3fpc', seed, ref)
+    if fpc_changes:
+        controller = FuzzyPredictiveController(
+            dataclasses.replace(controller.config, **fpc_changes), controller.limits, 't3',
+            area=ref.area_m)
+    run = run_closed_loop(sc, ref, seed, max(sc.noise.position_sigmas_m), controller,
+                          name='t3fpc')
     return run, metrics.run_metrics(run, sc.settle_s, sc.divergence_error_m)
 
 
@@ -179,6 +188,20 @@ def test_t3fpc_takes_a_sharp_corner_forwards():
     run, out = _heldout_cell('delay150', 'triangle', 101)
     assert out['rmse_m'] < 0.03 and out['progress'] > 0.95, out
     assert np.nanmin(run.command[:, 0]) > -1e-12         # never backwards (to rounding)
+
+
+def test_t3fpc_filters_measurement_noise_and_keeps_its_gains_for_model_error():
+    # the held-out cells that showed it (slow figure eight, seed 100): with sigma = 30 mm
+    # the fixed gains let the estimate follow the noise (6.58 mm, Kanayama 6.01); the
+    # noise-adaptive bandwidth filters it (4.38). With every condition at once (the same
+    # noise, +-30 %, a 50 % wheel, 150 ms) the innovation is coloured and the gains stay
+    # up (18.88 against 18.43; gains lowered for the noise alone lose: 35 mm)
+    _, noisy = _heldout_cell('noise30', 'slow_figure8', 100)
+    _, noisy_fixed = _heldout_cell('noise30', 'slow_figure8', 100, noise_adaptive=False)
+    assert noisy['rmse_m'] < 0.8 * noisy_fixed['rmse_m'], (noisy, noisy_fixed)
+    _, every = _heldout_cell('all', 'slow_figure8', 100)
+    _, every_fixed = _heldout_cell('all', 'slow_figure8', 100, noise_adaptive=False)
+    assert every['rmse_m'] < 1.05 * every_fixed['rmse_m'], (every, every_fixed)
 
 
 @pytest.mark.parametrize('stack', [['sim.yaml'], ['robot.yaml'], ['sim.yaml', 'example1.yaml'],

@@ -40,6 +40,11 @@ the BBO tuning are :mod:`chaos_patrol.control.horizon` (section 5).
 * input scaling: the position inputs span the patrol area (``patrol_area_m`` of the
   controller suite, passed as ``area``) unless ``position_center_m`` /
   ``position_halfspan_m`` are set, and the D^q e input scales with U;
+* noise-adaptive estimator (a deviation from METHOD.md's fixed k_o and mu,
+  ``noise_adaptive``): the estimator's gains are scaled down while the innovation is white
+  measurement noise and back up when it is coloured by model error
+  (:class:`~chaos_patrol.control.estimator.InnovationBandwidth`); without noise they are
+  the configured ones;
 * loop delay: the measured pose is predicted D ahead along the velocities the robot
   delivers for the commands already sent (:mod:`chaos_patrol.control.delay`: a Smith
   predictor with an online fit of delivered per commanded velocities);
@@ -75,7 +80,7 @@ from chaos_patrol.control.base import Limits, PreviewSanitizer, limit_command
 from chaos_patrol.control.bbo import BBO
 from chaos_patrol.control.delay import (DeliveredMotionFit, LoopDelayEstimator,
                                         LoopDelayPredictor)
-from chaos_patrol.control.estimator import FractionalEstimator
+from chaos_patrol.control.estimator import FractionalEstimator, InnovationBandwidth
 from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import N_INPUTS, make_fls
 from chaos_patrol.control.horizon import HorizonPredictor, tune_population
@@ -122,6 +127,30 @@ class FPCConfig:
                                    low=0.0, high=1000.0)
     observer_gain: float = param(4.0, 'output injection k_o of the estimator model '
                                  '[1/s^q]; 0 = METHOD.md model verbatim', low=0.0, high=100.0)
+    noise_adaptive: bool = param(True, 'scale the observer gain by lambda and the '
+                                 'adaptation rate by lambda^2, lambda in [bandwidth_min, 1] '
+                                 'set online from the innovation: down while it is white '
+                                 '(measurement noise), up when it is coloured (model error) '
+                                 '(chaos_patrol.control.estimator.InnovationBandwidth); '
+                                 'false: the fixed gains')
+    bandwidth_min: float = param(0.3, 'smallest bandwidth scale lambda of the estimator '
+                                 '(noise_adaptive)', low=0.01, high=1.0)
+    noise_window_s: float = param(2.0, 'time constant of the noise-level and colour '
+                                  'statistics of noise_adaptive [s]', low=0.05, high=60.0)
+    colour_window_s: float = param(0.5, 'time constant of the mean innovation whose power '
+                                   'tells model error from noise (noise_adaptive) [s]',
+                                   low=0.02, high=10.0)
+    colour_ratio: float = param(1.0, 'power of the mean innovation, relative to what white '
+                                'noise of the estimated level gives, at which lambda holds '
+                                '(noise_adaptive): lower keeps the gains higher',
+                                low=0.1, high=100.0)
+    noise_free_sigma_m: float = param(0.002, 'measurement noise the observer gain and the '
+                                      'adaptation rate are for: above it lambda <= '
+                                      'sqrt(this / the estimated noise) (noise_adaptive) [m]',
+                                      low=0.0, high=1.0)
+    bandwidth_rate_s: float = param(1.0, 'time for lambda to fall by a factor e '
+                                    '(noise_adaptive; it may rise 4 times faster) [s]',
+                                    low=0.01, high=60.0)
     theta_f_bound: float = param(1.0, 'projection box |theta_f| <= bound of the estimator '
                                  'consequents [channel units / s^q]', low=0.01, high=100.0)
     theta_g_bound: float = param(1.0, 'box |theta_g| <= bound of the predictive consequents '
@@ -289,7 +318,11 @@ class FuzzyPredictiveController:
         self.horizon.set_inputs(centre, pos_scale)
         self.estimator = FractionalEstimator(
             self.fls, self.horizon.memberships, 2, q, cfg.memory_window, cfg.delay_samples,
-            cfg.adaptation_rate, cfg.observer_gain, cfg.theta_f_bound)
+            cfg.adaptation_rate, cfg.observer_gain, cfg.theta_f_bound,
+            InnovationBandwidth(cfg.noise_window_s, cfg.colour_window_s, cfg.colour_ratio,
+                                cfg.bandwidth_min, cfg.bandwidth_rate_s,
+                                cfg.noise_free_sigma_m / self.length_unit)
+            if cfg.noise_adaptive else None)
         self._preview_rows = cfg.horizon_steps + 1
         self._max_delay_s = (max(cfg.loop_delay_max_s, cfg.loop_delay_s)
                              if cfg.loop_delay_estimate else cfg.loop_delay_s)
@@ -456,7 +489,7 @@ class FuzzyPredictiveController:
         nu_ff = ((lead[1] - lead[0]) / (h * self.u_bound) if cfg.feed_forward
                  else np.zeros(2))                                 # u_ff / U
 
-        e_hat = est.correct(xi, h)
+        e_hat = est.correct(xi, h, self.measured / ell if pose_ok else None)
         f0 = est.f0
 
         # tracking error, its fractional derivative and integral, the regressor of g
