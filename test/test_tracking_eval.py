@@ -127,6 +127,7 @@ def test_the_governor_keeps_a_weak_robot_on_a_path_it_cannot_follow_at_full_spee
 def test_the_shipped_tracking_scenarios():
     sc = load_scenario(SCENARIOS / 'tracking.yaml')
     assert sc.seeds >= 10 and sc.governor.enabled
+    assert set(sc.controllers) == {'t3fpc', 't2fpc', 'npc', 'kanayama', 'pure_pursuit'}
     assert {c.name for c in sc.condition_list} >= {'nominal', 'mismatch', 'weak_wheel',
                                                    'delay', 'noise', 'all'}
     noise = {c.name: c for c in sc.condition_list}['noise']
@@ -142,7 +143,6 @@ def test_the_shipped_tracking_scenarios():
                                               't3fpc_no_predictive', 't3fpc_no_observer',
                                               't3fpc_no_delay_prediction',
                                               't3fpc_commanded_prediction'}
-    assert load_scenario(SCENARIOS / 'tracking_npc.yaml').controllers == ('t3fpc', 'npc')
     cusps = load_scenario(SCENARIOS / 'tracking_cusps.yaml')
     assert cusps.duration_s >= 30.0 and cusps.seeds >= 20
     assert [(v.name, v.controller, v.overrides) for v in cusps.variants] == [

@@ -6,8 +6,6 @@
 # The reference is time-scaled by the robot's progress (the progress governor), so a robot
 # that cannot keep up is not scored on a speed limit; `progress` in metrics.json says how
 # much of the path each controller covered. Ablations: config/scenarios/tracking_ablations.yaml.
-# The NPC (3-9 ms a step) is left out of this matrix to keep it under an hour on 2 shared
-# cores; config/scenarios/tracking_npc.yaml runs it on the same seeds for a subset of cells.
 # Run (one job; the time for 10 seeds is in docs/evaluation.md):
 #   nice -n 19 scripts/dev.sh eval config/scenarios/tracking.yaml     (-> report/eval/tracking)
 name: tracking
@@ -18,7 +16,7 @@ settle_s: 4.0
 preview_s: 0.6
 divergence_error_m: 1.0
 jump_recovery_s: 1.0
-controllers: [t3fpc, t2fpc, kanayama, pure_pursuit]
+controllers: [t3fpc, t2fpc, npc, kanayama, pure_pursuit]
 seeds: 10
 first_seed: 0
 plot_sigma_m: 0.02
