@@ -18,6 +18,15 @@ divergence_error_m: 1.0
 jump_recovery_s: 1.0
 controllers: [t3fpc, t2fpc, npc, kanayama, pure_pursuit]
 seeds: 10
+# faster adaptation (control.fpc.adaptation_rate, default 2.5), not in the matrix: what it
+# trades (a weak wheel, where the NPC wins on smooth curves, against measurement noise, where
+# Kanayama would), docs/evaluation.md "The NPC in the whole matrix"; run with
+#   scripts/dev.sh eval config/scenarios/tracking.yaml --seeds 3 --no-plots \
+#     --controllers t3fpc,t3fpc_mu5,t3fpc_mu10,t3fpc_mu20,npc,kanayama
+variants:
+  t3fpc_mu5: {controller: t3fpc, fpc: {adaptation_rate: 5.0}}
+  t3fpc_mu10: {controller: t3fpc, fpc: {adaptation_rate: 10.0}}
+  t3fpc_mu20: {controller: t3fpc, fpc: {adaptation_rate: 20.0}}
 first_seed: 0
 plot_sigma_m: 0.02
 governor: {enabled: true}
