@@ -430,6 +430,24 @@ def test_the_noise_adaptive_estimator_filters_noise_and_still_learns_a_model_err
     assert rms(err_a[late]) < 0.9 * rms(err_f[late])       # 32-40 s (0.77)
 
 
+def test_the_axle_returns_to_the_path_faster_with_the_cross_track_correction():
+    """A straight line at 0.15 m/s, the robot started 60 mm beside it and parallel to it.
+    P alone brings the axle back at v / d_p (time constant 1.3 s: 33 mm after 1 s, 15 mm
+    after 2 s); moving P's reference by -c turns the heading twice as far (2 v / d_p, and
+    the feed-forward of the moving reference): 13 mm after 1 s, under 1 mm after 2 s,
+    without overshoot."""
+    def line(t):
+        t = np.asarray(t, dtype=float)
+        return np.stack([1.0 + 0.15 * t, np.full_like(t, 5.0)], axis=-1)
+
+    errs = {}
+    for gain in (0.0, 1.0):
+        ctrl = FuzzyPredictiveController(FPCConfig(cross_track_gain=gain), Limits(), 't3')
+        errs[gain] = simulate(ctrl, line, np.array([1.0, 5.06, 0.0]), 400)[0]
+    assert errs[0.0][100] > 0.012 and errs[1.0][100] < 0.2 * errs[0.0][100]
+    assert errs[1.0][100:].max() < 0.003
+
+
 # --------------------------------------------------------------------------- robustness
 def test_non_finite_inputs_never_reach_the_command_or_the_state():
     ctrl = FuzzyPredictiveController(FPCConfig(), Limits(), 't3')

@@ -196,12 +196,25 @@ def test_t3fpc_filters_measurement_noise_and_keeps_its_gains_for_model_error():
     # noise-adaptive bandwidth filters it (4.38). With every condition at once (the same
     # noise, +-30 %, a 50 % wheel, 150 ms) the innovation is coloured and the gains stay
     # up (18.88 against 18.43; gains lowered for the noise alone lose: 35 mm)
-    _, noisy = _heldout_cell('noise30', 'slow_figure8', 100)
-    _, noisy_fixed = _heldout_cell('noise30', 'slow_figure8', 100, noise_adaptive=False)
+    # (both without the cross-track correction, whose gain the noise estimate scales)
+    _, noisy = _heldout_cell('noise30', 'slow_figure8', 100, cross_track_gain=0.0)
+    _, noisy_fixed = _heldout_cell('noise30', 'slow_figure8', 100, noise_adaptive=False,
+                                   cross_track_gain=0.0)
     assert noisy['rmse_m'] < 0.8 * noisy_fixed['rmse_m'], (noisy, noisy_fixed)
-    _, every = _heldout_cell('all', 'slow_figure8', 100)
-    _, every_fixed = _heldout_cell('all', 'slow_figure8', 100, noise_adaptive=False)
+    _, every = _heldout_cell('all', 'slow_figure8', 100, cross_track_gain=0.0)
+    _, every_fixed = _heldout_cell('all', 'slow_figure8', 100, noise_adaptive=False,
+                                   cross_track_gain=0.0)
     assert every['rmse_m'] < 1.05 * every_fixed['rmse_m'], (every, every_fixed)
+
+
+def test_t3fpc_brings_the_axle_back_after_a_corner():
+    # the held-out cell that showed it (pentagon, every parameter up to 30 % higher, seed
+    # 100): after each corner P is back on its reference while the axle returns only at
+    # v / d_p (7.06 mm, pure pursuit 8.9 on 3 seeds); P's reference moved against the
+    # axle's cross-track error brings it back twice as fast (3.29)
+    _, out = _heldout_cell('mismatch_high', 'pentagon', 100)
+    _, off = _heldout_cell('mismatch_high', 'pentagon', 100, cross_track_gain=0.0)
+    assert out['rmse_m'] < 0.6 * off['rmse_m'], (out, off)
 
 
 @pytest.mark.parametrize('stack', [['sim.yaml'], ['robot.yaml'], ['sim.yaml', 'example1.yaml'],

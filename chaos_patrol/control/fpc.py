@@ -14,6 +14,11 @@ the BBO tuning are :mod:`chaos_patrol.control.horizon` (section 5).
   this is the tangent, so the axle lies on the path; at a corner the direction turns over
   the look-ahead window before and after it, so P's reference stays continuous instead of
   jumping by 2 d_p sin(angle / 2), and the robot starts turning before the corner;
+* cross-track correction (``cross_track_gain``, a deviation: METHOD tracks P alone): P's
+  reference is moved across the path against the axle's cross-track error, so that the
+  axle, which follows P only through the offset point's internal dynamics (a heading
+  error that decays at v / d_p), returns (1 + gain) times faster after a corner
+  (:meth:`FuzzyPredictiveController._towards_path`);
 * feed-forward: the velocity of P's reference over the coming period (the preview's own
   speed and, through the moving lead direction, its curvature), u_ff = (P_d(t+h) - P_d(t))
   / h, enters every candidate's control and the applied one: u = u_ff + U (u_p + u_c)/U,
@@ -213,6 +218,16 @@ class FPCConfig:
                           'a demand behind the robot turns it on the spot (a reference that '
                           'doubles back, a corner sharper than 90 degrees: reversing there '
                           'lost the corner, or settled driving backwards along the path)')
+    cross_track_gain: float = param(1.0, 'the reference of P moved towards the path by this '
+                                    'times the axle\'s cross-track error (from the estimate, '
+                                    'low-passed over cross_track_filter_s), so that the axle '
+                                    'returns to the path at (1 + gain) v / d_p instead of '
+                                    'v / d_p; scaled by noise_free_sigma_m / the estimated '
+                                    'noise above it (noise_adaptive); 0 = off', low=0.0,
+                                    high=5.0)
+    cross_track_filter_s: float = param(0.2, 'time constant of the low-pass of the axle\'s '
+                                        'cross-track error for cross_track_gain [s]',
+                                        low=0.0, high=5.0)
     offset_m: float = param(0.2, 'distance d_p of the controlled point ahead of the axle [m]',
                             low=0.005, high=2.0)
     nominal_period_s: float = param(0.02, 'control period assumed when a step gets no valid '
@@ -369,6 +384,7 @@ class FuzzyPredictiveController:
         self.delay.gain = np.eye(2)
         self._pose_values = None
         self._lead_shift = np.zeros(2)
+        self._cross_track = 0.0
         self._de_op = GLOperator(q, cfg.memory_window, (2,))
         self._ie_op = GLOperator(-q, cfg.memory_window, (2,))
         self._dt = cfg.nominal_period_s
@@ -491,6 +507,8 @@ class FuzzyPredictiveController:
                                      + 1e-9))
         lead = lead_reference_centred(path, m, self._preview_rows, cfg.offset_m, self._phi,
                                       last_row=last)
+        if cfg.cross_track_gain > 0.0:
+            lead = self._towards_path(lead, path[m], xi_hat * ell, h)
         ref_n = lead / ell                                          # (pi + 1, 2)
         nu_ff = ((lead[1] - lead[0]) / (h * self.u_bound) if cfg.feed_forward
                  else np.zeros(2))                                 # u_ff / U
@@ -578,6 +596,37 @@ class FuzzyPredictiveController:
         applied = np.array([c * cmd[0] - d * s * cmd[1], s * cmd[0] + d * c * cmd[1]])
         est.advance(applied / self.u_bound, e_hat, h)
         return cmd
+
+    def _towards_path(self, lead: np.ndarray, base: np.ndarray, point: np.ndarray,
+                      h: float) -> np.ndarray:
+        """P's reference rows ``lead`` moved across the path by -gain c, c the axle's
+        cross-track error (low-passed; the axle from the estimated point ``point`` and the
+        heading, the path point ``base`` of row 0).
+
+        With P on its reference the axle comes back to the path only through the offset
+        point's internal dynamics: a heading error c / d_p that decays at v / d_p (1.4 s at
+        0.14 m/s after a corner; docs/evaluation.md, cause 5). P's reference moved by
+        -gain c turns the heading by (1 + gain) c / d_p, so c decays (1 + gain) times
+        faster. The estimate's noise enters c; above ``noise_free_sigma_m`` the gain is
+        scaled by it over the estimated noise (without noise_adaptive there is no estimate
+        and the gain stays as set).
+        """
+        cfg = self.config
+        d = cfg.offset_m
+        c_phi, s_phi = math.cos(self._phi), math.sin(self._phi)
+        tx, ty = (lead[0, 0] - base[0]) / d, (lead[0, 1] - base[1]) / d   # the path's unit
+        cross = -ty * (point[0] - d * c_phi - base[0]) + tx * (point[1] - d * s_phi - base[1])
+        a = min(1.0, h / cfg.cross_track_filter_s) if cfg.cross_track_filter_s > 0.0 else 1.0
+        self._cross_track += a * (cross - self._cross_track)
+        gain = cfg.cross_track_gain
+        band = self.estimator.bandwidth
+        if band is not None and band.noise_sigma > band.noise_free_sigma:
+            gain *= band.noise_free_sigma / band.noise_sigma
+        shift = gain * self._cross_track
+        out = lead.copy()
+        out[:, 0] += shift * ty                  # -shift along the normal (-ty, tx)
+        out[:, 1] -= shift * tx
+        return out
 
     def g_regressor(self, z: np.ndarray) -> np.ndarray:
         """Regressor of g at normalised inputs z (..., 4): type-2 xi_2(z); type-3 [xi_2(z),
