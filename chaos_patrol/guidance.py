@@ -174,6 +174,11 @@ class MappedConfig:
                                         'targets longest unvisited (1: any target, the one '
                                         'just left included)', low=0.01, high=1.0,
                                         read_only=True)
+    target_idle_power: float = param(0.0, 'a target leg draws among the '
+                                     'target_idle_fraction stalest with weights (time since '
+                                     'the last visit) ** this, the target a planned leg heads '
+                                     'to counting as visited; 0: uniformly', low=0.0,
+                                     high=10.0, read_only=True)
     target_radius_m: float = param(1.0, 'a target leg ends at a point within this distance '
                                    'of the target, drawn by the signals; being this close '
                                    'counts as a visit [m]', low=0.05, high=100.0,
@@ -408,9 +413,11 @@ class MappedGuidance(Guidance):
         self.memory = VisitMemory((x0, y0), (x1, y1), waypoint, pg.node_xy[reachable])
         self.target_xy = np.zeros((0, 2))
         self.target_visit = np.zeros(0)
+        self.target_claim = np.zeros(0)
         self._set_targets(grid)
         self.target_legs = 0
         self._to_target = False
+        self._leg_target = self._drawn_target = -1
         self.speed = speed_mps
         self.dt = sample_period_s
         self.chaos_time_per_s = waypoint.chaos_time_per_switch / switching_period_s
@@ -462,9 +469,10 @@ class MappedGuidance(Guidance):
     def _set_targets(self, grid: OccupancyMap) -> None:
         """The map's targets a leg can end at: the reachable nodes near each (targets with
         none are left out of the draw). A target at the place of one before keeps its last
-        visit."""
+        visit and claim."""
         nodes = self.planner.node_xy[self.reachable]
         old_xy, old_visit = self.target_xy, self.target_visit
+        old_claim = self.target_claim
         self.target_xy = np.zeros((0, 2))
         self.target_points: list[np.ndarray] = []
         for g in grid.targets if self.config.target_fraction > 0.0 else ():
@@ -474,10 +482,12 @@ class MappedGuidance(Guidance):
                 self.target_xy = np.vstack([self.target_xy, xy])
                 self.target_points.append(close)
         self.target_visit = np.full(len(self.target_xy), -np.inf)
+        self.target_claim = np.full(len(self.target_xy), -np.inf)   # planned legs' targets
         for i, xy in enumerate(self.target_xy):
             same = np.flatnonzero(np.hypot(*(old_xy - xy).T) < 1e-6) if len(old_xy) else []
             if len(same):
                 self.target_visit[i] = old_visit[same[0]]
+                self.target_claim[i] = old_claim[same[0]]
         self.target_slots = [self.memory.slot[self._cell_indices(p)] for p in self.target_points]
 
     # ------------------------------------------------------------------ planning
@@ -518,6 +528,8 @@ class MappedGuidance(Guidance):
         to_target = us < frac
         self._to_target = to_target
         us = us / frac if to_target else (us - frac) / (1.0 - frac)
+        self._leg_target = -1
+        fallback_target = -1
         for attempt in range(8):
             ux, uy, _ = view.quantiles()
             if attempt:  # later draws: shift the quantiles by the golden ratio
@@ -525,6 +537,7 @@ class MappedGuidance(Guidance):
                 uy = (uy + 0.3819660113 * attempt) % 1.0
             if to_target:
                 goal = self._draw_target(ux, uy)
+                self._leg_target = self._drawn_target
             else:
                 goal = self.memory.draw(origin, ux, uy, us, exclude)
             path = self.planner.plan(origin, goal, blocked)
@@ -541,7 +554,7 @@ class MappedGuidance(Guidance):
             if len(legs) < 2:
                 continue
             if fallback is None:
-                fallback = legs
+                fallback, fallback_target = legs, self._leg_target
             if heading is None:
                 return legs
             d = legs[1] - legs[0]
@@ -549,14 +562,25 @@ class MappedGuidance(Guidance):
             if turn <= self.config.max_corner_rad:
                 return legs
             self.redraws += 1
+        self._leg_target = fallback_target
         return fallback
 
     def _draw_target(self, ux: float, uy: float) -> np.ndarray:
         """A point near the target that ``ux`` picks among the ``target_idle_fraction``
-        longest unvisited ones; ``uy`` picks the point."""
-        order = np.argsort(self.target_visit, kind='stable')
+        longest unvisited ones, uniformly or (``target_idle_power`` > 0) weighted by their
+        idle time, a target the planned path already heads to counting as visited when that
+        leg was planned; ``uy`` picks the point."""
+        visit = np.maximum(self.target_visit, self.target_claim)
+        order = np.argsort(visit, kind='stable')
         n = max(1, math.ceil(self.config.target_idle_fraction * len(order) - 1e-9))
-        k = order[min(int(ux * n), n - 1)]
+        power = self.config.target_idle_power
+        if power > 0.0:
+            idle = self.t - np.maximum(visit[order[:n]], 0.0) + 1.0
+            weight = np.cumsum(idle ** power)
+            k = order[min(int(np.searchsorted(weight / weight[-1], ux, side='right')), n - 1)]
+        else:
+            k = order[min(int(ux * n), n - 1)]
+        self._drawn_target = int(k)
         points = self.target_points[k]
         # among the stalest half of the points near it (the visit also covers)
         age = self.memory.last_visit[self.target_slots[k]]
@@ -594,6 +618,9 @@ class MappedGuidance(Guidance):
             return False
         self.legs += 1
         self.target_legs += int(self._to_target)
+        if self._to_target and self._leg_target >= 0 and self.config.target_idle_power > 0.0:
+            # the weighted draw would pick this, the stalest, again before the robot is there
+            self.target_claim[self._leg_target] = self.t
         self.goal = legs[-1]
         self.route.extend(legs[1:])
         return True

@@ -37,7 +37,7 @@
         accel_max_mps2: 0.3, max_corner_rad: 2.4, progress_timeout_s: 3.0, progress_m: 0.05,
         lag_m: 0.4, hold_s: 2.0, block_radius_m: 0.35, block_memory_s: 60.0, ir_memory_s: 60.0,
         ir_map_tolerance_m: 0.1, ir_obstacle_radius_m: 0.15, ir_clearing: true, target_fraction: 0.3,
-        target_idle_fraction: 0.6, target_radius_m: 1.0}
+        target_idle_fraction: 0.6, target_idle_power: 0.0, target_radius_m: 1.0}
       map: {yaml_file: '', use_map_topic: false, robot_radius_m: 0.15, clearance_m: 0.1}
 /**/controller_node:
   ros__parameters:

@@ -7,6 +7,10 @@
     reference:
       map:
         yaml_file: office.yaml
+      mapped:                    # no coverage target here: 90 % of the legs go to targets,
+        target_fraction: 0.9     # drawn among the 60 % stalest with weights idle time ** 2
+        target_idle_fraction: 0.6  # (docs/security.md, "The large maps")
+        target_idle_power: 2.0
       waypoint:                  # legs of 3-10 m (20 % of 10-30 m): the floor is larger
         min_distance_m: 3.0
         max_distance_m: 10.0

@@ -9,6 +9,9 @@
         yaml_file: warehouse.yaml
       mapped:
         lattice_m: 0.15          # no passage here is narrower than 2 m: a coarser lattice
+        target_fraction: 0.9     # no coverage target here: 90 % of the legs go to targets,
+        target_idle_fraction: 0.6  # drawn among the 60 % stalest with weights idle time ** 2
+        target_idle_power: 2.0   # (docs/security.md, "The large maps")
       waypoint:                  # legs of 3-10 m (20 % of 10-30 m): the floor is larger
         min_distance_m: 3.0
         max_distance_m: 10.0

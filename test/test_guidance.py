@@ -288,3 +288,55 @@ def test_the_targets_follow_a_new_map_and_keep_their_visits():
         np.testing.assert_array_equal(slots, guidance.memory.slot[guidance._cell_indices(points)])
     samples = np.array([(s.x, s.y) for s in gen.advance(400.0)])
     assert guidance.planner.clearance_at(samples).min() >= cfg.map.inflation_m - 1e-6
+
+
+@pytest.mark.parametrize('power', [0.0, 1.0, 2.0])
+def test_a_target_is_drawn_with_the_weight_of_its_idleness(power):
+    """With target_idle_power p the x quantile picks target k among the stalest with
+    probability (time since its last visit) ** p over the sum (0: uniformly): the share of
+    quantiles on a fine grid that land on each target, against the weights worked out here."""
+    cfg = shipped_design(mapped={'target_idle_fraction': 0.75, 'target_idle_power': power})
+    grid = load_map('office.yaml')
+    guidance = SecureReference(cfg, KEY, start=(1.0, 10.0, 0.0), grid=grid).guidance
+    n_targets = len(guidance.target_xy)
+    assert n_targets == 8
+    guidance.t = 1000.0
+    guidance.target_visit = np.array([900.0, 10.0, 500.0, -np.inf, 990.0, 200.0, 700.0, 300.0])
+    # the 6 stalest (0.75 of 8): never (idle 1000 s since the start), 10, 200, 300, 500, 700
+    stalest = [3, 1, 5, 7, 2, 6]
+    idle = np.array([1000.0, 990.0, 800.0, 700.0, 500.0, 300.0]) + 1.0
+    want = idle ** power / np.sum(idle ** power)
+    grid_u = (np.arange(4000) + 0.5) / 4000
+    picked = []
+    for u in grid_u:
+        goal = guidance._draw_target(u, 0.5)
+        picked.append(int(np.argmin(np.hypot(*(guidance.target_xy - goal).T))))
+    share = np.array([picked.count(k) for k in stalest]) / len(grid_u)
+    np.testing.assert_allclose(share, want, atol=1e-3)
+    assert not {0, 4} & set(picked)   # the two visited last are never drawn
+
+
+def test_a_target_leg_is_not_followed_by_another_to_the_same_target():
+    """The next leg is drawn before the robot reaches the current leg's target, the stalest,
+    which the weighted draw would favour; that target counts as visited from then on (its
+    claim), so a target leg never goes straight back to the target the path is already
+    heading to, even when only the two stalest targets are candidates."""
+    cfg = shipped_design(mapped={'target_fraction': 1.0, 'target_idle_fraction': 0.25,
+                                 'target_idle_power': 2.0})
+    grid = load_map('office.yaml')
+    gen = SecureReference(cfg, KEY, start=(1.0, 10.0, 0.0), grid=grid)
+    guidance = gen.guidance
+    chosen = []
+    extend = guidance._extend_route
+
+    def recording(view):
+        ok = extend(view)
+        if ok:
+            chosen.append(guidance._leg_target)
+        return ok
+
+    guidance._extend_route = recording
+    gen.advance(1800.0)
+    assert len(chosen) > 15 and min(chosen) >= 0
+    assert all(a != b for a, b in zip(chosen, chosen[1:])), chosen
+    assert len(set(chosen)) == 8   # and every target gets its legs

@@ -104,8 +104,12 @@ CROSSING_S = 16.5                 # the person passes x = 1.4 then, just outside
 def door_patrol(clearing: bool, duration_s: float):
     """The robot starts in a room of the office; on its way out a person walks past right
     outside the door (1 m/s along the corridor) and on."""
+    # the target choice of sim.yaml (the scenario's timing was laid out with it: the office's
+    # own, 90 % target legs, first goes to the desk of this very room)
     setup = load_setup([SIM, SIM.parent / 'sim_office.yaml'],
-                       {'reference': {'mapped': {'ir_clearing': clearing}}})
+                       {'reference': {'mapped': {'ir_clearing': clearing,
+                                                 'target_fraction': 0.3,
+                                                 'target_idle_power': 0.0}}})
     setup = type(setup)(**{**setup.__dict__, 'start': OFFICE_ROOM_START})
     person = Walker(0.25, ((CROSSING_S - 1.4, 0.0, 9.35), (CROSSING_S + 4.1, 5.5, 9.35)))
     return run_patrol(setup, PATROL_KEY, duration_s, 'pure_pursuit', record_period_s=0.1,
