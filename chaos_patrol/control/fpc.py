@@ -40,6 +40,11 @@ the BBO tuning are :mod:`chaos_patrol.control.horizon` (section 5).
 * input scaling: the position inputs span the patrol area (``patrol_area_m`` of the
   controller suite, passed as ``area``) unless ``position_center_m`` /
   ``position_halfspan_m`` are set, and the D^q e input scales with U;
+* noise-adaptive estimator (a deviation from METHOD.md's fixed k_o and mu,
+  ``noise_adaptive``): the estimator's gains are scaled down while the innovation is white
+  measurement noise and back up when it is coloured by model error
+  (:class:`~chaos_patrol.control.estimator.InnovationBandwidth`); without noise they are
+  the configured ones;
 * loop delay: the measured pose is predicted D ahead along the velocities the robot
   delivers for the commands already sent (:mod:`chaos_patrol.control.delay`: a Smith
   predictor with an online fit of delivered per commanded velocities);
@@ -74,8 +79,8 @@ from chaos_patrol.config import ConfigError, param
 from chaos_patrol.control.base import Limits, PreviewSanitizer, limit_command
 from chaos_patrol.control.bbo import BBO
 from chaos_patrol.control.delay import (DeliveredMotionFit, LoopDelayEstimator,
-                                        LoopDelayPredictor)
-from chaos_patrol.control.estimator import FractionalEstimator
+                                        LoopDelayPredictor, MotionHistory)
+from chaos_patrol.control.estimator import FractionalEstimator, InnovationBandwidth
 from chaos_patrol.control.fractional import GLOperator
 from chaos_patrol.control.fuzzy import N_INPUTS, make_fls
 from chaos_patrol.control.horizon import HorizonPredictor, tune_population
@@ -122,6 +127,30 @@ class FPCConfig:
                                    low=0.0, high=1000.0)
     observer_gain: float = param(4.0, 'output injection k_o of the estimator model '
                                  '[1/s^q]; 0 = METHOD.md model verbatim', low=0.0, high=100.0)
+    noise_adaptive: bool = param(True, 'scale the observer gain by lambda and the '
+                                 'adaptation rate by lambda^2, lambda in [bandwidth_min, 1] '
+                                 'set online from the innovation: down while it is white '
+                                 '(measurement noise), up when it is coloured (model error) '
+                                 '(chaos_patrol.control.estimator.InnovationBandwidth); '
+                                 'false: the fixed gains')
+    bandwidth_min: float = param(0.3, 'smallest bandwidth scale lambda of the estimator '
+                                 '(noise_adaptive)', low=0.01, high=1.0)
+    noise_window_s: float = param(2.0, 'time constant of the noise-level and colour '
+                                  'statistics of noise_adaptive [s]', low=0.05, high=60.0)
+    colour_window_s: float = param(0.5, 'time constant of the mean innovation whose power '
+                                   'tells model error from noise (noise_adaptive) [s]',
+                                   low=0.02, high=10.0)
+    colour_ratio: float = param(1.0, 'power of the mean innovation, relative to what white '
+                                'noise of the estimated level gives, at which lambda holds '
+                                '(noise_adaptive): lower keeps the gains higher',
+                                low=0.1, high=100.0)
+    noise_free_sigma_m: float = param(0.002, 'measurement noise the observer gain and the '
+                                      'adaptation rate are for: above it lambda <= '
+                                      'sqrt(this / the estimated noise) (noise_adaptive) [m]',
+                                      low=0.0, high=1.0)
+    bandwidth_rate_s: float = param(1.0, 'time for lambda to fall by a factor e '
+                                    '(noise_adaptive; it may rise 4 times faster) [s]',
+                                    low=0.01, high=60.0)
     theta_f_bound: float = param(1.0, 'projection box |theta_f| <= bound of the estimator '
                                  'consequents [channel units / s^q]', low=0.01, high=100.0)
     theta_g_bound: float = param(1.0, 'box |theta_g| <= bound of the predictive consequents '
@@ -289,13 +318,18 @@ class FuzzyPredictiveController:
         self.horizon.set_inputs(centre, pos_scale)
         self.estimator = FractionalEstimator(
             self.fls, self.horizon.memberships, 2, q, cfg.memory_window, cfg.delay_samples,
-            cfg.adaptation_rate, cfg.observer_gain, cfg.theta_f_bound)
+            cfg.adaptation_rate, cfg.observer_gain, cfg.theta_f_bound,
+            InnovationBandwidth(cfg.noise_window_s, cfg.colour_window_s, cfg.colour_ratio,
+                                cfg.bandwidth_min, cfg.bandwidth_rate_s,
+                                cfg.noise_free_sigma_m / self.length_unit)
+            if cfg.noise_adaptive else None)
         self._preview_rows = cfg.horizon_steps + 1
         self._max_delay_s = (max(cfg.loop_delay_max_s, cfg.loop_delay_s)
                              if cfg.loop_delay_estimate else cfg.loop_delay_s)
         self.delay = LoopDelayPredictor(cfg.loop_delay_s, self._max_delay_s)
         self.delay_estimator = None
         self.motion_fit = None
+        self.motion_history = None      # the commands and poses both of them read
         self.output_spread = output_spread(self.fls, cfg.t2_alpha, cfg.mf_half_width)
         self.reset()
 
@@ -326,6 +360,8 @@ class FuzzyPredictiveController:
         self.estimator.reset()
         self.delay.reset()
         self.delay.delay_s = cfg.loop_delay_s
+        if self.motion_history is not None:
+            self.motion_history.reset()
         if self.delay_estimator is not None:
             self.delay_estimator.reset()
         if self.motion_fit is not None:
@@ -355,14 +391,18 @@ class FuzzyPredictiveController:
         self.horizon.set_step(h)
         cfg = self.config
         rows = int(round(cfg.corner_lookahead_s / h))
-        if cfg.loop_delay_estimate and (self.delay_estimator is None
-                                        or self.delay_estimator.period_s != h):
-            self.delay_estimator = LoopDelayEstimator(cfg.loop_delay_s, cfg.loop_delay_max_s, h)
-            self.delay.delay_s = cfg.loop_delay_s
-        if (cfg.loop_delay_delivered and self._max_delay_s > 0.0
-                and (self.motion_fit is None or self.motion_fit.period_s != h)):
-            self.motion_fit = DeliveredMotionFit(h, self._max_delay_s)
-            self.delay.gain = np.eye(2)
+        fit = cfg.loop_delay_delivered and self._max_delay_s > 0.0
+        if (cfg.loop_delay_estimate or fit) and (self.motion_history is None
+                                                 or self.motion_history.period_s != h):
+            self.motion_history = MotionHistory(h)
+            if cfg.loop_delay_estimate:
+                self.delay_estimator = LoopDelayEstimator(
+                    cfg.loop_delay_s, cfg.loop_delay_max_s, h, history=self.motion_history)
+                self.delay.delay_s = cfg.loop_delay_s
+            if fit:
+                self.motion_fit = DeliveredMotionFit(h, self._max_delay_s,
+                                                     history=self.motion_history)
+                self.delay.gain = np.eye(2)
         # the horizon model moves a held nu by (x h)^q / Gamma(q + 1) in x steps, the
         # kinematics of P (dP/dt = u) by x h: the feed-forward's excess in the model
         q = self.config.fractional_order
@@ -378,12 +418,13 @@ class FuzzyPredictiveController:
         """Return the limited command [v, w] (see :meth:`_step`); records it for the delay."""
         cmd = self._step(pose, ref, dt)
         self.delay.push(cmd, self._dt)
-        if self.delay_estimator is not None:
-            heading = self._heading if self._pose_ok else None
-            self.delay.delay_s = self.delay_estimator.push(cmd, heading)
-        if self.motion_fit is not None:
-            self.delay.gain = self.motion_fit.push(
-                cmd, self._pose_values if self._pose_ok else None, self.delay.delay_s)
+        if self.motion_history is not None:
+            self.motion_history.observe(self._pose_values if self._pose_ok else None)
+            if self.delay_estimator is not None:
+                self.delay.delay_s = self.delay_estimator.update()
+            if self.motion_fit is not None:
+                self.delay.gain = self.motion_fit.update(self.delay.delay_s)
+            self.motion_history.push(cmd)
         return cmd
 
     def _step(self, pose, ref, dt: float) -> np.ndarray:
@@ -416,9 +457,7 @@ class FuzzyPredictiveController:
         pose_ok = len(values) == 3 and all(map(math.isfinite, values))
         self._pose_ok = pose_ok
         if pose_ok:
-            self._heading = values[2]
             self._pose_values = values
-        if pose_ok:
             d = cfg.offset_m
             measured = np.array([values[0] + d * math.cos(values[2]),
                                  values[1] + d * math.sin(values[2])])
@@ -456,7 +495,7 @@ class FuzzyPredictiveController:
         nu_ff = ((lead[1] - lead[0]) / (h * self.u_bound) if cfg.feed_forward
                  else np.zeros(2))                                 # u_ff / U
 
-        e_hat = est.correct(xi, h)
+        e_hat = est.correct(xi, h, self.measured / ell if pose_ok else None)
         f0 = est.f0
 
         # tracking error, its fractional derivative and integral, the regressor of g
@@ -491,7 +530,7 @@ class FuzzyPredictiveController:
             forward = not cfg.reverse
             side = self._turn_side
 
-            def cost(g_values: np.ndarray) -> np.ndarray:
+            def cost(g_values: np.ndarray, used=None) -> np.ndarray:
                 nu = np.maximum(g_values, -g_bound)    # np.clip without its overhead
                 np.minimum(nu, g_bound, out=nu)
                 nu += nu_fixed[:, None]
@@ -503,22 +542,14 @@ class FuzzyPredictiveController:
                         nu = drop_backward(nu, self._phi, side)
                     np.minimum(nu, 1.0, out=nu)
                     np.maximum(nu, -1.0, out=nu)
-                Y = self.horizon.predict(xi_hat, f0, nu, f_bound)
-                err = Y[1:]
-                err -= target[:, :, None]
-                err *= err
-                total = err.sum(axis=0)
                 # candidates that differ only beyond the limits apply the same control and
                 # tie; the least demand beyond them wins (0 inside, so ties only move)
-                beyond = g_values + nu_fixed[:, None]
-                beyond -= nu
-                beyond *= beyond
-                beyond *= TIE_BREAK
-                total += beyond
-                return total
+                return self.horizon.tracking_cost(xi_hat, f0, nu, target, f_bound,
+                                                  g_values + nu_fixed[:, None], TIE_BREAK,
+                                                  used)
 
             self.population, _ = tune_population(self.bbo, self.population, xi_g, cost,
-                                                 cfg.generations)
+                                                 cfg.generations, partial_cost=True)
         if cfg.predictive_part == 'off':
             u_p = np.zeros(2)
         else:
