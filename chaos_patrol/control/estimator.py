@@ -249,7 +249,7 @@ class InnovationBandwidth:
         if xi is None:
             self._m1 = self._m2 = None
             return self.scale
-        x, y = float(xi[0]), float(xi[1])
+        x, y = xi.tolist()
         slow = min(h / self.noise_window_s, 1.0)
         if self._m2 is not None:
             d2x = x - 2.0 * self._m1[0] + self._m2[0]
@@ -260,8 +260,9 @@ class InnovationBandwidth:
         self._m2, self._m1 = self._m1, (x, y)
         a = self._a_colour = min(h / self.colour_window_s, 1.0)
         e_bar = self._e_bar
-        e_bar[0] += a * (float(e_hat[0]) - e_bar[0])
-        e_bar[1] += a * (float(e_hat[1]) - e_bar[1])
+        ex, ey = e_hat.tolist()
+        e_bar[0] += a * (ex - e_bar[0])
+        e_bar[1] += a * (ey - e_bar[1])
         power = 0.5 * (e_bar[0] * e_bar[0] + e_bar[1] * e_bar[1])
         self.colour_power += slow * (power - self.colour_power)
         if self._n == 0:

@@ -599,9 +599,9 @@ class FuzzyPredictiveController:
 
     def _towards_path(self, lead: np.ndarray, base: np.ndarray, point: np.ndarray,
                       h: float) -> np.ndarray:
-        """P's reference rows ``lead`` moved across the path by -gain c, c the axle's
-        cross-track error (low-passed; the axle from the estimated point ``point`` and the
-        heading, the path point ``base`` of row 0).
+        """P's reference rows ``lead`` moved (in place) across the path by -gain c, c the
+        axle's cross-track error (low-passed; the axle from the estimated point ``point``
+        and the heading, the path point ``base`` of row 0).
 
         With P on its reference the axle comes back to the path only through the offset
         point's internal dynamics: a heading error c / d_p that decays at v / d_p (1.4 s at
@@ -613,9 +613,10 @@ class FuzzyPredictiveController:
         """
         cfg = self.config
         d = cfg.offset_m
-        c_phi, s_phi = math.cos(self._phi), math.sin(self._phi)
-        tx, ty = (lead[0, 0] - base[0]) / d, (lead[0, 1] - base[1]) / d   # the path's unit
-        cross = -ty * (point[0] - d * c_phi - base[0]) + tx * (point[1] - d * s_phi - base[1])
+        (lx, ly), (bx, by), (px, py) = lead[0].tolist(), base.tolist(), point.tolist()
+        tx, ty = (lx - bx) / d, (ly - by) / d                 # the path's unit tangent
+        cross = (-ty * (px - d * math.cos(self._phi) - bx)
+                 + tx * (py - d * math.sin(self._phi) - by))
         a = min(1.0, h / cfg.cross_track_filter_s) if cfg.cross_track_filter_s > 0.0 else 1.0
         self._cross_track += a * (cross - self._cross_track)
         gain = cfg.cross_track_gain
@@ -623,10 +624,9 @@ class FuzzyPredictiveController:
         if band is not None and band.noise_sigma > band.noise_free_sigma:
             gain *= band.noise_free_sigma / band.noise_sigma
         shift = gain * self._cross_track
-        out = lead.copy()
-        out[:, 0] += shift * ty                  # -shift along the normal (-ty, tx)
-        out[:, 1] -= shift * tx
-        return out
+        lead[:, 0] += shift * ty                 # -shift along the normal (-ty, tx), in place
+        lead[:, 1] -= shift * tx
+        return lead
 
     def g_regressor(self, z: np.ndarray) -> np.ndarray:
         """Regressor of g at normalised inputs z (..., 4): type-2 xi_2(z); type-3 [xi_2(z),
