@@ -19,7 +19,7 @@ settle_s: 4.0
 preview_s: 0.6
 divergence_error_m: 1.0
 jump_recovery_s: 1.0
-controllers: [t3fpc, t2fpc, kanayama, pure_pursuit]
+controllers: [t3fpc, t2fpc, npc, kanayama, pure_pursuit]
 seeds: 5
 first_seed: 100
 plot_sigma_m: 0.0
