@@ -101,7 +101,12 @@ def test_40ms_latency_still_drives(harness):
     # queueing is 0.1-0.2 s on a quiet machine and 0.29 s at a load average of 6 (the
     # emulator's wire threads starve); what the test is about is the line below.
     assert rtt >= 0.08
-    assert fig['watchdog_trips'] == 0 and fig['mcu_late'] == 0 and h.link_up()
+    # It still drives: the watchdog never trips and the link stays up. A few commands may
+    # miss the 100 ms deadline and are dropped and counted (docs/protocol.md): one way is
+    # 40 ms of delay + 44 ms for a 42-byte frame at 9600 baud, plus up to one frame's time
+    # queued behind a heartbeat on the host's side, 84-128 ms.
+    assert fig['watchdog_trips'] == 0 and h.link_up()
+    assert fig['executed'] >= 50 and fig['mcu_late'] <= 0.1 * fig['executed'], fig
 
 
 def test_200ms_latency_commands_are_late_and_never_run(harness):
