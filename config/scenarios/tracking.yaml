@@ -20,7 +20,7 @@ controllers: [t3fpc, t2fpc, npc, kanayama, pure_pursuit]
 seeds: 10
 # faster adaptation (control.fpc.adaptation_rate, default 2.5), not in the matrix: what it
 # trades (a weak wheel, where the NPC wins on smooth curves, against measurement noise, where
-# Kanayama would), docs/evaluation.md "The NPC in the whole matrix"; run with
+# Kanayama would), docs/evaluation.md "The NPC in every cell"; run with
 #   scripts/dev.sh eval config/scenarios/tracking.yaml --seeds 3 --no-plots \
 #     --controllers t3fpc,t3fpc_mu5,t3fpc_mu10,t3fpc_mu20,npc,kanayama
 variants:
